@@ -97,6 +97,13 @@ class ReplayConfig:
     max_track_m : float
         Only landmarks tracked over at most this distance vote on ``d`` (1.5 m): linear
         interpolation of image rows is accurate over short tracks only.
+    arrive : bool
+        Reach the segment's end instead of passing it (True): when a frame period at the
+        current speed would carry ``d`` past ``s``, the speed of that frame is cut to
+        ``(s - d) / dt`` (``dt`` from ``clock``, the last frame period). Without it the
+        counter crosses ``s`` anywhere within one frame's travel (6 cm at 0.3 m/s and
+        5 Hz), so each segment ends on average half a frame's travel long. This is the
+        ``d >= s`` of Algorithm 5 sampled at a finite frame rate, not an extra correction.
     """
 
     gain_rad_s_per_px: float | None = None
@@ -117,6 +124,7 @@ class ReplayConfig:
     distance_gain: float = 0.3
     max_distance_step_m: float = 0.02
     max_track_m: float = 1.5
+    arrive: bool = True
 
     def __post_init__(self) -> None:
         for name in (
@@ -335,6 +343,7 @@ class Replayer:
         self._last: Pose2D | None = None
         self._hold_theta = 0.0
         self._lost_since: float | None = None
+        self._last_time: float | None = None  # clock at the previous frame
         self.last_correction: FrameCorrection | None = None
         self.last_features: Features | None = None
 
@@ -357,6 +366,21 @@ class Replayer:
         info: dict = {"segment": self.segment_index, "loop": self.loop}
         if self._phase in ("done", "stopped"):
             return NavigatorOutput(Command.stop(), self._phase, {"total": 0.0}, info)
+        now = self.clock()
+        period = None if self._last_time is None else now - self._last_time
+        self._last_time = now
+        return self._step(frame, odometry, period, t0, timings, info)
+
+    def _step(
+        self,
+        frame: np.ndarray,
+        odometry: Pose2D,
+        period: float | None,
+        t0: float,
+        timings: dict[str, float],
+        info: dict,
+    ) -> NavigatorOutput:
+        """:meth:`step` after the clock is read; ``period`` is the last frame period [s]."""
         if self._turn_target is None and self._phase == "turn":
             self._start_turn(odometry)
         if self._phase == "turn":
@@ -387,7 +411,8 @@ class Replayer:
                 self.segment_index = 0
                 _log.info("loop %d done", self.loop)
             self._start_turn(odometry)
-            return self.step(frame, odometry)
+            info = {"segment": self.segment_index, "loop": self.loop}
+            return self._step(frame, odometry, period, t0, timings, info)
         t1 = time.perf_counter()
         feats = self.extractor.extract(frame)
         t2 = time.perf_counter()
@@ -440,6 +465,9 @@ class Replayer:
                 return NavigatorOutput(Command.stop(), "stopped", timings, info)
             status, v = "lost", cfg.lost_speed_m_s
             w = self._hold(odometry)
+        if cfg.arrive and period is not None and period > 0:
+            # do not carry d past s in the coming frame period: end the segment at s
+            v = min(v, max(self.segment.s - self.distance_m, 0.0) / period)
         info.update(
             distance_m=self.distance_m,
             segment_length_m=self.segment.s,

@@ -9,6 +9,12 @@ are found; when the ratio test passes the landmark is updated (``k + 1``, last p
 segment (``s = d``, ``L = L + T``); the odometric heading change of the next turn becomes
 the next segment's ``alpha``.
 
+``s`` is the distance at which the robot stopped: a stop (or turn) command closes the
+segment at the next frame, which is the segment's last one (the robot moved since the
+previous frame, and its camera sees the stopping point). Closing at the previous frame
+would make ``s`` one frame's travel shorter than the taught leg, and every replayed
+segment would end that much short.
+
 :class:`Teacher` implements the :class:`~pipeline.navigator.Navigator` protocol: its
 command is the operator's, and it records instead of steering.
 """
@@ -253,7 +259,10 @@ class Teacher:
     -----
     Operator commands: :meth:`forward` starts (or continues) a segment, :meth:`turn`
     closes the current segment and turns in place, :meth:`stop` closes it and halts,
-    :meth:`finish` closes it and returns the :class:`~maps.landmarks.Route`. A segment's
+    :meth:`finish` closes it and returns the :class:`~maps.landmarks.Route`. After
+    :meth:`turn` or :meth:`stop` the segment closes at the next :meth:`step`, whose frame
+    and odometry (where the stop took effect) are its last; :meth:`finish` closes it at
+    once. A segment's
     ``alpha`` is the odometric heading change between the end of the previous segment
     (or the start) and the moment forward motion begins.
     """
@@ -277,6 +286,7 @@ class Teacher:
         self._segment: _SegmentStart | None = None
         self._tracker: SegmentTracker | None = None
         self._last_pose: Pose2D | None = None
+        self._closing = False  # stop/turn given: close the open segment at the next frame
         self._image_size: tuple[int, int] | None = None
         self.status = TeachStatus()
 
@@ -284,7 +294,9 @@ class Teacher:
     def forward(self, w: float = 0.0) -> None:
         """Drive forward; a new segment starts at the next frame if none is open.
 
-        ``w`` [rad/s] is the operator's small steering while driving a segment (0).
+        ``w`` [rad/s] is the operator's small steering while driving a segment (0). A
+        segment being closed (:meth:`stop` or :meth:`turn` before this frame) still
+        closes; the new one starts at the same frame.
         """
         self._op = _Operator("forward", float(w))
 
@@ -292,20 +304,22 @@ class Teacher:
         """Close the open segment and turn in place (``direction`` > 0: left/CCW).
 
         ``rate_rad_s`` overrides the configured turn rate (an operator slowing down).
+        The segment closes at the next :meth:`step`, with that frame as its last.
         """
-        self._close_segment()
+        self._closing = self._segment is not None
         rate = self.config.turn_rate_rad_s if rate_rad_s is None else abs(rate_rad_s)
         w = math.copysign(rate, direction)
         self._op = _Operator("turn", w)
 
     def stop(self) -> None:
-        """Close the open segment and stop."""
-        self._close_segment()
+        """Close the open segment and stop (at the next :meth:`step`, its last frame)."""
+        self._closing = self._segment is not None
         self._op = _Operator("stopped", 0.0)
 
     def finish(self) -> Route:
-        """Close the open segment and return the taught route."""
+        """Close the open segment now and return the taught route."""
         self.stop()
+        self._close_segment()
         if self._image_size is not None:
             self.route.image_size = self._image_size
         return self.route
@@ -335,8 +349,33 @@ class Teacher:
         self._reference = self._last_pose
         self._segment = None
         self._tracker = None
+        self._closing = False
 
     # navigator --------------------------------------------------------------------
+    def _record(
+        self,
+        frame: np.ndarray,
+        odometry: Pose2D,
+        feats: Features | None,
+        timings: dict[str, float],
+    ) -> tuple[int, Features]:
+        """Advance the open segment's distance to ``odometry`` and track ``frame``.
+
+        ``feats`` are the frame's features if already extracted (None: extract them).
+        Returns the number of tracked landmarks matched and the features.
+        """
+        seg, tracker = self._segment, self._tracker
+        assert seg is not None and seg.last is not None and tracker is not None
+        seg.distance_m += math.hypot(odometry.x - seg.last.x, odometry.y - seg.last.y)
+        seg.last = odometry
+        t1 = self.clock()
+        if feats is None:
+            feats = self.extractor.extract(frame)
+        t2 = self.clock()
+        matches = tracker.update(feats, seg.distance_m)
+        timings.update(features=1e3 * (t2 - t1), track=1e3 * (self.clock() - t2))
+        return matches, feats
+
     def step(self, frame: np.ndarray, odometry: Pose2D) -> NavigatorOutput:
         """Record one frame (while moving forward) and return the operator's command."""
         t0 = self.clock()
@@ -345,6 +384,12 @@ class Teacher:
         self._image_size = (int(frame.shape[1]), int(frame.shape[0]))
         timings: dict[str, float] = {}
         matches = 0
+        feats: Features | None = None
+        if self._closing:
+            # the stop took effect here: this frame is the closing segment's last
+            matches, feats = self._record(frame, odometry, None, timings)
+            self._last_pose = odometry
+            self._close_segment()
         if self._op.mode == "forward":
             if self._segment is None:
                 alpha = _wrap(odometry.theta - self._reference.theta)
@@ -355,15 +400,7 @@ class Teacher:
                     self.config.ratio,
                     device=self.device,
                 )
-            seg = self._segment
-            assert seg.last is not None and self._tracker is not None
-            seg.distance_m += math.hypot(odometry.x - seg.last.x, odometry.y - seg.last.y)
-            seg.last = odometry
-            t1 = self.clock()
-            feats = self.extractor.extract(frame)
-            t2 = self.clock()
-            matches = self._tracker.update(feats, seg.distance_m)
-            timings = {"features": 1e3 * (t2 - t1), "track": 1e3 * (self.clock() - t2)}
+            matches, _ = self._record(frame, odometry, feats, timings)
             command = Command(self.config.forward_speed_m_s, self._op.w)
         elif self._op.mode == "turn":
             command = Command(0.0, self._op.w)
