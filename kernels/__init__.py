@@ -34,11 +34,15 @@ _LAZY = {
     "horizon_from_row_counts": "kernels.horizon",
     "quickshift": "kernels.quickshift",
     "quickshift_device": "kernels.quickshift",
+    "quickshift_launch": "kernels.quickshift",
     "knn2_hamming": "kernels.hamming",
     "segment_stats": "kernels.stats",
     "SegmentStats": "kernels.stats",
     "segment_stats_device": "kernels.stats",
     "segment_stats_launch": "kernels.stats",
+    "segment_stats_counted_launch": "kernels.stats",
+    "StatsBuffers": "kernels.stats",
+    "lookup_labels_launch": "kernels.stats",
 }
 
 __all__ = ["cuda_available", "init", "is_cuda", "resolve_device", *sorted(_LAZY)]

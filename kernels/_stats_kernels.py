@@ -201,3 +201,64 @@ def segment_finalize(
             out[k, 15] = moments[k, 5] / d
         out[k, 16] = wp.float64(sums[k, SUM_ROI])
         out[k, 17] = wp.float64(sums[k, SUM_ROI]) / n
+
+
+@wp.kernel
+def segment_finalize_counted(
+    sums: wp.array2d[wp.int32],
+    moments: wp.array2d[wp.float64],
+    n_labels: wp.array[wp.int32],
+    out: wp.array2d[wp.float64],
+):
+    """Pass 3 for a label count held on the device: rows ``k >= n_labels[0]`` are skipped.
+
+    Rows below the count get the table of :func:`segment_finalize`; their ``sums`` and
+    ``moments`` are then cleared, so the buffers are zero again for the next frame without
+    a memset over their whole capacity.
+    """
+    k = wp.tid()
+    if k >= n_labels[0]:
+        return
+    for c in range(N_OUT):
+        out[k, c] = wp.float64(0.0)
+    count = sums[k, SUM_COUNT]
+    if count > 0:
+        n = wp.float64(count)
+        out[k, 0] = n
+        for c in range(3):
+            out[k, 1 + c] = wp.float64(sums[k, SUM_R + c]) / n
+        mean = mean_hsv(sums, k)
+        for c in range(3):
+            out[k, 4 + c] = mean[c]
+        if count > 1:
+            d = n - wp.float64(1.0)
+            out[k, 7] = moments[k, 0] / d
+            out[k, 8] = moments[k, 1] / d
+            out[k, 9] = moments[k, 2] / d
+            out[k, 10] = moments[k, 1] / d
+            out[k, 11] = moments[k, 3] / d
+            out[k, 12] = moments[k, 4] / d
+            out[k, 13] = moments[k, 2] / d
+            out[k, 14] = moments[k, 4] / d
+            out[k, 15] = moments[k, 5] / d
+        out[k, 16] = wp.float64(sums[k, SUM_ROI])
+        out[k, 17] = wp.float64(sums[k, SUM_ROI]) / n
+    for c in range(N_SUMS):
+        sums[k, c] = 0
+    for c in range(6):
+        moments[k, c] = wp.float64(0.0)
+
+
+@wp.kernel
+def lookup_labels(
+    labels: wp.array2d[wp.int32],
+    values: wp.array[wp.uint8],
+    out: wp.array2d[wp.uint8],
+):
+    """``out[i, j] = values[labels[i, j]]`` (0 for a label outside ``values``)."""
+    i, j = wp.tid()
+    lab = labels[i, j]
+    v = wp.uint8(0)
+    if lab >= 0 and lab < values.shape[0]:
+        v = values[lab]
+    out[i, j] = v

@@ -24,7 +24,13 @@ import warp as wp
 from kernels import _quickshift_kernels as _k
 from kernels.device import init, resolve_device
 
-__all__ = ["QuickshiftTables", "build_tables", "quickshift", "quickshift_device"]
+__all__ = [
+    "QuickshiftTables",
+    "build_tables",
+    "quickshift",
+    "quickshift_device",
+    "quickshift_launch",
+]
 
 _log = logging.getLogger(__name__)
 
@@ -468,6 +474,49 @@ def quickshift_device(
             copied = _run(image_dev, scratch, tables, device)
             n_labels = _read_count(scratch, device, copied)
     return scratch.labels, n_labels
+
+
+def quickshift_launch(
+    image_dev: wp.array,
+    sigma: float = 2.0,
+    tau: float = 8.0,
+    *,
+    ratio: float = 1.0 / 255.0,
+) -> tuple[wp.array, wp.array, object]:
+    """Launch Quick shift without waiting: labels and K stay on the device.
+
+    For a caller that captures a whole frame (segmentation, statistics, copies) in one
+    CUDA graph, or chains further kernels before the single wait of the frame; on CUDA
+    nothing here blocks, so :func:`wp.ScopedCapture` can record it. Parameters as in
+    :func:`quickshift_device`.
+
+    Returns
+    -------
+    labels_dev : wp.array2d of int32, shape (H, W)
+        Labels 0..K-1, in a buffer cached per (device, shape) and overwritten by the next
+        call for that shape.
+    n_labels_dev : wp.array of int32, shape (1,)
+        K, on the same device, cached likewise.
+    keepalive : object
+        The scratch buffers and tables the launches used. A CUDA graph that recorded this
+        call refers to them: hold ``keepalive`` for as long as the graph may be replayed
+        (the caches here may drop them otherwise).
+    """
+    init()
+    if not isinstance(image_dev, wp.array) or image_dev.dtype != wp.uint8 or (
+        image_dev.ndim != 3 or image_dev.shape[2] != 3
+    ):
+        raise ValueError("image_dev must be a wp.array of shape (H, W, 3), dtype uint8")
+    h, w = int(image_dev.shape[0]), int(image_dev.shape[1])
+    _check_image_size("image_dev", h, w)
+    s, t, r = _check_params(sigma, tau, ratio)
+    device = image_dev.device
+    scratch = _get_scratch(device, h, w)
+    tables = _get_tables(device, s, t, r)
+    threads = 1 if device.is_cuda else cpu_threads()
+    with scratch.lock:
+        _launch_all(image_dev, scratch, tables, device, threads)
+    return scratch.labels, scratch.n_labels, (scratch, tables)
 
 
 def _check_image_size(name: str, h: int, w: int) -> None:

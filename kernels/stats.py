@@ -22,7 +22,15 @@ from kernels import _stats_kernels as _k
 from kernels._image_checks import check_device_array, check_rgb, output_array
 from kernels.device import init, resolve_device
 
-__all__ = ["SegmentStats", "segment_stats", "segment_stats_device", "segment_stats_launch"]
+__all__ = [
+    "SegmentStats",
+    "StatsBuffers",
+    "lookup_labels_launch",
+    "segment_stats",
+    "segment_stats_counted_launch",
+    "segment_stats_device",
+    "segment_stats_launch",
+]
 
 # int32 sums of 0-255 values must not overflow: 255 * pixels < 2**31
 MAX_PIXELS = (2**31 - 1) // 255
@@ -164,6 +172,141 @@ def segment_stats_launch(
               outputs=[moments], device=dev)  # fmt: skip
     wp.launch(_k.segment_finalize, dim=k, inputs=[sums, moments], outputs=[table], device=dev)
     return table
+
+
+@dataclass(frozen=True)
+class StatsBuffers:
+    """Preallocated device buffers of :func:`segment_stats_counted_launch`.
+
+    Attributes
+    ----------
+    sums : wp.array2d of shape (C, 5), int32
+        Integer sums; zero between frames (the finalisation clears the rows it used).
+    moments : wp.array2d of shape (C, 6), float64
+        HSV deviation products; zero between frames likewise.
+    table : wp.array2d of shape (C, 18), float64
+        The output table; rows ``>= K`` are stale.
+    """
+
+    sums: wp.array
+    moments: wp.array
+    table: wp.array
+
+    @classmethod
+    def allocate(cls, capacity: int, device: str | wp.context.Device) -> StatsBuffers:
+        """Return zeroed buffers for up to ``capacity`` labels on ``device``."""
+        if isinstance(capacity, bool) or not isinstance(capacity, int | np.integer) or not (
+            1 <= capacity <= MAX_LABELS
+        ):
+            raise ValueError(f"capacity={capacity!r} must be an int in 1..{MAX_LABELS}")
+        c = int(capacity)
+        return cls(
+            sums=wp.zeros((c, _k.N_SUMS), dtype=wp.int32, device=device),
+            moments=wp.zeros((c, 6), dtype=wp.float64, device=device),
+            table=wp.zeros((c, _k.N_OUT), dtype=wp.float64, device=device),
+        )
+
+    @property
+    def capacity(self) -> int:
+        """Most labels the buffers hold."""
+        return int(self.table.shape[0])
+
+
+def segment_stats_counted_launch(
+    rgb_dev: wp.array,
+    labels_dev: wp.array,
+    n_labels_dev: wp.array,
+    roi: tuple[int, int, int, int] | None,
+    buffers: StatsBuffers,
+) -> wp.array:
+    """Launch the statistics for a label count that is only known on the device.
+
+    The variant of :func:`segment_stats_launch` for a CUDA graph that runs a segmentation
+    and its statistics without waiting for K: the passes run over ``buffers``' capacity
+    and the finalisation skips labels ``>= n_labels_dev[0]``. Nothing is allocated,
+    copied or waited for. Copy rows ``[:K]`` of the returned table once K is known.
+
+    Parameters
+    ----------
+    rgb_dev, labels_dev, roi
+        As in :func:`segment_stats_device`; labels must be ``< buffers.capacity``.
+    n_labels_dev : wp.array of shape (1,), int32
+        K on the same device (e.g. from :func:`kernels.quickshift.quickshift_launch`).
+    buffers : StatsBuffers
+        Zeroed buffers (from :meth:`StatsBuffers.allocate`; they stay zero between calls).
+
+    Returns
+    -------
+    wp.array2d of shape (C, 18), float64
+        ``buffers.table``.
+    """
+    init()
+    check_device_array(rgb_dev, "rgb_dev", 3, (wp.uint8,), channels=3)
+    check_device_array(labels_dev, "labels_dev", 2, (wp.int32,))
+    h, w = labels_dev.shape
+    if tuple(rgb_dev.shape[:2]) != (h, w):
+        raise ValueError(
+            f"labels_dev has shape {tuple(labels_dev.shape)} but rgb_dev is "
+            f"{tuple(rgb_dev.shape)}; they must cover the same (H, W) pixels"
+        )
+    if h * w > MAX_PIXELS:
+        raise ValueError(f"rgb_dev has {h * w} pixels; at most {MAX_PIXELS} are supported")
+    if not isinstance(buffers, StatsBuffers):
+        raise ValueError(f"buffers must be StatsBuffers; got {type(buffers).__name__}")
+    if buffers.capacity < h * w:
+        raise ValueError(
+            f"buffers hold {buffers.capacity} labels but the image has {h * w} pixels (its "
+            f"largest possible K); allocate StatsBuffers.allocate({h * w}, device)"
+        )
+    r0, c0, r1, c1 = _check_roi(roi, h, w)
+    dev = rgb_dev.device
+    chunk = RUN_CHUNK_CUDA if dev.is_cuda else RUN_CHUNK_CPU
+    dim = (h, -(-w // chunk))
+    wp.launch(_k.segment_sums, dim=dim,
+              inputs=[rgb_dev, labels_dev, wp.vec4i(r0, c0, r1, c1), chunk],
+              outputs=[buffers.sums], device=dev)  # fmt: skip
+    wp.launch(_k.segment_hsv_moments, dim=dim,
+              inputs=[rgb_dev, labels_dev, buffers.sums, chunk], outputs=[buffers.moments],
+              device=dev)  # fmt: skip
+    wp.launch(_k.segment_finalize_counted, dim=buffers.capacity,
+              inputs=[buffers.sums, buffers.moments, n_labels_dev], outputs=[buffers.table],
+              device=dev)  # fmt: skip
+    return buffers.table
+
+
+def lookup_labels_launch(
+    labels_dev: wp.array, values_dev: wp.array, *, out: wp.array | None = None
+) -> wp.array:
+    """Paint a per-label value into an image: ``out[i, j] = values[labels[i, j]]``.
+
+    Turns a per-segment decision (path or not) into a mask on the device, so only the
+    uint8 mask comes back instead of the int32 labels. Nothing waits.
+
+    Parameters
+    ----------
+    labels_dev : wp.array2d of shape (H, W), int32
+        Labels on any Warp device.
+    values_dev : wp.array of shape (C,), uint8
+        Value of each label on the same device; labels outside ``0 .. C-1`` get 0.
+    out : wp.array2d of shape (H, W), uint8, optional
+        Preallocated output on the same device.
+
+    Returns
+    -------
+    wp.array2d of shape (H, W), uint8
+    """
+    init()
+    check_device_array(labels_dev, "labels_dev", 2, (wp.int32,))
+    if not isinstance(values_dev, wp.array) or values_dev.ndim != 1 or values_dev.dtype != wp.uint8:
+        raise ValueError("values_dev must be a 1-D uint8 warp array (one value per label)")
+    dev = labels_dev.device
+    if values_dev.device != dev:
+        raise ValueError(f"values_dev is on {values_dev.device} but labels_dev on {dev}")
+    h, w = labels_dev.shape
+    result = output_array(out, (h, w), wp.uint8, dev)
+    wp.launch(_k.lookup_labels, dim=(h, w), inputs=[labels_dev, values_dev], outputs=[result],
+              device=dev)  # fmt: skip
+    return result
 
 
 def segment_stats_device(

@@ -43,7 +43,8 @@ from pipeline.navigator import NavigatorOutput
 from pipeline.path_following.config import PathFollowerConfig
 from pipeline.path_following.contour import extract_path_contour, middle_points
 from pipeline.path_following.control import control_law
-from pipeline.path_following.distance import WarpPairwise
+from pipeline.path_following.distance import pairwise_host
+from pipeline.path_following.fused import FusedFrames
 from pipeline.path_following.model import (
     PathModel,
     SegmentModels,
@@ -335,6 +336,11 @@ class PathFollower:
         :func:`kernels.device.resolve_device`).
     clock : callable, optional
         Returns seconds; used for the stage timings (default ``time.perf_counter``).
+    fused : bool, optional
+        Run the device work as :class:`~.fused.FusedFrames` (two recorded CUDA graphs and
+        one lookup per frame; only the segment tables and the mask come back). Default:
+        on with Quick shift on CUDA. Same results as unfused; ``True`` on the CPU runs
+        the same launches eagerly (for tests).
 
     Examples
     --------
@@ -349,6 +355,7 @@ class PathFollower:
         device: str | None = None,
         *,
         clock: Callable[[], float] = time.perf_counter,
+        fused: bool | None = None,
     ) -> None:
         init()
         self.config = config if config is not None else PathFollowerConfig()
@@ -359,10 +366,30 @@ class PathFollower:
         self.device = resolve_device(device)
         self.segmenter = resolve_segmenter(self.config.segmenter, self.device)
         self.blur_backend = resolve_blur(self.config.blur, self.device, self.segmenter)
-        self._pairwise = WarpPairwise(self.device)
+        # The segment tables are on the host already: closed-form distances there beat a
+        # launch and two copies per merging round (pipeline.path_following.distance).
+        self._pairwise = pairwise_host
         self._clock = clock
         self._is_cuda = self.device.startswith("cuda")
         self._memory: _Memory | None = None
+        if fused is None:
+            fused = self._is_cuda and self.segmenter == "quickshift"
+        if fused and self.segmenter != "quickshift":
+            raise ValueError(
+                f"fused=True needs the quickshift segmenter, not {self.segmenter!r} "
+                f"(the graph segmenter runs on the host)"
+            )
+        self._fused = (
+            FusedFrames(
+                self.device,
+                blur_ksize=self.config.blur_ksize,
+                sigma=self.config.quickshift_sigma,
+                tau=self.config.quickshift_tau,
+                ratio=self.config.quickshift_ratio,
+            )
+            if fused
+            else None
+        )
 
     def reset(self) -> None:
         """Forget the temporal state (``temporal_alpha``): the next frame starts afresh.
@@ -402,15 +429,21 @@ class PathFollower:
         t: dict[str, float] = {}
         h, w = frame.shape[:2]
 
+        fused = self._fused
         t0 = clock()
         # On the CPU device Warp arrays can share numpy's memory: no copy, no allocation.
         host = not self._is_cuda
-        frame_dev = wp.array(frame, dtype=wp.uint8, device=self.device, copy=not host)
-        self._sync()
+        if fused is None:
+            frame_dev = wp.array(frame, dtype=wp.uint8, device=self.device, copy=not host)
+            self._sync()
         t1 = clock()
         t["rgb2hsv"] = t1 - t0
 
-        hz = horizon.detect_horizon_device(frame_dev, cfg.horizon_stripes)
+        if fused is None:
+            hz = horizon.detect_horizon_device(frame_dev, cfg.horizon_stripes)
+        else:
+            # Fused: the upload runs inside the horizon graph (so it is timed here).
+            hz = horizon.horizon_from_row_counts(fused.horizon_counts(frame), cfg.horizon_stripes)
         row = int(hz.row)
         if hz.stripe < 0 or not cfg.horizon_min_frac * h <= row <= cfg.horizon_max_frac * h:
             # No horizon, or one outside the plausible band: use the prior (issue 6).
@@ -424,6 +457,14 @@ class PathFollower:
         row = int(np.clip(row, 0, max(h - cfg.min_crop_rows, 0)))
         t2 = clock()
         t["horizon"] = t2 - t1
+
+        hc = h - row
+        roi_h = max(1, round(cfg.roi_height_frac * hc))
+        roi_w = max(1, round(cfg.roi_width_frac * w))
+        c0 = (w - roi_w) // 2
+        roi_crop = (hc - roi_h, c0, hc, c0 + roi_w)
+        if fused is not None:
+            return self._finish_fused(frame, row, roi_crop, t, t2, memory)
 
         crop_dev = frame_dev[row:]
         if self.blur_backend == "opencv":
@@ -441,7 +482,6 @@ class PathFollower:
         t4 = clock()
         t["rgb2hsv2"] = t4 - t3
 
-        hc = h - row
         if self.segmenter == "graph":
             labels, n_labels = graph_segment(
                 blur_dev.numpy(), cfg.graph_k, sigma=cfg.graph_sigma, min_size=cfg.graph_min_size
@@ -456,10 +496,6 @@ class PathFollower:
         t5 = clock()
         t["segment"] = t5 - t4
 
-        roi_h = max(1, round(cfg.roi_height_frac * hc))
-        roi_w = max(1, round(cfg.roi_width_frac * w))
-        c0 = (w - roi_w) // 2
-        roi_crop = (hc - roi_h, c0, hc, c0 + roi_w)
         seg_stats = stats.segment_stats_device(blur_dev, labels_dev, n_labels, roi_crop)
         segments = SegmentModels.from_stats(seg_stats)
         texture = None
@@ -484,6 +520,80 @@ class PathFollower:
         t6 = clock()
         t["detect_segments"] = t6 - t5
 
+        if labels is None:
+            labels_host = labels_dev
+
+            def paint(is_path: np.ndarray) -> np.ndarray:
+                return is_path.astype(np.uint8)[labels_host.numpy()]
+        else:
+            host_labels = labels
+
+            def paint(is_path: np.ndarray) -> np.ndarray:
+                return is_path.astype(np.uint8)[host_labels]
+
+        return self._finish(frame, row, roi_crop, segments, seg_stats, texture, int(n_labels),
+                            paint, t, t6, memory)
+
+    def _finish_fused(
+        self,
+        frame: np.ndarray,
+        row: int,
+        roi_crop: tuple[int, int, int, int],
+        t: dict[str, float],
+        t2: float,
+        memory: _Memory | None,
+    ) -> PathResult:
+        """Run the fused device work (:class:`~.fused.FusedFrames`), then :meth:`_finish`."""
+        cfg, clock, fused = self.config, self._clock, self._fused
+        assert fused is not None
+        centre = cfg.roi_weighting == "centre"
+        crop = fused.segment(row, roi_crop, roi_labels=centre)
+        t5 = clock()
+        # Blur, HSV and Quick shift run in one recorded graph: one time for all three.
+        t["blur"] = 0.0
+        t["rgb2hsv2"] = 0.0
+        t["segment"] = t5 - t2
+        seg_stats, n_labels = crop.stats, crop.n_labels
+        segments = SegmentModels.from_stats(seg_stats)
+        texture = None
+        if cfg.texture:
+            texture = TextureStats.from_labels(
+                fused.labels(), local_contrast(frame[row:], cfg.texture_ksize), n_labels
+            )
+        if centre:
+            assert crop.roi_labels is not None
+            r0, c0, r1, c1 = roi_crop
+            segments = SegmentModels(
+                segments.count,
+                segments.mean,
+                segments.cov,
+                centre_weighted_roi_count(crop.roi_labels, (0, c0, r1 - r0, c1), n_labels),
+            )
+        t6 = clock()
+        t["detect_segments"] = t6 - t5
+        return self._finish(frame, row, roi_crop, segments, seg_stats, texture, n_labels,
+                            fused.paint, t, t6, memory)
+
+    def _finish(
+        self,
+        frame: np.ndarray,
+        row: int,
+        roi_crop: tuple[int, int, int, int],
+        segments: SegmentModels,
+        seg_stats: Any,
+        texture: TextureStats | None,
+        n_labels: int,
+        paint: Callable[[np.ndarray], np.ndarray],
+        t: dict[str, float],
+        t6: float,
+        memory: _Memory | None,
+    ) -> PathResult:
+        """ROI model, classification, contour and control (the host's part of a frame)."""
+        cfg, clock = self.config, self._clock
+        h, w = frame.shape[:2]
+        hc = h - row
+        roi_h = roi_crop[2] - roi_crop[0]
+        roi_w = roi_crop[3] - roi_crop[1]
         path = build_path_model(
             segments,
             roi_h * roi_w,
@@ -551,9 +661,7 @@ class PathFollower:
         t7 = clock()
         t["classify"] = t7 - t6
 
-        if labels is None:
-            labels = labels_dev.numpy()
-        crop_mask = is_path.astype(np.uint8)[labels]
+        crop_mask = paint(is_path)
         if cfg.temporal_alpha > 0:
             # Issue 6, video: exponential smoothing of the classified mask over frames;
             # a pixel is path when its smoothed value reaches 1/2.

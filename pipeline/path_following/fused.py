@@ -1,0 +1,313 @@
+"""The follower's device work with Quick shift, fused: few launches, few waits, small copies.
+
+:class:`FusedFrames` runs the per-frame kernels of :class:`~.follower.PathFollower` with
+the Quick shift segmenter as two recorded CUDA graphs and one lookup launch per frame:
+
+1. **horizon graph** (one per frame size): the copy of the frame from a pinned staging
+   buffer to the device, the three horizon kernels, and the copy of the per-row counts
+   back (H int32). One wait.
+2. **crop graph** (one per horizon row, least recently used of :data:`MAX_ROW_GRAPHS`
+   dropped): the median blur of the crop, Quick shift (density, link, roots, labels and
+   K), the segment statistics sized for the largest possible K (so nothing waits for K),
+   and the copy of K back. One wait; then K rows of the statistics table (and, for the
+   robust method's centre weighting, the ROI's rows of labels) come back. One wait.
+3. **paint**: the per-segment path decision goes up (K bytes), one kernel turns it into
+   the crop's mask on the device, and the uint8 mask comes back. One wait.
+
+So only the small per-segment tables and the mask cross the bus, and the host runs the
+ROI model, the classification, the contour and the control law on them. On the CPU the
+same launches run eagerly (no graphs), which is how the tests check on CI that the fused
+frame gives exactly the follower's unfused answers.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import warp as wp
+
+from kernels import filters, horizon, quickshift, stats
+
+__all__ = ["MAX_ROW_GRAPHS", "FusedFrames", "SegmentedCrop"]
+
+_log = logging.getLogger(__name__)
+
+#: Crop graphs kept per frame size (one per horizon row seen; a video's horizon row
+#: wanders over a few tens of rows).
+MAX_ROW_GRAPHS = 48
+
+
+@dataclass(frozen=True)
+class SegmentedCrop:
+    """What comes back to the host for one crop.
+
+    Attributes
+    ----------
+    n_labels : int
+        K, the number of Quick shift segments.
+    stats : kernels.stats.SegmentStats
+        Statistics of the K segments (host arrays, owned: not overwritten later).
+    roi_labels : ndarray of shape (r1 - r0, W), int32, or None
+        Labels of the ROI's rows of the crop, when asked for.
+    """
+
+    n_labels: int
+    stats: stats.SegmentStats
+    roi_labels: np.ndarray | None
+
+
+@dataclass
+class _Row:
+    """Buffers and the recorded graph of one horizon row."""
+
+    crop_rows: int
+    blur: wp.array
+    labels: wp.array | None = None
+    n_labels: wp.array | None = None
+    mask: wp.array | None = None
+    graph: Any = None
+    keepalive: Any = None
+    captured: bool = False
+
+
+@dataclass
+class _Size:
+    """Buffers of one frame size."""
+
+    frame_host: wp.array
+    frame_view: np.ndarray
+    frame_dev: wp.array
+    counts_dev: wp.array
+    counts_host: wp.array
+    counts_view: np.ndarray
+    stats_buffers: stats.StatsBuffers
+    n_labels_host: wp.array
+    n_labels_view: np.ndarray
+    table_host: wp.array
+    table_view: np.ndarray
+    labels_host: wp.array
+    labels_view: np.ndarray
+    values_host: wp.array
+    values_view: np.ndarray
+    values_dev: wp.array
+    mask_host: wp.array
+    mask_view: np.ndarray
+    horizon_graph: Any = None
+    horizon_captured: bool = False
+    rows: OrderedDict = None  # type: ignore[assignment]
+
+
+class FusedFrames:
+    """Device buffers and recorded graphs of the fused follower frame (module notes).
+
+    Parameters
+    ----------
+    device : str
+        Warp device (``"cuda:0"``; ``"cpu"`` runs the same launches eagerly).
+    blur_ksize : int
+        Median window (3 or 5).
+    sigma, tau, ratio : float
+        Quick shift parameters.
+    use_graphs : bool, optional
+        Record and replay CUDA graphs (default: on CUDA only).
+    """
+
+    def __init__(
+        self,
+        device: str,
+        *,
+        blur_ksize: int,
+        sigma: float,
+        tau: float,
+        ratio: float,
+        use_graphs: bool | None = None,
+    ) -> None:
+        self.device = wp.get_device(device)
+        self.blur_ksize = int(blur_ksize)
+        self.sigma, self.tau, self.ratio = float(sigma), float(tau), float(ratio)
+        self.use_graphs = self.device.is_cuda if use_graphs is None else bool(use_graphs)
+        if self.use_graphs and not self.device.is_cuda:
+            raise ValueError(f"use_graphs=True needs a CUDA device, not {self.device}")
+        self._sizes: dict[tuple[int, int], _Size] = {}
+        self._size: _Size | None = None
+        self._row: _Row | None = None
+
+    # -- buffers --------------------------------------------------------------------------
+    def _host(self, shape: tuple[int, ...], dtype: Any) -> tuple[wp.array, np.ndarray]:
+        arr = wp.zeros(shape, dtype=dtype, device="cpu", pinned=self.device.is_cuda)
+        return arr, arr.numpy()
+
+    def _get_size(self, h: int, w: int) -> _Size:
+        entry = self._sizes.get((h, w))
+        if entry is not None:
+            return entry
+        dev = self.device
+        frame_host, frame_view = self._host((h, w, 3), wp.uint8)
+        counts_host, counts_view = self._host((h,), wp.int32)
+        n_host, n_view = self._host((1,), wp.int32)
+        table_host, table_view = self._host((h * w * stats._k.N_OUT,), wp.float64)
+        labels_host, labels_view = self._host((h * w,), wp.int32)
+        values_host, values_view = self._host((h * w,), wp.uint8)
+        mask_host, mask_view = self._host((h * w,), wp.uint8)
+        entry = _Size(
+            frame_host=frame_host,
+            frame_view=frame_view,
+            frame_dev=wp.zeros((h, w, 3), dtype=wp.uint8, device=dev),
+            counts_dev=wp.zeros(h, dtype=wp.int32, device=dev),
+            counts_host=counts_host,
+            counts_view=counts_view,
+            stats_buffers=stats.StatsBuffers.allocate(h * w, dev),
+            n_labels_host=n_host,
+            n_labels_view=n_view,
+            table_host=table_host,
+            table_view=table_view,
+            labels_host=labels_host,
+            labels_view=labels_view,
+            values_host=values_host,
+            values_view=values_view,
+            values_dev=wp.zeros(h * w, dtype=wp.uint8, device=dev),
+            mask_host=mask_host,
+            mask_view=mask_view,
+            rows=OrderedDict(),
+        )
+        self._sizes[(h, w)] = entry
+        return entry
+
+    def _wait(self) -> None:
+        if self.device.is_cuda:
+            wp.synchronize_stream(wp.get_stream(self.device))
+
+    def _replay(self, owner: Any, attr: str, record: Callable[[], None]) -> None:
+        """Run ``record``'s launches: eagerly the first time, then as a recorded graph."""
+        graph = getattr(owner, attr)
+        if graph is not None:
+            wp.capture_launch(graph)
+            return
+        record()  # eager: compiles and allocates; also this frame's result
+        if not self.use_graphs or getattr(owner, attr.replace("graph", "captured")):
+            return
+        setattr(owner, attr.replace("graph", "captured"), True)
+        try:
+            with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
+                record()
+        except RuntimeError as exc:  # a capture Warp cannot make: stay eager
+            _log.info("fused frame: graph capture failed, launching eagerly: %s", exc)
+            return
+        setattr(owner, attr, capture.graph)
+
+    # -- stage 1: upload and horizon --------------------------------------------------------
+    def horizon_counts(self, frame: np.ndarray) -> np.ndarray:
+        """Upload ``frame`` (H, W, 3) uint8 and return the horizon's per-row counts (host).
+
+        The returned array is a view of a staging buffer: valid until the next call.
+        """
+        h, w = frame.shape[:2]
+        size = self._get_size(h, w)
+        self._size = size
+        np.copyto(size.frame_view, frame)
+
+        def record() -> None:
+            wp.copy(size.frame_dev, size.frame_host)
+            horizon.horizon_row_counts_launch(size.frame_dev, out=size.counts_dev)
+            wp.copy(size.counts_host, size.counts_dev)
+
+        self._replay(size, "horizon_graph", record)
+        self._wait()
+        return size.counts_view
+
+    # -- stage 2: blur, Quick shift, statistics ---------------------------------------------
+    def segment(
+        self, row: int, roi: tuple[int, int, int, int], *, roi_labels: bool = False
+    ) -> SegmentedCrop:
+        """Segment the crop from ``row`` down (after :meth:`horizon_counts`).
+
+        Parameters
+        ----------
+        row : int
+            First frame row of the crop.
+        roi : tuple of 4 int
+            ``(r0, c0, r1, c1)`` in crop coordinates, for the statistics' ROI counts.
+        roi_labels : bool
+            Also bring back the labels of the ROI's rows (``r0:r1``, every column).
+
+        Returns
+        -------
+        SegmentedCrop
+        """
+        size = self._size
+        if size is None:
+            raise RuntimeError("segment() needs horizon_counts() first for this frame")
+        h, w = size.frame_dev.shape[0], size.frame_dev.shape[1]
+        if not 0 <= row < h:
+            raise ValueError(f"row={row} is outside the frame's rows 0..{h - 1}")
+        entry = size.rows.get((row, roi))
+        if entry is None:
+            entry = _Row(crop_rows=h - row,
+                         blur=wp.zeros((h - row, w, 3), dtype=wp.uint8, device=self.device))
+            size.rows[(row, roi)] = entry
+            while len(size.rows) > MAX_ROW_GRAPHS:
+                size.rows.popitem(last=False)
+        size.rows.move_to_end((row, roi))
+        self._row = entry
+
+        def record() -> None:
+            filters.median_blur_device(size.frame_dev[row:], self.blur_ksize, out=entry.blur)
+            labels, n_labels, keep = quickshift.quickshift_launch(
+                entry.blur, self.sigma, self.tau, ratio=self.ratio
+            )
+            stats.segment_stats_counted_launch(
+                entry.blur, labels, n_labels, roi, size.stats_buffers
+            )
+            wp.copy(size.n_labels_host, n_labels)
+            entry.labels, entry.n_labels, entry.keepalive = labels, n_labels, keep
+
+        self._replay(entry, "graph", record)
+        self._wait()
+        k = int(size.n_labels_view[0])
+        n_out = stats._k.N_OUT
+        wp.copy(size.table_host, size.stats_buffers.table.flatten(), count=k * n_out)
+        r0, _, r1, _ = roi
+        if roi_labels:
+            wp.copy(size.labels_host, entry.labels.flatten(), src_offset=r0 * w,
+                    count=(r1 - r0) * w)  # fmt: skip
+        self._wait()
+        table = size.table_view[: k * n_out].reshape(k, n_out).copy()
+        sub = size.labels_view[: (r1 - r0) * w].reshape(r1 - r0, w).copy() if roi_labels else None
+        return SegmentedCrop(k, stats.SegmentStats.from_table(table), sub)
+
+    def labels(self) -> np.ndarray:
+        """Return a host copy of the last crop's labels, (crop rows, W) int32."""
+        entry, size = self._row, self._size
+        if entry is None or size is None or entry.labels is None:
+            raise RuntimeError("labels() needs segment() first")
+        return entry.labels.numpy()
+
+    # -- stage 3: the mask --------------------------------------------------------------------
+    def paint(self, is_path: np.ndarray) -> np.ndarray:
+        """Return the crop's uint8 mask, 1 where the pixel's segment is path.
+
+        Parameters
+        ----------
+        is_path : ndarray of shape (K,), bool
+            The decision for each segment of the last :meth:`segment`.
+        """
+        entry, size = self._row, self._size
+        if entry is None or size is None or entry.labels is None:
+            raise RuntimeError("paint() needs segment() first")
+        k = int(np.shape(is_path)[0])
+        hc, w = entry.crop_rows, size.frame_dev.shape[1]
+        if k == 0:
+            return np.zeros((hc, w), np.uint8)
+        size.values_view[:k] = is_path
+        wp.copy(size.values_dev, size.values_host, count=k)
+        if entry.mask is None:
+            entry.mask = wp.zeros((hc, w), dtype=wp.uint8, device=self.device)
+        stats.lookup_labels_launch(entry.labels, size.values_dev[:k], out=entry.mask)
+        wp.copy(size.mask_host, entry.mask.flatten(), count=hc * w)
+        self._wait()
+        return size.mask_view[: hc * w].reshape(hc, w).copy()

@@ -1,0 +1,139 @@
+"""The fused follower frame (pipeline.path_following.fused) and its kernels.
+
+The fused frame must give exactly the unfused follower's answers: on the CPU its launches
+run eagerly (CI), on CUDA as recorded graphs (``--device all`` on the GPU machine).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import warp as wp
+
+from kernels import stats
+from kernels.device import init
+from kernels.quickshift import quickshift_device, quickshift_launch
+from pipeline.path_following import PathFollower
+from pipeline.path_following.config import method_config
+from pipeline.path_following.distance import (
+    pairwise_closed_form,
+    pairwise_host,
+    pairwise_numpy,
+)
+from tests.scenes import make_scene
+
+
+def _random_models(rng: np.random.Generator, n: int, zero_frac: float = 0.3):
+    mean = np.column_stack([rng.uniform(0, 360, n), rng.uniform(0, 1, n), rng.uniform(0, 1, n)])
+    a = rng.normal(size=(n, 3, 3)) * np.array([10.0, 0.05, 0.05])[:, None]
+    a *= rng.uniform(0, 3, (n, 1, 1))
+    cov = a @ np.swapaxes(a, 1, 2)
+    cov[rng.random(n) < zero_frac] = 0.0  # one-pixel segments: repeated eigenvalues
+    return mean, cov
+
+
+@pytest.mark.parametrize("floor", [(400.0, 0.01, 0.01), (1.0, 1e-4, 1e-4), (1e4, 1.0, 1.0)])
+def test_closed_form_distances_match_the_eigh_reference(rng, floor):
+    ma, ca = _random_models(rng, 41)
+    mb, cb = _random_models(rng, 7)
+    ref = pairwise_numpy(ma, ca, mb, cb, floor, 0.1)
+    got = pairwise_closed_form(ma, ca, mb, cb, floor, 0.1)
+    np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(pairwise_host(ma, ca, mb, cb, floor, 0.1), ref, rtol=1e-9)
+    small = pairwise_host(ma[:2], ca[:2], mb[:3], cb[:3], floor, 0.1)  # the reference path
+    np.testing.assert_array_equal(small, ref[:2, :3])
+
+
+@pytest.mark.parametrize("scale", [0.0, 0.5, 1.0, 1.0 + 1e-12, 1.0 - 1e-12, 2.0])
+def test_closed_form_handles_repeated_eigenvalues_at_the_clamp(rng, scale):
+    mean = rng.uniform(0, 1, (6, 3))
+    cov = np.tile(np.eye(3), (6, 1, 1)) * scale
+    ref = pairwise_numpy(mean, cov, mean[::-1], cov, (1.0, 1.0, 1.0))
+    got = pairwise_closed_form(mean, cov, mean[::-1], cov, (1.0, 1.0, 1.0))
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-15)
+    # Two equal eigenvalues straddling nothing, one far: a rank-one covariance.
+    v = rng.normal(size=3)
+    one = np.outer(v, v)[None].repeat(6, axis=0)
+    np.testing.assert_allclose(
+        pairwise_closed_form(mean, one, mean[::-1], one, (0.5, 0.5, 0.5)),
+        pairwise_numpy(mean, one, mean[::-1], one, (0.5, 0.5, 0.5)),
+        rtol=1e-9,
+        atol=1e-12,
+    )
+
+
+def test_closed_form_rejects_bad_input(rng):
+    m, c = _random_models(rng, 3)
+    with pytest.raises(ValueError, match="floor="):
+        pairwise_closed_form(m, c, m, c, (1.0, 0.0, 1.0))
+    with pytest.raises(ValueError, match=r"must be \(N, 3\) and \(N, 3, 3\)"):
+        pairwise_closed_form(m, c[:2], m, c, (1.0, 1.0, 1.0))
+    assert pairwise_closed_form(m[:0], c[:0], m, c, (1.0, 1.0, 1.0)).shape == (0, 3)
+
+
+def test_counted_statistics_match_the_sized_launch_and_leave_buffers_zero(device):
+    init()
+    scene = make_scene("curved_left", 96, 72, seed=3)
+    rgb = wp.array(scene.image, dtype=wp.uint8, device=device)
+    labels, k = quickshift_device(rgb)
+    roi = (50, 30, 72, 66)
+    ref = stats.segment_stats_device(rgb, labels, k, roi)
+    labels_l, n_dev, _keep = quickshift_launch(rgb)
+    buffers = stats.StatsBuffers.allocate(96 * 72, device)
+    for _ in range(2):  # the second frame reuses the buffers the first one cleared
+        table = stats.segment_stats_counted_launch(rgb, labels_l, n_dev, roi, buffers)
+        assert int(n_dev.numpy()[0]) == k
+        got = stats.SegmentStats.from_table(table.numpy()[:k])
+        for name in ("count", "rgb_mean", "hsv_mean", "roi_count"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(ref, name))
+        np.testing.assert_allclose(got.hsv_cov, ref.hsv_cov, rtol=1e-12, atol=1e-12)
+        assert not buffers.sums.numpy().any() and not buffers.moments.numpy().any()
+    with pytest.raises(ValueError, match="allocate"):
+        stats.segment_stats_counted_launch(
+            rgb, labels_l, n_dev, roi, stats.StatsBuffers.allocate(10, device)
+        )
+    with pytest.raises(ValueError, match="capacity"):
+        stats.StatsBuffers.allocate(0, device)
+
+
+def test_lookup_paints_each_label_value(device, rng):
+    init()
+    labels = rng.integers(-1, 9, (17, 23)).astype(np.int32)
+    values = rng.integers(0, 2, 6).astype(np.uint8)  # labels 6..8 and -1 are outside
+    out = stats.lookup_labels_launch(
+        wp.array(labels, device=device), wp.array(values, dtype=wp.uint8, device=device)
+    ).numpy()
+    expected = np.where((labels >= 0) & (labels < 6), values[np.clip(labels, 0, 5)], 0)
+    np.testing.assert_array_equal(out, expected)
+    with pytest.raises(ValueError, match="values_dev"):
+        stats.lookup_labels_launch(wp.array(labels, device=device), wp.zeros(3, device=device))
+
+
+@pytest.mark.parametrize("method", ["thesis", "robust"])
+def test_fused_frames_give_the_unfused_answers(method, device):
+    """A sequence whose horizon rows change: each row's graph is recorded and replayed."""
+    cfg = method_config(method, segmenter="quickshift")
+    plain = PathFollower(cfg, device=device, fused=False)
+    fused = PathFollower(cfg, device=device, fused=True)
+    frames = [make_scene(k, 160, 120, seed=s).image
+              for k, s in (("straight", 1), ("curved_right", 2), ("shadow", 3))]  # fmt: skip
+    # The same view tilted: sky rows pushed in at the top move the horizon down.
+    lowered = np.concatenate([np.repeat(frames[0][:1], 14, axis=0), frames[0][:-14]])
+    frames += [lowered, frames[1][:, ::-1].copy(), frames[0], lowered, frames[2]]
+    rows = set()
+    for frame in frames:
+        a, b = plain.step(frame), fused.step(frame)
+        rows.add(a.horizon_row)
+        assert a.horizon_row == b.horizon_row
+        assert a.info == b.info
+        np.testing.assert_array_equal(a.mask, b.mask)
+        np.testing.assert_array_equal(a.contour, b.contour)
+        assert a.command == b.command and a.status == b.status
+    assert b.timings_ms["blur"] == 0.0 and b.timings_ms["segment"] > 0.0  # blur is fused
+    if method == "thesis":
+        assert len(rows) > 1  # the sequence exercises more than one crop graph
+
+
+def test_fused_needs_quickshift(device):
+    with pytest.raises(ValueError, match="fused=True needs the quickshift segmenter"):
+        PathFollower(method_config("thesis", segmenter="graph"), device=device, fused=True)
