@@ -100,10 +100,12 @@ class ReplayConfig:
     arrive : bool
         Reach the segment's end instead of passing it (True): when a frame period at the
         current speed would carry ``d`` past ``s``, the speed of that frame is cut to
-        ``(s - d) / dt`` (``dt`` from ``clock``, the last frame period). Without it the
-        counter crosses ``s`` anywhere within one frame's travel (6 cm at 0.3 m/s and
-        5 Hz), so each segment ends on average half a frame's travel long. This is the
-        ``d >= s`` of Algorithm 5 sampled at a finite frame rate, not an extra correction.
+        ``(s - d) / dt`` (``dt`` from ``clock``, the last frame period) and the segment
+        ends at the next frame, wherever ``d`` then is (a robot that creeps or sticks at
+        low speed cannot stall the replay). Without it the counter crosses ``s``
+        anywhere within one frame's travel (6 cm at 0.3 m/s and 5 Hz), so each segment
+        ends on average half a frame's travel long. This is the ``d >= s`` of Algorithm 5
+        sampled at a finite frame rate, not an extra correction.
     """
 
     gain_rad_s_per_px: float | None = None
@@ -344,6 +346,7 @@ class Replayer:
         self._hold_theta = 0.0
         self._lost_since: float | None = None
         self._last_time: float | None = None  # clock at the previous frame
+        self._arriving = False  # the last frame's speed was cut to reach s: end now
         self.last_correction: FrameCorrection | None = None
         self.last_features: Features | None = None
 
@@ -396,11 +399,13 @@ class Replayer:
             self._last = odometry
             self._hold_theta = self._turn_target
             self._lost_since = None
+            self._arriving = False
         # moving along the segment
         assert self._last is not None
         self.distance_m += math.hypot(odometry.x - self._last.x, odometry.y - self._last.y)
         self._last = odometry
-        if self.distance_m >= self.segment.s:
+        if self.distance_m >= self.segment.s or self._arriving:
+            self._arriving = False
             self.segment_index += 1
             if self.segment_index >= len(self.route.segments):
                 if self.loop + 1 >= self.loops:
@@ -466,8 +471,11 @@ class Replayer:
             status, v = "lost", cfg.lost_speed_m_s
             w = self._hold(odometry)
         if cfg.arrive and period is not None and period > 0:
-            # do not carry d past s in the coming frame period: end the segment at s
-            v = min(v, max(self.segment.s - self.distance_m, 0.0) / period)
+            # do not carry d past s in the coming frame period: reach s, end there
+            reach = max(self.segment.s - self.distance_m, 0.0) / period
+            if reach < v:
+                v, self._arriving = reach, True
+                info.update(arriving=True)
         info.update(
             distance_m=self.distance_m,
             segment_length_m=self.segment.s,
