@@ -136,6 +136,69 @@ def test_teacher_records_one_segment_per_forward_run(scene):
     assert seg.alpha == 0.0
 
 
+def test_teacher_closes_the_segment_where_the_robot_stopped(scene):
+    # s is the distance at the frame where the stop takes effect, not at the frame before
+    world = PanoramaWorld(scene)
+    teacher = Teacher(features.create("orb", 300))
+    teacher.forward()
+    for _ in range(8):
+        out = teacher.step(world.frame(), world.pose)
+        world.move(out.command.v, out.command.w, 0.25)
+    teacher.stop()
+    assert teacher.moving  # closes at the next frame
+    stopped_at = world.pose
+    out = teacher.step(world.frame(), world.pose)
+    assert out.command.v == 0.0 and not teacher.moving
+    route = teacher.finish()
+    (seg,) = route.segments
+    assert seg.s == pytest.approx(stopped_at.x) and seg.s == pytest.approx(8 * 0.15 * 0.25)
+    assert seg.g.max() == pytest.approx(seg.s)  # the last frame tracked landmarks too
+    # a turn closes the same way; finish() closes an open segment at once
+    teacher = Teacher(features.create("orb", 300))
+    teacher.forward()
+    world = PanoramaWorld(scene)
+    for _ in range(3):
+        out = teacher.step(world.frame(), world.pose)
+        world.move(out.command.v, out.command.w, 0.25)
+    teacher.turn(1.0)
+    out = teacher.step(world.frame(), world.pose)
+    assert out.command.v == 0.0 and out.command.w > 0 and not teacher.moving
+    teacher.forward()
+    out = teacher.step(world.frame(), world.pose)
+    assert teacher.moving
+    route = teacher.finish()
+    assert [round(sg.s, 6) for sg in route.segments] == [round(3 * 0.15 * 0.25, 6), 0.0]
+
+
+@pytest.mark.parametrize("arrive", [True, False])
+def test_replay_arrives_at_the_segment_end(scene, arrive):
+    # at 0.13 m/s and 4 Hz a frame's travel is 32.5 mm; s is not a multiple of it
+    route, _ = _teach_straight(scene, 0.6)
+    s, step = route.segments[0].s, 0.13 * 0.25
+    n = math.floor(s / step)  # full-speed frames before the end
+    assert 0.2 < s / step - n < 0.8
+    now = [0.0]
+    cfg = ReplayConfig(speed_m_s=0.13, arrive=arrive)
+    rep = Replayer(route, features.create("orb", 300), cfg, clock=lambda: now[0])
+    world, travelled, speeds = PanoramaWorld(scene), 0.0, []
+    for _ in range(100):
+        out = rep.step(world.frame(), world.pose)
+        if out.done:
+            break
+        speeds.append(out.command.v)
+        x0, y0 = world.pose.x, world.pose.y
+        world.move(out.command.v, out.command.w, 0.25)
+        travelled += math.hypot(world.pose.x - x0, world.pose.y - y0)
+        now[0] += 0.25
+    assert out.done
+    if arrive:
+        assert travelled == pytest.approx(s, abs=1e-9)
+        assert speeds[-1] == pytest.approx((s - n * step) / 0.25, abs=1e-9)
+    else:  # the counter crosses s up to a frame's travel late
+        assert travelled - s == pytest.approx((n + 1) * step - s, abs=1e-9)
+        assert travelled - s > 0.2 * step
+
+
 def test_correct_heading_measures_a_known_shift(scene):
     route, _ = _teach_straight(scene, 0.4)
     ext = features.create("orb", 300)
