@@ -4,7 +4,7 @@
 [--counts 100,200,400,800,1000,1600] [--method histogram|epipolar|both] [--workers N]
 [--scheduler ADDRESS] [--px-per-degree 35] [--protocol thesis|grief] [--margin E]
 [--star MAX,LP,LB,NMS] [--pairs ordered|unordered] [--grey decoder|bgr2gray]
-[--json] [--report DIR]``
+[--voting matches|knn] [--knn K] [--json] [--report DIR]``
 
 Also callable from Python as :func:`eval_features`, which returns the ``--json`` object.
 """
@@ -37,7 +37,7 @@ def eval_features(dataset: str | os.PathLike[str], **options: Any) -> dict[str, 
 
     ``options`` are those of :func:`run_eval` (features, counts, method, workers,
     scheduler, px_per_degree, report, protocol, margin, hfov_deg, star, pairs, grey,
-    device, seed, show_progress).
+    voting, knn, device, seed, show_progress).
     """
     return run_eval(dataset, **options)[1]
 
@@ -58,6 +58,8 @@ def run_eval(
     star: Sequence[int] = (45, 10, 8, 5),
     pairs: str = "ordered",
     grey: str = "decoder",
+    voting: str = "matches",
+    knn: int = 4,
     device: str | None = None,
     seed: int = 0,
     show_progress: bool = False,
@@ -95,6 +97,12 @@ def run_eval(
         Every ordered pair (660 on the 5x12 set) or a < b only (GRIEF, 330).
     grey : {"decoder", "bgr2gray"}
         Grey from the image decoder, or OpenCV's BGR->grey of the colour image.
+    voting : {"matches", "knn"}
+        Histogram voting counts the protocol's matches (thesis, GRIEF), or every
+        feature's ``knn`` nearest descriptors in both directions
+        (:mod:`pipeline.evaluation.voting`).
+    knn : int
+        ``k`` of ``voting="knn"`` (4, chosen by leave-one-location-out).
     device : str or None
         Warp device for binary matching (None: OpenCV's matcher).
     seed : int
@@ -128,6 +136,8 @@ def run_eval(
         star=tuple(int(v) for v in star),  # type: ignore[arg-type]
         pairs=pairs,
         grey=grey,
+        voting=voting,
+        knn=int(knn),
         device=device,
         seed=int(seed),
         **PROTOCOLS[protocol],
@@ -254,6 +264,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="decoder",
         help="grey image from the file decoder or OpenCV's BGR->grey (decoder)",
     )
+    parser.add_argument(
+        "--voting",
+        choices=("matches", "knn"),
+        default="matches",
+        help="histogram votes: the protocol's matches (thesis, GRIEF), or every feature's "
+        "--knn nearest descriptors in both directions (matches)",
+    )
+    parser.add_argument(
+        "--knn",
+        type=int,
+        default=4,
+        metavar="K",
+        help="neighbours per feature for --voting knn (4, chosen by leave-one-location-out)",
+    )
     add_device_argument(parser)
     add_seed_argument(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -277,6 +301,8 @@ def _run(args: argparse.Namespace) -> int:
         star=args.star,
         pairs=args.pairs,
         grey=args.grey,
+        voting=args.voting,
+        knn=args.knn,
         device=args.device,
         seed=args.seed,
         show_progress=True,

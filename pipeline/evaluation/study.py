@@ -36,12 +36,14 @@ from pipeline.evaluation.heading import (
     histogram_voting,
     judge,
 )
+from pipeline.evaluation.voting import DEFAULT_KNN, VOTINGS, knn_histogram_voting
 
 __all__ = [
     "GREY_MODES",
     "METHODS",
     "PAIRS",
     "PROTOCOLS",
+    "VOTINGS",
     "PairRecord",
     "PlaceResult",
     "StudyConfig",
@@ -117,6 +119,14 @@ class StudyConfig:
         ``"decoder"`` or ``"bgr2gray"``, see :data:`GREY_MODES`.
     device : str or None
         Matching device (None: OpenCV's matcher; a Warp device: the popcount kernel).
+        The ``"knn"`` votes always use OpenCV's matcher.
+    voting : str
+        Which correspondences histogram voting counts (:data:`VOTINGS`): ``"matches"``
+        (the protocol's matches, thesis and GRIEF) or ``"knn"`` (every feature with its
+        ``knn`` nearest descriptors, both directions; :mod:`pipeline.evaluation.voting`).
+        The epipolar method always uses the protocol's matches.
+    knn : int
+        ``k`` of ``"knn"`` voting (4, chosen by leave-one-location-out).
     seed : int
         Seeds RANSAC (per pair, from this seed and the pair's indices).
     """
@@ -137,10 +147,17 @@ class StudyConfig:
     pairs: str = "ordered"
     grey: str = "decoder"
     device: str | None = None
+    voting: str = "matches"
+    knn: int = DEFAULT_KNN
     seed: int = 0
 
     def __post_init__(self) -> None:
         from pipeline.landmarks.features import SCHEMES
+
+        if self.voting not in VOTINGS:
+            raise ValueError(f"voting={self.voting!r} is unknown; use {' or '.join(VOTINGS)}")
+        if int(self.knn) != self.knn or self.knn < 1:
+            raise ValueError(f"knn={self.knn} must be a positive integer (neighbours, e.g. 4)")
 
         if self.pairs not in PAIRS:
             raise ValueError(f"pairs={self.pairs!r} is unknown; use {' or '.join(PAIRS)}")
@@ -306,6 +323,21 @@ def _estimate(
     )
 
 
+def _knn_estimate(fa: Any, fb: Any, config: StudyConfig, binary: bool) -> HeadingEstimate:
+    """Histogram voting over the k nearest neighbours of both images (``voting="knn"``)."""
+    return knn_histogram_voting(
+        fa.xy,
+        fa.descriptors,
+        fb.xy,
+        fb.descriptors,
+        config.knn,
+        binary=binary,
+        bin_width=config.bin_width,
+        margin=config.margin,
+        vertical_limit_px=config.vertical_limit_px,
+    )
+
+
 def evaluate_place(task: _PlaceTask, clock: Callable[[], float] = time.thread_time) -> PlaceResult:
     """Evaluate one (scheme, count, place): extract, match every ordered pair, judge.
 
@@ -363,11 +395,16 @@ def evaluate_place(task: _PlaceTask, clock: Callable[[], float] = time.thread_ti
         for b in range(n):
             if a == b or (cfg.pairs == "unordered" and b < a):
                 continue
-            xy_a, xy_b = _correspondences(feats[a], feats[b], cfg, extractor.binary)
+            knn_votes = cfg.voting == "knn"
+            if not knn_votes or "epipolar" in cfg.methods:
+                xy_a, xy_b = _correspondences(feats[a], feats[b], cfg, extractor.binary)
             truth = task.images[a].offset_px - task.images[b].offset_px
             seed = _pair_seed(cfg.seed, task.scheme, task.n_features, task.place, a, b)
             for method in cfg.methods:
-                est = _estimate(method, xy_a, xy_b, K, cfg, seed)
+                if method == "histogram" and knn_votes:
+                    est = _knn_estimate(feats[a], feats[b], cfg, extractor.binary)
+                else:
+                    est = _estimate(method, xy_a, xy_b, K, cfg, seed)
                 records.append(
                     PairRecord(
                         task.scheme,
