@@ -13,8 +13,17 @@ python3 -c "import warp as wp; wp.init(); print('warp', wp.__version__, [d.alias
 # Kernel tests on CPU and CUDA (parity tests compare the two).
 kernel_tests="tests/test_color.py tests/test_filters.py tests/test_horizon.py tests/test_stats.py \
   tests/test_quickshift.py tests/test_hamming.py tests/test_render.py tests/test_path_follower.py \
-  tests/test_path_units.py"
-python3 -m pytest -q -p no:cacheprovider --device all $kernel_tests 2>&1 | tee "$out/cuda_tests.log" | tail -25
+  tests/test_path_units.py tests/test_path_fused.py"
+# Without the contrib OpenCV (cv2.ximgproc) the graph segmenter cannot run: leave its
+# cases out, and say so in the log, rather than count them as failures.
+select=()
+if ! python3 -c "import cv2; cv2.ximgproc" 2>/dev/null; then
+  echo "cv2.ximgproc missing: graph-segmenter cases deselected" | tee "$out/cuda_tests.log"
+  select=(-k "not graph and not opencv")
+fi
+python3 -m pytest -q -p no:cacheprovider --device all "${select[@]}" $kernel_tests 2>&1 \
+  | tee -a "$out/cuda_tests.log" | tail -25
+python3 bench/profile_follower.py --device cuda:0 --frames 200 2>&1 | tee "$out/profile.log"
 [ "$mode" = quick ] && exit 0
 benches="bench/test_bench_quickshift.py bench/test_bench_kernels.py bench/test_bench_follow.py"
 [ -f bench/test_bench_render.py ] && benches="$benches bench/test_bench_render.py"

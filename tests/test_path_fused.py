@@ -137,3 +137,11 @@ def test_fused_frames_give_the_unfused_answers(method, device):
 def test_fused_needs_quickshift(device):
     with pytest.raises(ValueError, match="fused=True needs the quickshift segmenter"):
         PathFollower(method_config("thesis", segmenter="graph"), device=device, fused=True)
+
+
+def test_fused_all_black_frame_is_no_path(device):
+    follower = PathFollower(method_config("thesis", segmenter="quickshift"), device=device,
+                            fused=True)  # fmt: skip
+    out = follower.step(np.zeros((120, 160, 3), np.uint8))
+    assert out.status == "no_path" and out.v == 0.0 and out.w == 0.0
+    assert not out.mask.any()

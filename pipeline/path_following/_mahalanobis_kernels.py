@@ -61,3 +61,64 @@ def pairwise_mahalanobis(
         x = wp.dot(v, d)
         acc = acc + x * x / wp.max(ev[c], wp.float64(1.0))
     out[i, j] = acc
+
+
+@wp.func
+def floored_distance(
+    mean_a: wp.vec3d, cov_a: wp.mat33d, mean_b: wp.vec3d, cov_b: wp.mat33d, floor: wp.vec3d,
+    min_sat: wp.float64,
+) -> wp.float64:
+    """``d^T floor(cov_a + cov_b)^-1 d`` of one pair (see :func:`pairwise_mahalanobis`)."""
+    r = wp.vec3d(wp.sqrt(floor[0]), wp.sqrt(floor[1]), wp.sqrt(floor[2]))
+    d = wp.cw_div(hue_scaled_difference(mean_a, mean_b, min_sat), r)
+    s = cov_a + cov_b
+    s = wp.float64(0.5) * (s + wp.transpose(s))
+    for p in range(3):
+        for q in range(3):
+            s[p, q] = s[p, q] / (r[p] * r[q])
+    vecs, ev = wp.eig3(s)
+    acc = wp.float64(0.0)
+    for c in range(3):
+        v = wp.vec3d(vecs[0, c], vecs[1, c], vecs[2, c])
+        x = wp.dot(v, d)
+        acc = acc + x * x / wp.max(ev[c], wp.float64(1.0))
+    return acc
+
+
+@wp.kernel
+def classify_table(
+    table: wp.array2d[wp.float64],
+    models: wp.array2d[wp.float64],
+    floor: wp.vec3d,
+    min_sat: wp.float64,
+    threshold: wp.float64,
+    extra: wp.array2d[wp.float64],
+    forced: wp.array[wp.uint8],
+    out: wp.array[wp.uint8],
+):
+    """Equation 4.3 for every segment of a statistics table against the kept models.
+
+    ``table`` is the (C, 18) table of :mod:`kernels.stats` (HSV mean in columns 4-6, the
+    covariance in 7-15); ``models`` packed (M, 12) rows as in :func:`pairwise_mahalanobis`.
+    ``extra`` (K, M) is added to each distance when it has rows (texture), ``forced``
+    marks segments that are path whatever their distance (shadow matches). Writes 1 for
+    path, 0 otherwise, for the ``out.shape[0]`` segments launched.
+    """
+    k = wp.tid()
+    mean_a = wp.vec3d(table[k, 4], table[k, 5], table[k, 6])
+    cov_a = wp.mat33d(
+        table[k, 7], table[k, 8], table[k, 9],
+        table[k, 10], table[k, 11], table[k, 12],
+        table[k, 13], table[k, 14], table[k, 15],
+    )  # fmt: skip
+    hit = forced[k] != wp.uint8(0)
+    use_extra = extra.shape[0] > 0
+    for m in range(models.shape[0]):
+        if not hit:
+            mean_b = wp.vec3d(models[m, 0], models[m, 1], models[m, 2])
+            d2 = floored_distance(mean_a, cov_a, mean_b, unpack(models, m), floor, min_sat)
+            if use_extra:
+                d2 = d2 + extra[k, m]
+            if d2 <= threshold:
+                hit = True
+    out[k] = wp.uint8(1) if hit else wp.uint8(0)

@@ -19,7 +19,7 @@ import warp as wp
 
 from kernels.device import init, resolve_device
 from pipeline.path_following import _mahalanobis_kernels as _k
-from pipeline.path_following.model import check_floor, hsv_difference, pairwise_mahalanobis_sq
+from pipeline.path_following.model import check_floor, pairwise_mahalanobis_sq
 
 __all__ = ["WarpPairwise", "pairwise_closed_form", "pairwise_host", "pairwise_numpy"]
 
@@ -38,20 +38,18 @@ def _check(mean: np.ndarray, cov: np.ndarray, name: str) -> tuple[np.ndarray, np
 pairwise_numpy = pairwise_mahalanobis_sq
 
 
-def _clamp_dd1(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """First divided difference ``f[a, b]`` of ``f(x) = max(0, 1 - 1/x)``, ``a >= b``."""
-    both_above = b > 1.0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        across = np.where(a > b, (1.0 - 1.0 / np.maximum(a, 1.0)) / (a - b), 0.0)
-        return np.where(both_above, 1.0 / (a * b), np.where(a > 1.0, across, 0.0))
+_TINY = 1e-300
 
 
-def _clamp_dd2(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Second divided difference ``f[a, b, c]`` of the same ``f``, ``a >= b >= c``."""
-    all_above = c > 1.0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        across = np.where(a > c, (_clamp_dd1(a, b) - _clamp_dd1(b, c)) / (a - c), 0.0)
-        return np.where(all_above, -1.0 / (a * b * c), np.where(a > 1.0, across, 0.0))
+def _clamp_dd1(a: np.ndarray, b: np.ndarray, a1: np.ndarray, b1: np.ndarray) -> np.ndarray:
+    """First divided difference ``f[a, b]`` of ``f(x) = 1 - 1/max(x, 1)``, ``a >= b``.
+
+    ``a1, b1 = max(a, 1), max(b, 1)``. ``f(a) - f(b) = (a1 - b1) / (a1 b1)`` and
+    ``(a1 - b1) / (a - b)`` is 1 above the clamp, so no difference of close numbers is
+    divided by a small one where it matters.
+    """
+    ratio = np.where(b > 1.0, 1.0, (a1 - b1) / np.maximum(a - b, _TINY))
+    return ratio / (a1 * b1)
 
 
 def pairwise_closed_form(
@@ -67,16 +65,16 @@ def pairwise_closed_form(
     The same distance as :func:`pairwise_numpy`. In floor units (``A = R^-1 S R^-1``,
     ``y = R^-1 d``, ``R = diag(sqrt(T))``) the reference sums
     ``(v_i . y)^2 / max(lambda_i, 1)`` over the eigenpairs of ``A``; that is
-    ``|y|^2 - y^T f(A) y`` with ``f(x) = max(0, 1 - 1/x)``. The eigenvalues come in closed
+    ``|y|^2 - y^T f(A) y`` with ``f(x) = 1 - 1/max(x, 1)``. The eigenvalues come in closed
     form (the trigonometric solution of the characteristic cubic) and ``f(A)`` from them by
     Newton's divided differences::
 
         f(A) = f[l1] I + f[l1, l2] (A - l1 I) + f[l1, l2, l3] (A - l1 I)(A - l2 I)
 
-    (``l1 >= l2 >= l3``), each divided difference in a form without cancellation on either
-    side of the clamp (``1/(ab)`` and ``-1/(abc)`` above it, 0 below), so repeated
+    (``l1 >= l2 >= l3``), each divided difference in a form without cancellation on
+    either side of the clamp (``1/(ab)`` and ``-1/(abc)`` above it, 0 below), so repeated
     eigenvalues (zero covariances of one-pixel segments) need no special case. Agrees with
-    the reference to ~1e-9 relative; ~20x faster on tables of hundreds of pairs.
+    the reference to ~1e-12 relative.
 
     Parameters and the result are those of :func:`pairwise_numpy`.
     """
@@ -87,36 +85,46 @@ def pairwise_closed_form(
     if na == 0 or nb == 0:
         return np.zeros((na, nb), dtype=np.float64)
     r = np.sqrt(t)
-    y = hsv_difference(ma[:, None], mb[None], min_saturation_for_hue) / r
-    s = (ca[:, None] + cb[None]) / (r[:, None] * r[None, :])
-    # The six entries of the symmetrised A.
-    a00, a11, a22 = s[..., 0, 0], s[..., 1, 1], s[..., 2, 2]
-    a01 = 0.5 * (s[..., 0, 1] + s[..., 1, 0])
-    a02 = 0.5 * (s[..., 0, 2] + s[..., 2, 0])
-    a12 = 0.5 * (s[..., 1, 2] + s[..., 2, 1])
+    # Differences in floor units, hue on the circle and scaled for grey (hsv_difference).
+    dh = np.mod(ma[:, None, 0] - mb[None, :, 0] + 180.0, 360.0) - 180.0
+    if min_saturation_for_hue > 0:
+        s_min = np.minimum(ma[:, None, 1], mb[None, :, 1])
+        dh = dh * np.clip(s_min / min_saturation_for_hue, 0.0, 1.0)
+    y0 = dh / r[0]
+    y1 = (ma[:, None, 1] - mb[None, :, 1]) / r[1]
+    y2 = (ma[:, None, 2] - mb[None, :, 2]) / r[2]
+    # The six entries of the symmetrised A = (cov_a + cov_b) in floor units.
+    scale = 1.0 / (r[:, None] * r[None, :])
+    sa = 0.5 * (ca + np.swapaxes(ca, 1, 2)) * scale
+    sb = 0.5 * (cb + np.swapaxes(cb, 1, 2)) * scale
+    a00 = sa[:, None, 0, 0] + sb[None, :, 0, 0]
+    a11 = sa[:, None, 1, 1] + sb[None, :, 1, 1]
+    a22 = sa[:, None, 2, 2] + sb[None, :, 2, 2]
+    a01 = sa[:, None, 0, 1] + sb[None, :, 0, 1]
+    a02 = sa[:, None, 0, 2] + sb[None, :, 0, 2]
+    a12 = sa[:, None, 1, 2] + sb[None, :, 1, 2]
     q = (a00 + a11 + a22) / 3.0
     b00, b11, b22 = a00 - q, a11 - q, a22 - q
     p2 = (b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * (a01 * a01 + a02 * a02 + a12 * a12)) / 6.0
     p = np.sqrt(p2)
     det_b = (b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02)
              + a02 * (a01 * a12 - b11 * a02))  # fmt: skip
-    with np.errstate(divide="ignore", invalid="ignore"):
-        half = np.where(p > 1e-300, det_b / (2.0 * p2 * np.where(p > 0, p, 1.0)), 0.0)
+    half = det_b / np.maximum(2.0 * p2 * p, _TINY)
     phi = np.arccos(np.clip(half, -1.0, 1.0)) / 3.0
     l1 = q + 2.0 * p * np.cos(phi)
     l3 = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
-    l2 = 3.0 * q - l1 - l3
-    l2 = np.clip(l2, l3, l1)  # rounding can put the middle root a hair outside
-    y0, y1, y2 = y[..., 0], y[..., 1], y[..., 2]
+    l2 = np.clip(3.0 * q - l1 - l3, l3, l1)  # rounding can put it a hair outside
     u0 = a00 * y0 + a01 * y1 + a02 * y2
     u1 = a01 * y0 + a11 * y1 + a12 * y2
     u2 = a02 * y0 + a12 * y1 + a22 * y2
     yy = y0 * y0 + y1 * y1 + y2 * y2
     yay = y0 * u0 + y1 * u1 + y2 * u2
     uu = u0 * u0 + u1 * u1 + u2 * u2
-    f1 = np.maximum(0.0, 1.0 - 1.0 / np.maximum(l1, 1.0))
-    f12 = _clamp_dd1(l1, l2)
-    f123 = _clamp_dd2(l1, l2, l3)
+    m1, m2, m3 = np.maximum(l1, 1.0), np.maximum(l2, 1.0), np.maximum(l3, 1.0)
+    f1 = 1.0 - 1.0 / m1
+    f12 = _clamp_dd1(l1, l2, m1, m2)
+    f23 = _clamp_dd1(l2, l3, m2, m3)
+    f123 = np.where(l3 > 1.0, -1.0 / (m1 * m2 * m3), (f12 - f23) / np.maximum(l1 - l3, _TINY))
     quad = f1 * yy + f12 * (yay - l1 * yy) + f123 * (uu - (l1 + l2) * yay + l1 * l2 * yy)
     return np.maximum(yy - quad, 0.0)
 

@@ -572,7 +572,7 @@ class PathFollower:
         t6 = clock()
         t["detect_segments"] = t6 - t5
         return self._finish(frame, row, roi_crop, segments, seg_stats, texture, n_labels,
-                            fused.paint, t, t6, memory)
+                            fused.paint, t, t6, memory)  # fused.paint: unused, see _finish
 
     def _finish(
         self,
@@ -626,15 +626,20 @@ class PathFollower:
             if cfg.classify_floor_gain > 0:
                 tex_floor = max(tex_floor, cfg.classify_floor_gain * _mixture_var(own_tex))
             extra = texture_distance_sq(texture, models_tex, tex_floor)
-        is_path = classify_segments(
-            segments,
-            classifier,
-            classify_floor=tuple(floor),
-            threshold=cfg.mahalanobis_threshold,
-            min_saturation_for_hue=cfg.min_saturation_for_hue,
-            pairwise=self._pairwise,
-            extra_d2=extra,
-        )
+        if self._fused is None:
+            is_path = classify_segments(
+                segments,
+                classifier,
+                classify_floor=tuple(floor),
+                threshold=cfg.mahalanobis_threshold,
+                min_saturation_for_hue=cfg.min_saturation_for_hue,
+                pairwise=self._pairwise,
+                extra_d2=extra,
+            )
+        else:
+            # Fused: the device classifies every segment with the paint below; here only
+            # the segments forced to path (shadow matches) are marked.
+            is_path = np.zeros(len(segments), dtype=bool)
         own_chroma = None
         if cfg.shadow_tolerance > 0:
             # Issues 6 and 8: a shadow changes brightness, not chromaticity; segments
@@ -661,7 +666,19 @@ class PathFollower:
         t7 = clock()
         t["classify"] = t7 - t6
 
-        crop_mask = paint(is_path)
+        if self._fused is None:
+            crop_mask = paint(is_path)
+        else:
+            kept = classifier.models
+            crop_mask = self._fused.classify_paint(
+                kept.mean,
+                kept.cov,
+                floor=tuple(floor),
+                threshold=cfg.mahalanobis_threshold,
+                min_saturation_for_hue=cfg.min_saturation_for_hue,
+                forced=is_path,
+                extra_d2=extra,
+            )
         if cfg.temporal_alpha > 0:
             # Issue 6, video: exponential smoothing of the classified mask over frames;
             # a pixel is path when its smoothed value reaches 1/2.

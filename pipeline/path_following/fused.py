@@ -32,6 +32,8 @@ import numpy as np
 import warp as wp
 
 from kernels import filters, horizon, quickshift, stats
+from pipeline.path_following import _mahalanobis_kernels as _mk
+from pipeline.path_following.model import check_floor
 
 __all__ = ["MAX_ROW_GRAPHS", "FusedFrames", "SegmentedCrop"]
 
@@ -288,6 +290,74 @@ class FusedFrames:
         return entry.labels.numpy()
 
     # -- stage 3: the mask --------------------------------------------------------------------
+    def classify_paint(
+        self,
+        models_mean: np.ndarray,
+        models_cov: np.ndarray,
+        *,
+        floor: tuple[float, float, float],
+        threshold: float,
+        min_saturation_for_hue: float,
+        forced: np.ndarray,
+        extra_d2: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Classify the last crop's segments on the device (eq. 4.3) and return its mask.
+
+        The statistics table is already on the device: only the M kept models (and the
+        K forced flags) go up, and the mask comes back.
+
+        Parameters
+        ----------
+        models_mean, models_cov : ndarray of shape (M, 3) and (M, 3, 3)
+            The kept path models.
+        floor, threshold, min_saturation_for_hue
+            As in :func:`~.model.classify_segments`.
+        forced : ndarray of shape (K,), bool
+            Segments that are path whatever their distance (shadow matches).
+        extra_d2 : ndarray of shape (K, M), optional
+            Further squared distances added before the threshold (texture).
+        """
+        entry, size = self._row, self._size
+        if entry is None or size is None or entry.labels is None:
+            raise RuntimeError("classify_paint() needs segment() first")
+        k = int(np.shape(forced)[0])
+        hc, w = entry.crop_rows, size.frame_dev.shape[1]
+        if k == 0:
+            return np.zeros((hc, w), np.uint8)
+        t = check_floor(floor)
+        m = int(np.shape(models_mean)[0])
+        packed = np.zeros((max(m, 1), 12))
+        if m:
+            packed[:m, :3] = models_mean
+            packed[:m, 3:] = np.reshape(models_cov, (m, 9))
+        dev = self.device
+        models_dev = wp.array(packed[:m] if m else packed[:0], dtype=wp.float64, device=dev)
+        if extra_d2 is None:
+            extra_dev = wp.zeros((0, max(m, 1)), dtype=wp.float64, device=dev)
+        else:
+            if np.shape(extra_d2) != (k, m):
+                raise ValueError(f"extra_d2 has shape {np.shape(extra_d2)}; expected {(k, m)}")
+            extra_dev = wp.array(np.ascontiguousarray(extra_d2, np.float64), dtype=wp.float64,
+                                 device=dev)  # fmt: skip
+        size.values_view[:k] = forced
+        wp.copy(size.values_dev, size.values_host, count=k)
+        decided = wp.empty(k, dtype=wp.uint8, device=dev)
+        wp.launch(_mk.classify_table, dim=k,
+                  inputs=[size.stats_buffers.table, models_dev, wp.vec3d(*(float(v) for v in t)),
+                          wp.float64(min_saturation_for_hue), wp.float64(threshold), extra_dev,
+                          size.values_dev[:k]],
+                  outputs=[decided], device=dev)  # fmt: skip
+        return self._paint_device(decided, entry, size)
+
+    def _paint_device(self, values_dev: wp.array, entry: _Row, size: _Size) -> np.ndarray:
+        hc, w = entry.crop_rows, size.frame_dev.shape[1]
+        if entry.mask is None:
+            entry.mask = wp.zeros((hc, w), dtype=wp.uint8, device=self.device)
+        stats.lookup_labels_launch(entry.labels, values_dev, out=entry.mask)
+        wp.copy(size.mask_host, entry.mask.flatten(), count=hc * w)
+        self._wait()
+        return size.mask_view[: hc * w].reshape(hc, w).copy()
+
     def paint(self, is_path: np.ndarray) -> np.ndarray:
         """Return the crop's uint8 mask, 1 where the pixel's segment is path.
 
@@ -305,9 +375,4 @@ class FusedFrames:
             return np.zeros((hc, w), np.uint8)
         size.values_view[:k] = is_path
         wp.copy(size.values_dev, size.values_host, count=k)
-        if entry.mask is None:
-            entry.mask = wp.zeros((hc, w), dtype=wp.uint8, device=self.device)
-        stats.lookup_labels_launch(entry.labels, size.values_dev[:k], out=entry.mask)
-        wp.copy(size.mask_host, entry.mask.flatten(), count=hc * w)
-        self._wait()
-        return size.mask_view[: hc * w].reshape(hc, w).copy()
+        return self._paint_device(size.values_dev[:k], entry, size)
