@@ -9,6 +9,9 @@ Run: ``.venv/bin/pytest bench/test_bench_eval_features.py --device all``. Skippe
   and the Warp popcount kernel on each device) plus histogram voting or the epipolar
   method; the estimate is checked against the ground truth after timing (a pair both
   methods get right in the full study);
+- ``voting``: one image pair at 1600 STAR+BRIEF features, GRIEF protocol: mutual
+  nearest-neighbour matches, or the 4 nearest neighbours of every feature both ways
+  (``--voting knn``), each followed by histogram voting (matching included);
 - ``place``: the whole study of location V (132 ordered pairs) at 1000 STAR+BRIEF
   features with histogram voting, one worker; its 2-degree success rate is checked
   against thesis Table 6.2 (96.9 %) after timing.
@@ -26,7 +29,8 @@ import pytest
 
 from pipeline.evaluation.datasets import load_dataset, read_image
 from pipeline.evaluation.heading import camera_matrix, epipolar_heading, histogram_voting
-from pipeline.evaluation.study import StudyConfig, run_study
+from pipeline.evaluation.study import PROTOCOLS, StudyConfig, _correspondences, run_study
+from pipeline.evaluation.voting import knn_histogram_voting
 from pipeline.landmarks.features import SCHEMES, create
 from pipeline.landmarks.matching import match
 
@@ -82,6 +86,32 @@ def test_pair(benchmark, dataset, method, matcher, device):
     benchmark.extra_info["device"] = device
     est = benchmark(run)
     assert abs(est.shift_px - (a.offset_px - b.offset_px)) <= 70.0  # 2 degrees
+
+
+@pytest.mark.parametrize("voting", ["matches", "knn"])
+def test_voting(benchmark, dataset, voting):
+    cfg = StudyConfig(counts=(1600,), margin=None, **PROTOCOLS["grief"])
+    ext = create("star-brief", 1600, threshold=1)
+    a, b = dataset.images[4][0], dataset.images[4][1]  # location V, months 1 and 2
+    fa, fb = (ext.extract(read_image(r, grey=True)) for r in (a, b))
+
+    def run():
+        if voting == "knn":
+            return knn_histogram_voting(
+                fa.xy,
+                fa.descriptors,
+                fb.xy,
+                fb.descriptors,
+                4,
+                margin=None,
+                vertical_limit_px=100.0,
+            )
+        xa, xb = _correspondences(fa, fb, cfg, True)
+        return histogram_voting(xa, xb, 20, None, vertical_limit_px=100.0)
+
+    benchmark.group = "pair 1600 star-brief grief, histogram voting"
+    est = benchmark(run)
+    assert abs(est.shift_px - (a.offset_px - b.offset_px)) <= 35.0
 
 
 def test_place(benchmark, dataset):
