@@ -394,3 +394,22 @@ def test_short_closed_loop_through_the_tree_shadows_of_the_changed_appearance():
     assert run["completed"] is True, run
     assert run["lateral_rms_m"] <= 0.15
     assert run["time_off_path_s"] == 0.0
+
+
+def test_device_rate_is_back_to_back_frames_capped_by_the_camera():
+    from pipeline.experiments.follow import device_rate_hz
+
+    assert device_rate_hz(0.179) == pytest.approx(1 / 0.179)
+    assert device_rate_hz(0.179) * 0.179 < 1.0  # the command lands inside its own period
+    assert device_rate_hz(0.002) == 30.0 and device_rate_hz(0.002, 60.0) == 60.0
+    assert device_rate_hz(0.0) == 30.0
+
+
+def test_beta_sweep_at_the_devices_rate_runs_slow_perception_at_fewer_frames():
+    result = run_beta_sweep(seed=2, device="cpu", betas=0.014, starts="centre",
+                            start_s_m=11.0, end_s_m=12.5, size=(160, 120), latency_s=0.125,
+                            rate_hz="device")  # fmt: skip
+    assert result["rate_hz"] == pytest.approx(8.0, rel=1e-6)
+    assert result["sweep"][0]["runs"][0]["distance_m"] > 0.5
+    with pytest.raises(ValueError, match="camera_hz"):
+        run_beta_sweep(device="cpu", betas=0.014, rate_hz="device", camera_hz=0)

@@ -863,6 +863,20 @@ def run_follow(seed: int = 0, device: str | None = None, **options: Any) -> dict
     return result
 
 
+#: Frame rate of the simulated camera [Hz]: the cap of ``rate_hz="device"``.
+CAMERA_HZ = 30.0
+
+
+def device_rate_hz(latency_s: float, camera_hz: float = CAMERA_HZ) -> float:
+    """Return the frame rate of perception run back to back: ``min(camera, 1 / latency)``.
+
+    A hair under ``1 / latency``, so each command takes effect within its own period.
+    """
+    if not latency_s > 0:
+        return float(camera_hz)
+    return float(min(camera_hz, (1.0 - 1e-9) / latency_s))
+
+
 #: Multiples of the settings' beta tried by ``follow-beta``.
 BETA_FACTORS = (1.0, 1.25, 1.5, 2.0, 3.0)
 
@@ -871,7 +885,9 @@ def run_beta_sweep(seed: int = 0, device: str | None = None, **options: Any) -> 
     """Repeat every start for each beta of ``betas`` (``exanav experiment follow-beta``).
 
     Options as :func:`run_follow`, plus ``betas`` (list or comma-separated; default
-    :data:`BETA_FACTORS` times the settings' beta). Betas are tried from the largest
+    :data:`BETA_FACTORS` times the settings' beta), ``rate_hz="device"`` (frames back to
+    back: :func:`device_rate_hz` of the latency, so slower perception also sees fewer
+    frames) and ``camera_hz`` (its cap, default :data:`CAMERA_HZ`). Betas are tried from the largest
     down; a beta's runs stop at its first failure, and the sweep stops at the first
     beta whose runs all complete: that is the answer (None if none). ``max_v`` defaults
     to the drive's top speed here (0.53 m/s), so that beta, not the clip, sets the speed
@@ -888,6 +904,14 @@ def run_beta_sweep(seed: int = 0, device: str | None = None, **options: Any) -> 
     from robot.config import RobotConfig
 
     opts = dict(options)
+    # rate_hz="device": frames back to back, as fast as the perception's latency allows
+    # (capped by the camera's camera_hz): a slower device then also sees fewer frames.
+    back_to_back = opts.get("rate_hz") == "device"
+    if back_to_back:
+        opts.pop("rate_hz")
+    camera_hz = float(opts.pop("camera_hz", CAMERA_HZ))
+    if not (math.isfinite(camera_hz) and camera_hz > 0):
+        raise ValueError(f"camera_hz={camera_hz} must be > 0 frames per second")
     betas = opts.pop("betas", None)
     if isinstance(betas, str):
         betas = [float(b) for b in betas.split(",") if b]
@@ -904,6 +928,10 @@ def run_beta_sweep(seed: int = 0, device: str | None = None, **options: Any) -> 
     if latency_s is None:
         probe = settings.make_follower(dev)
         latency_s = measure_latency(probe, course_frames(settings, dev))
+    if back_to_back:
+        settings = FollowSettings(
+            **{**settings.__dict__, "rate_hz": device_rate_hz(latency_s, camera_hz)}
+        )
     sweep = []
     best = None
     for beta in sorted((float(b) for b in betas), reverse=True):
@@ -921,7 +949,7 @@ def run_beta_sweep(seed: int = 0, device: str | None = None, **options: Any) -> 
         "experiment": "follow-beta",
         "device": dev,
         "latency_ms": round(1e3 * latency_s, 2),
-        "rate_hz": settings.rate_hz,
+        "rate_hz": round(settings.rate_hz, 3),
         "size": f"{settings.size[0]}x{settings.size[1]}",
         "max_v": settings.max_v,
         "robot": dict(settings.robot),
