@@ -145,3 +145,41 @@ def test_fused_all_black_frame_is_no_path(device):
     out = follower.step(np.zeros((120, 160, 3), np.uint8))
     assert out.status == "no_path" and out.v == 0.0 and out.w == 0.0
     assert not out.mask.any()
+
+
+def test_fused_tables_larger_than_the_speculative_copy(device, monkeypatch):
+    """K above TABLE_PREFIX_ROWS takes the second copy; the answers do not change."""
+    from pipeline.path_following import fused as fused_module
+
+    monkeypatch.setattr(fused_module, "TABLE_PREFIX_ROWS", 8)
+    cfg = method_config("robust", segmenter="quickshift")
+    frame = make_scene("tiles", 160, 120, seed=4).image
+    a = PathFollower(cfg, device=device, fused=False).step(frame)
+    b = PathFollower(cfg, device=device, fused=True).step(frame)
+    assert b.info["n_segments"] > 8
+    np.testing.assert_array_equal(a.mask, b.mask)
+    assert a.command == b.command
+
+
+def test_native_merging_matches_the_numpy_rounds(rng):
+    from pipeline.path_following.merging import merge_roi_segments_native
+    from pipeline.path_following.model import SegmentModels, merge_roi_segments
+
+    for _ in range(40):
+        n = int(rng.integers(1, 40))
+        mean, cov = _random_models(rng, n)
+        mean[:, 0] = rng.normal(30, 15, n) % 360  # similar hues: several merging rounds
+        seg = SegmentModels(rng.integers(1, 500, n).astype(float), mean, cov,
+                            rng.integers(0, 50, n).astype(float))  # fmt: skip
+        kw = dict(threshold=1.0, min_saturation_for_hue=0.1, labels=np.arange(n) + 3)
+        ref, ref_groups = merge_roi_segments(seg, (100.0, 0.01, 0.01), pairwise=pairwise_host,
+                                             **kw)  # fmt: skip
+        got, groups = merge_roi_segments_native(seg, (100.0, 0.01, 0.01), **kw)
+        assert [g.tolist() for g in groups] == [g.tolist() for g in ref_groups]
+        for name in ("count", "mean", "cov", "roi_count"):
+            np.testing.assert_allclose(getattr(got, name), getattr(ref, name), rtol=1e-9,
+                                       atol=1e-9)  # fmt: skip
+    empty, none = merge_roi_segments_native(seg.take(np.zeros(0, int)), (1.0, 1.0, 1.0))
+    assert len(empty) == 0 and none == []
+    with pytest.raises(ValueError, match="floor="):
+        merge_roi_segments_native(seg, (1.0, -1.0, 1.0))

@@ -45,6 +45,7 @@ from pipeline.path_following.contour import extract_path_contour, middle_points
 from pipeline.path_following.control import control_law
 from pipeline.path_following.distance import pairwise_host
 from pipeline.path_following.fused import FusedFrames
+from pipeline.path_following.merging import merge_roi_segments_native
 from pipeline.path_following.model import (
     PathModel,
     SegmentModels,
@@ -602,6 +603,7 @@ class PathFollower:
             threshold=cfg.mahalanobis_threshold,
             min_saturation_for_hue=cfg.min_saturation_for_hue,
             pairwise=self._pairwise,
+            merge=merge_roi_segments_native,
         )
         floor = np.asarray(cfg.classify_floor, dtype=np.float64)
         if cfg.classify_floor_gain > 0:

@@ -42,6 +42,11 @@ _log = logging.getLogger(__name__)
 #: Crop graphs kept per frame size (one per horizon row seen; a video's horizon row
 #: wanders over a few tens of rows).
 MAX_ROW_GRAPHS = 48
+#: Rows of the statistics table copied back inside the crop graph, before K is known
+#: (320x240 frames give ~200-300 segments; more costs one more copy and wait).
+TABLE_PREFIX_ROWS = 1024
+#: Kept models the classification's staging buffers hold without reallocating.
+MODEL_CAPACITY = 64
 
 
 @dataclass(frozen=True)
@@ -97,6 +102,7 @@ class _Size:
     values_host: wp.array
     values_view: np.ndarray
     values_dev: wp.array
+    decided_dev: wp.array
     mask_host: wp.array
     mask_view: np.ndarray
     horizon_graph: Any = None
@@ -136,6 +142,10 @@ class FusedFrames:
         if self.use_graphs and not self.device.is_cuda:
             raise ValueError(f"use_graphs=True needs a CUDA device, not {self.device}")
         self._sizes: dict[tuple[int, int], _Size] = {}
+        self._models_host: wp.array | None = None
+        self._models_view = np.zeros((0, 12))
+        self._models_dev: wp.array | None = None
+        self._no_extra: wp.array | None = None
         self._size: _Size | None = None
         self._row: _Row | None = None
 
@@ -173,6 +183,7 @@ class FusedFrames:
             values_host=values_host,
             values_view=values_view,
             values_dev=wp.zeros(h * w, dtype=wp.uint8, device=dev),
+            decided_dev=wp.zeros(h * w, dtype=wp.uint8, device=dev),
             mask_host=mask_host,
             mask_view=mask_view,
             rows=OrderedDict(),
@@ -247,15 +258,21 @@ class FusedFrames:
         h, w = size.frame_dev.shape[0], size.frame_dev.shape[1]
         if not 0 <= row < h:
             raise ValueError(f"row={row} is outside the frame's rows 0..{h - 1}")
-        entry = size.rows.get((row, roi))
+        key = (row, roi, roi_labels)
+        entry = size.rows.get(key)
         if entry is None:
             entry = _Row(crop_rows=h - row,
                          blur=wp.zeros((h - row, w, 3), dtype=wp.uint8, device=self.device))
-            size.rows[(row, roi)] = entry
+            size.rows[key] = entry
             while len(size.rows) > MAX_ROW_GRAPHS:
                 size.rows.popitem(last=False)
-        size.rows.move_to_end((row, roi))
+        size.rows.move_to_end(key)
         self._row = entry
+
+        n_out = stats._k.N_OUT
+        table_flat = size.stats_buffers.table.flatten()
+        prefix = min(TABLE_PREFIX_ROWS, size.stats_buffers.capacity)
+        r0, _, r1, _ = roi
 
         def record() -> None:
             filters.median_blur_device(size.frame_dev[row:], self.blur_ksize, out=entry.blur)
@@ -266,18 +283,21 @@ class FusedFrames:
                 entry.blur, labels, n_labels, roi, size.stats_buffers
             )
             wp.copy(size.n_labels_host, n_labels)
+            # Speculative copies, so that the usual frame needs no second round trip: the
+            # first rows of the table (K is rarely larger) and the ROI's rows of labels.
+            wp.copy(size.table_host, table_flat, count=prefix * n_out)
+            if roi_labels:
+                wp.copy(size.labels_host, labels.flatten(), src_offset=r0 * w,
+                        count=(r1 - r0) * w)  # fmt: skip
             entry.labels, entry.n_labels, entry.keepalive = labels, n_labels, keep
 
         self._replay(entry, "graph", record)
         self._wait()
         k = int(size.n_labels_view[0])
-        n_out = stats._k.N_OUT
-        wp.copy(size.table_host, size.stats_buffers.table.flatten(), count=k * n_out)
-        r0, _, r1, _ = roi
-        if roi_labels:
-            wp.copy(size.labels_host, entry.labels.flatten(), src_offset=r0 * w,
-                    count=(r1 - r0) * w)  # fmt: skip
-        self._wait()
+        if k > prefix:
+            wp.copy(size.table_host, table_flat, dest_offset=prefix * n_out,
+                    src_offset=prefix * n_out, count=(k - prefix) * n_out)  # fmt: skip
+            self._wait()
         table = size.table_view[: k * n_out].reshape(k, n_out).copy()
         sub = size.labels_view[: (r1 - r0) * w].reshape(r1 - r0, w).copy() if roi_labels else None
         return SegmentedCrop(k, stats.SegmentStats.from_table(table), sub)
@@ -326,14 +346,18 @@ class FusedFrames:
             return np.zeros((hc, w), np.uint8)
         t = check_floor(floor)
         m = int(np.shape(models_mean)[0])
-        packed = np.zeros((max(m, 1), 12))
-        if m:
-            packed[:m, :3] = models_mean
-            packed[:m, 3:] = np.reshape(models_cov, (m, 9))
         dev = self.device
-        models_dev = wp.array(packed[:m] if m else packed[:0], dtype=wp.float64, device=dev)
+        if self._models_host is None or self._models_view.shape[0] < m:
+            cap = max(MODEL_CAPACITY, m)
+            self._models_host, self._models_view = self._host((cap, 12), wp.float64)
+            self._models_dev = wp.zeros((cap, 12), dtype=wp.float64, device=dev)
+            self._no_extra = wp.zeros((0, 1), dtype=wp.float64, device=dev)
+        if m:
+            self._models_view[:m, :3] = models_mean
+            self._models_view[:m, 3:] = np.reshape(models_cov, (m, 9))
+            wp.copy(self._models_dev, self._models_host, count=m * 12)
         if extra_d2 is None:
-            extra_dev = wp.zeros((0, max(m, 1)), dtype=wp.float64, device=dev)
+            extra_dev = self._no_extra
         else:
             if np.shape(extra_d2) != (k, m):
                 raise ValueError(f"extra_d2 has shape {np.shape(extra_d2)}; expected {(k, m)}")
@@ -341,11 +365,11 @@ class FusedFrames:
                                  device=dev)  # fmt: skip
         size.values_view[:k] = forced
         wp.copy(size.values_dev, size.values_host, count=k)
-        decided = wp.empty(k, dtype=wp.uint8, device=dev)
+        decided = size.decided_dev[:k]
         wp.launch(_mk.classify_table, dim=k,
-                  inputs=[size.stats_buffers.table, models_dev, wp.vec3d(*(float(v) for v in t)),
-                          wp.float64(min_saturation_for_hue), wp.float64(threshold), extra_dev,
-                          size.values_dev[:k]],
+                  inputs=[size.stats_buffers.table, self._models_dev[:m],
+                          wp.vec3d(*(float(v) for v in t)), wp.float64(min_saturation_for_hue),
+                          wp.float64(threshold), extra_dev, size.values_dev[:k]],
                   outputs=[decided], device=dev)  # fmt: skip
         return self._paint_device(decided, entry, size)
 

@@ -399,6 +399,7 @@ def build_path_model(
     threshold: float = 1.0,
     min_saturation_for_hue: float = 0.0,
     pairwise: Pairwise = pairwise_mahalanobis_sq,
+    merge: Callable[..., tuple[SegmentModels, list[np.ndarray]]] | None = None,
 ) -> PathModel:
     """Build the path class mixture from the segments overlapping the ROI (4.6.2).
 
@@ -420,6 +421,9 @@ def build_path_model(
     pairwise : callable
         Distance back end (:data:`Pairwise`): the NumPy reference by default, or
         :class:`pipeline.path_following.distance.WarpPairwise`.
+    merge : callable, optional
+        Replaces :func:`merge_roi_segments` (same arguments but ``pairwise``), e.g.
+        :func:`pipeline.path_following.merging.merge_roi_segments_native`.
 
     Returns
     -------
@@ -430,14 +434,23 @@ def build_path_model(
     if not 0.0 <= coverage < 1.0:
         raise ValueError(f"coverage={coverage} must be in [0, 1)")
     inside = np.flatnonzero(segments.roi_count > 0)
-    merged, groups = merge_roi_segments(
-        segments.take(inside),
-        merge_floor,
-        threshold=threshold,
-        min_saturation_for_hue=min_saturation_for_hue,
-        labels=inside,
-        pairwise=pairwise,
-    )
+    if merge is None:
+        merged, groups = merge_roi_segments(
+            segments.take(inside),
+            merge_floor,
+            threshold=threshold,
+            min_saturation_for_hue=min_saturation_for_hue,
+            labels=inside,
+            pairwise=pairwise,
+        )
+    else:
+        merged, groups = merge(
+            segments.take(inside),
+            merge_floor,
+            threshold=threshold,
+            min_saturation_for_hue=min_saturation_for_hue,
+            labels=inside,
+        )
     cov_frac = merged.roi_count / float(roi_area)
     return PathModel(merged=merged, coverage=cov_frac, kept=cov_frac > coverage, groups=groups)
 
