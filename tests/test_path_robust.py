@@ -14,7 +14,14 @@ import pytest
 from pipeline.path_following import PathFollower, PathFollowerConfig
 from pipeline.path_following.config import method_config
 from pipeline.path_following.follower import centre_weighted_roi_count
-from pipeline.path_following.model import SegmentModels, build_path_model, classify_segments
+from pipeline.path_following.model import (
+    PathModel,
+    SegmentModels,
+    blanket_models,
+    build_path_model,
+    classify_segments,
+    match_segments,
+)
 from pipeline.path_following.texture import TextureStats, local_contrast, texture_distance_sq
 from tests.scenes import iou
 
@@ -225,3 +232,89 @@ def test_reset_forgets_the_sequence_and_a_still_frame_is_a_fixed_point(campus, d
     # A new frame size starts a new sequence by itself.
     big = cv2.resize(still, (320, 240), interpolation=cv2.INTER_LINEAR)
     assert smooth.step(big).mask.shape == (240, 320)
+
+
+# -- the veto and blanket models (issue 6, freiburg_nb2) ---------------------------------------
+def _two_segments() -> tuple[SegmentModels, PathModel]:
+    cov = np.zeros((2, 3, 3))
+    segs = SegmentModels(
+        np.array([100.0, 100.0]), np.array([[30.0, 0.4, 0.5], [32.0, 0.42, 0.52]]), cov,
+        np.array([50.0, 0.0]),
+    )
+    path = build_path_model(segs, 50, merge_floor=(1.0, 1e-4, 1e-4), coverage=0.1)
+    return segs, path
+
+
+def test_match_segments_is_the_classification_per_model_and_honours_a_veto():
+    segs, path = _two_segments()
+    kw = {"classify_floor": (400.0, 0.01, 0.01)}
+    match = match_segments(segs, path, **kw)
+    assert match.shape == (2, 1) and match.all()
+    np.testing.assert_array_equal(classify_segments(segs, path, **kw), match.any(axis=1))
+    veto = np.array([[False], [True]])
+    np.testing.assert_array_equal(match_segments(segs, path, veto=veto, **kw)[:, 0],
+                                  [True, False])
+    with pytest.raises(ValueError, match="veto has shape"):
+        match_segments(segs, path, veto=np.zeros((2, 2), bool), **kw)
+
+
+def test_blanket_models_flags_a_model_covering_the_width_on_most_rows():
+    labels = np.zeros((10, 20), np.int32)
+    for r in range(10):  # segment 1: a path widening from 2 px at the top to 20 at the bottom
+        half = 1 + r
+        labels[r, 10 - half : 10 + half] = 1
+    match = np.array([[True, False, True], [True, True, False]])  # verge+path, path, verge
+    blanket = blanket_models(match, labels, 0.5)
+    np.testing.assert_array_equal(blanket, [True, False, False])
+    # The path alone spans the width only on its last row; the verge alone never does.
+    np.testing.assert_array_equal(blanket_models(match, labels, 0.0), [True, True, False])
+    with pytest.raises(ValueError, match=r"max_rows=1\.5"):
+        blanket_models(match, labels, 1.5)
+    with pytest.raises(ValueError, match="labels must lie in"):
+        blanket_models(match[:1], labels, 0.5)
+
+
+def _verge_scene(seed: int = 0, w: int = 160, h: int = 120) -> tuple[np.ndarray, np.ndarray]:
+    """freiburg_nb2 in miniature: the robot at a trail's left edge, on a dark evening.
+
+    HSV colours near the photo's: the trail (29.5 deg, 0.44, 0.174), a darker, redder verge
+    on the left (40 deg, 0.52, 0.11) and greener grass on the right (56 deg, 0.54, 0.127),
+    a smooth sky above; the ROI holds trail and verge. Returns (rgb, trail mask).
+    """
+
+    def rgb(hue: float, s: float, v: float) -> np.ndarray:
+        px = np.uint8([[[round(hue / 2), round(s * 255), round(v * 255)]]])
+        return cv2.cvtColor(px, cv2.COLOR_HSV2RGB)[0, 0].astype(np.float64)
+
+    rng = np.random.default_rng(seed)
+    img = np.empty((h, w, 3))
+    hor = int(0.3 * h)
+    img[:hor] = (185.0, 190.0, 205.0)
+    yy, xx = np.mgrid[0:h, 0:w]
+    t = (yy - hor) / (h - 1 - hor)
+    left, right = (0.6 - 0.13 * t) * w, (0.64 + 0.1 * t) * w
+    ground = yy >= hor
+    trail = ground & (xx >= left) & (xx <= right)
+    img[trail] = rgb(29.5, 0.44, 0.174)
+    img[ground & (xx < left)] = rgb(40.0, 0.52, 0.11)
+    img[ground & (xx > right)] = rgb(56.0, 0.54, 0.127)
+    img += rng.normal(0.0, 2.0, img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8), trail.astype(np.uint8)
+
+
+@pytest.mark.parametrize("segmenter", ["graph", "quickshift"])
+def test_the_verge_blanket_is_dropped_and_the_trail_steers_right(segmenter, device):
+    rgb, truth = _verge_scene()
+    robust = PathFollower(method_config("robust", segmenter=segmenter), device=device)
+    result = robust.step(rgb)
+    assert iou(result.mask, truth) >= 0.9 and result.w < 0, (iou(result.mask, truth), result.w)
+    # Without both changes the verge model (which matches the trail too) blankets the
+    # ground: w = 0. The blanket test alone drops it, but the trail model still matches the
+    # verge (1.6x darker, less blue: the veto's case) and the left side pulls w > 0.
+    off = {"shadow_veto_shift": None, "blanket_rows": None}
+    before = PathFollower(method_config("robust", segmenter=segmenter, **off), device=device)
+    assert iou(before.step(rgb).mask, truth) < 0.3
+    half = PathFollower(
+        method_config("robust", segmenter=segmenter, shadow_veto_shift=None), device=device
+    )
+    assert half.step(rgb).w > 0

@@ -12,7 +12,13 @@ import pytest
 
 from pipeline.path_following import PathFollower, PathFollowerConfig
 from pipeline.path_following.config import method_config
-from pipeline.path_following.shadow import ChromaModels, chromaticity, shadow_match
+from pipeline.path_following.shadow import (
+    ChromaModels,
+    chromaticity,
+    not_a_shadow,
+    same_surface,
+    shadow_match,
+)
 from tests.scenes import iou
 
 #: Mean colours measured on the rendered frame at s = 26 m of the follow course.
@@ -135,3 +141,75 @@ def test_temporal_memory_keeps_the_previous_models_colours(autumn_frames, device
     follower.step(rgb_b)
     score = iou(follower.step(rgb_b).mask, truth_b)
     assert score >= 0.85, f"IoU {score:.3f} after three frames with temporal memory"
+
+
+# -- the veto and the same-surface test (issue 6, freiburg_nb2) --------------------------------
+#: Mean colours of freiburg_nb2's kept ROI models (graph segments): the trail and the verge.
+NB2_TRAIL = (43.9, 34.8, 25.3)
+NB2_VERGE = (29.3, 25.2, 13.5)
+
+
+def test_a_darker_redder_match_is_not_a_shadow():
+    trail = ChromaModels(np.array([NB2_TRAIL]))
+    flags = not_a_shadow(
+        np.array([NB2_VERGE, NB2_TRAIL, np.array(NB2_TRAIL) * 0.9]),
+        trail, min_ratio=1.5, min_sum=30.0, min_red_shift=0.02,
+    )
+    # The verge: 1.53x darker and less blue by 0.044; the trail itself and a pair at about
+    # the same brightness are never flagged.
+    np.testing.assert_array_equal(flags[:, 0], [True, False, False])
+    # A real shadow (darker and bluer) is not flagged, either way round.
+    sun, shade = np.array([SUNLIT_PATH]), np.array([SHADOWED_PATH])
+    assert not not_a_shadow(shade, ChromaModels(sun), min_ratio=1.5, min_sum=30.0,
+                            min_red_shift=0.02).any()
+    assert not not_a_shadow(sun, ChromaModels(shade), min_ratio=1.5, min_sum=30.0,
+                            min_red_shift=0.02).any()
+    # Too dark to trust the chromaticity: no flag.
+    assert not not_a_shadow(np.array(NB2_VERGE)[None] * 0.3, trail, min_ratio=1.5,
+                            min_sum=30.0, min_red_shift=0.02).any()
+    assert not_a_shadow(np.zeros((0, 3)), trail, min_ratio=1.5, min_sum=30.0,
+                        min_red_shift=0.02).shape == (0, 1)
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [({"min_ratio": 0.5}, "min_ratio=0.5"), ({"min_red_shift": -0.1}, "min_red_shift=-0.1"),
+     ({"min_sum": -1.0}, "min_sum=-1.0")],
+)
+def test_not_a_shadow_validates(kw, match):
+    args = {"min_ratio": 1.5, "min_sum": 30.0, "min_red_shift": 0.02, **kw}
+    with pytest.raises(ValueError, match=match):
+        not_a_shadow(np.ones((1, 3)), ChromaModels(np.ones((1, 3))), **args)
+
+
+def test_same_surface_in_one_light_or_in_sun_and_shade_but_not_another_material():
+    kw = {"tolerance": 0.07, "max_ratio": 8.0, "min_sum": 30.0, "min_red_shift": 0.02}
+    asphalt = np.array([[80.0, 83.0, 92.0]])
+    same = same_surface(
+        np.vstack([asphalt * 1.3, [SHADOWED_PATH], [NB2_VERGE], [[200.0, 40.0, 40.0]]]),
+        np.vstack([asphalt, [SUNLIT_PATH], [NB2_TRAIL]]), **kw,
+    )
+    assert same[0, 0]  # one surface, brighter: a paved square in one light
+    assert same[1, 1]  # the shadowed path and the sunlit path
+    assert not same[2].any()  # the verge is no light of the trail (nor of the others)
+    assert not same[3].any()  # red is nothing here
+    with pytest.raises(ValueError, match="tolerance=0"):
+        same_surface(asphalt, asphalt, **{**kw, "tolerance": 0.0})
+    assert same_surface(np.zeros((0, 3)), asphalt, **kw).shape == (0, 1)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "match"),
+    [("shadow_veto_shift", -0.01, "shadow_veto_shift=-0.01"),
+     ("blanket_rows", 1.0, "blanket_rows=1.0")],
+)
+def test_veto_and_blanket_fields_are_validated(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        PathFollowerConfig(**{field: value})
+
+
+def test_thesis_method_keeps_the_veto_and_the_blanket_test_off():
+    thesis = method_config("thesis")
+    assert thesis.shadow_veto_shift is None and thesis.blanket_rows is None
+    robust = method_config("robust")
+    assert robust.shadow_veto_shift is not None and robust.blanket_rows is not None

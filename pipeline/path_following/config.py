@@ -125,6 +125,20 @@ class PathFollowerConfig:
     shadow_min_blue_shift : float or None
         When set, the darker of the pair must be bluer (blue chromaticity higher) by at
         least this much: a shadow is lit by the sky alone (None: no direction test).
+    shadow_veto_shift : float or None
+        Issue 6: a segment at least ``shadow_min_ratio`` darker or brighter than a kept
+        model, whose darker side is *less* blue (blue chromaticity lower by at least this
+        much), does not match that model by equation 4.3 either: a shadow turns bluer, so
+        this is another, darker material (a brown verge beside a grey trail;
+        :func:`.shadow.not_a_shadow`). None (the thesis): no veto.
+    blanket_rows : float or None
+        Issue 6: a kept model whose matches cover >= 95 % of the crop's width on more
+        than this fraction of its rows is a blanket (:func:`.model.blanket_models`; a
+        path seen from on it narrows towards the horizon, a verge model that also
+        matches the trees does not) and is dropped, unless every kept model is one, or
+        (with ``shadow_tolerance > 0`` and ``shadow_veto_shift`` set) it is the same
+        surface as a non-blanket model (:func:`.shadow.same_surface`: a paved square in
+        sun and shade). None (the thesis): off.
     temporal_alpha : float
         Temporal consistency for video (issue 6): weight of the current frame in the
         exponential smoothing of the horizon row and of the classified mask across the
@@ -186,6 +200,8 @@ class PathFollowerConfig:
     shadow_min_sum: float = 30.0
     shadow_min_ratio: float = 1.0
     shadow_min_blue_shift: float | None = None
+    shadow_veto_shift: float | None = None
+    blanket_rows: float | None = None
     temporal_alpha: float = 0.0
     alpha: float = 1.0e-4
     beta: float = 2.5e-3
@@ -274,6 +290,16 @@ class PathFollowerConfig:
                 f"shadow_min_blue_shift={self.shadow_min_blue_shift} must be a chromaticity "
                 "difference in (-1, 1), or None for no direction test"
             )
+        if self.shadow_veto_shift is not None and not 0.0 <= self.shadow_veto_shift < 1.0:
+            raise ValueError(
+                f"shadow_veto_shift={self.shadow_veto_shift} must be a chromaticity "
+                "difference in [0, 1), or None for no veto"
+            )
+        if self.blanket_rows is not None and not 0.0 <= self.blanket_rows < 1.0:
+            raise ValueError(
+                f"blanket_rows={self.blanket_rows} must be a fraction of the rows in [0, 1), "
+                "or None to keep every model"
+            )
         if not 0.0 <= self.shadow_min_sum <= 765.0:
             raise ValueError(
                 f"shadow_min_sum={self.shadow_min_sum} must be in [0, 765] (mean R + G + B)"
@@ -344,4 +370,12 @@ ROBUST: dict[str, object] = {
     # can out-perimeter the path (the tiles scene: IoU 0.98 -> 0.00): choose the patch
     # that overlaps the ROI most (no change on any other measure).
     "region": "roi_overlap",
+    # A darker match whose darker side is less blue by >= 0.02 is another material, not
+    # shade (freiburg_nb2: the verge and brush beside the trail); twice the shadow test's
+    # margin (0.01 and 0.015 cost the corridors 0.003-0.007).
+    "shadow_veto_shift": 0.02,
+    # A kept model covering the full width on more than half of the crop rows, of
+    # another material than a kept model that does not, is the verge (freiburg_nb2;
+    # 0.3-0.5 give the same scores).
+    "blanket_rows": 0.5,
 }

@@ -47,13 +47,19 @@ from pipeline.path_following.distance import WarpPairwise
 from pipeline.path_following.model import (
     PathModel,
     SegmentModels,
+    blanket_models,
     build_path_model,
-    classify_segments,
+    match_segments,
     roi_spread,
 )
 from pipeline.path_following.overlay import draw_overlay
 from pipeline.path_following.segmentation import graph_segment, resolve_segmenter
-from pipeline.path_following.shadow import ChromaModels, shadow_match
+from pipeline.path_following.shadow import (
+    ChromaModels,
+    not_a_shadow,
+    same_surface,
+    shadow_match,
+)
 from pipeline.path_following.texture import TextureStats, local_contrast, texture_distance_sq
 from robot.types import Command, Pose2D
 
@@ -516,19 +522,8 @@ class PathFollower:
             if cfg.classify_floor_gain > 0:
                 tex_floor = max(tex_floor, cfg.classify_floor_gain * _mixture_var(own_tex))
             extra = texture_distance_sq(texture, models_tex, tex_floor)
-        is_path = classify_segments(
-            segments,
-            classifier,
-            classify_floor=tuple(floor),
-            threshold=cfg.mahalanobis_threshold,
-            min_saturation_for_hue=cfg.min_saturation_for_hue,
-            pairwise=self._pairwise,
-            extra_d2=extra,
-        )
-        own_chroma = None
-        if cfg.shadow_tolerance > 0:
-            # Issues 6 and 8: a shadow changes brightness, not chromaticity; segments
-            # matching a kept model's chromaticity at another brightness are path too.
+        own_chroma = chroma = veto = None
+        if cfg.shadow_tolerance > 0 or cfg.shadow_veto_shift is not None:
             own_chroma = ChromaModels.from_groups(
                 seg_stats.rgb_mean,
                 segments.count,
@@ -539,6 +534,55 @@ class PathFollower:
                 # The previous frame's models classify too (temporal_alpha), in the
                 # order of _union_model.
                 chroma = own_chroma.concat(memory.models_chroma)
+            if len(chroma) != len(classifier.models):
+                chroma = None  # a previous frame without colours: no veto, no spare
+        if cfg.shadow_veto_shift is not None and chroma is not None:
+            # Issue 6: a darker match that is not bluer is another material, not shade.
+            veto = not_a_shadow(
+                seg_stats.rgb_mean,
+                chroma,
+                min_ratio=cfg.shadow_min_ratio,
+                min_sum=cfg.shadow_min_sum,
+                min_red_shift=cfg.shadow_veto_shift,
+            )
+        match = match_segments(
+            segments,
+            classifier,
+            classify_floor=tuple(floor),
+            threshold=cfg.mahalanobis_threshold,
+            min_saturation_for_hue=cfg.min_saturation_for_hue,
+            pairwise=self._pairwise,
+            extra_d2=extra,
+        )
+        if cfg.blanket_rows is not None and match.shape[1] > 1:
+            if labels is None:
+                labels = labels_dev.numpy()
+            # Issue 6: a model whose equation 4.3 matches cover nearly the whole width on
+            # most rows, of another material than a kept model that does not, is the
+            # verge, not the path (measured before the veto, which cuts holes in it).
+            drop = self._blankets(match, labels, chroma)
+            if drop.any():
+                match = match[:, ~drop]
+                veto = None if veto is None else veto[:, ~drop]
+                own = drop[: len(models)]
+                keep = path.kept.copy()
+                keep[np.flatnonzero(path.kept)[own]] = False
+                path = PathModel(path.merged, path.coverage, keep, path.groups)
+                models = path.models
+                if own_chroma is not None:
+                    own_chroma = ChromaModels(own_chroma.rgb_mean[~own])
+                if chroma is not None:
+                    chroma = ChromaModels(chroma.rgb_mean[~drop])
+                if own_tex is not None:
+                    own_tex = TextureStats(
+                        own_tex.count[~own], own_tex.total[~own], own_tex.total_sq[~own]
+                    )
+        if veto is not None:
+            match &= ~veto
+        is_path = match.any(axis=1)
+        if cfg.shadow_tolerance > 0 and chroma is not None:
+            # Issues 6 and 8: a shadow changes brightness, not chromaticity; segments
+            # matching a kept model's chromaticity at another brightness are path too.
             is_path = is_path | shadow_match(
                 seg_stats.rgb_mean,
                 chroma,
@@ -612,6 +656,31 @@ class PathFollower:
             max_v=cfg.max_v,
             max_w=cfg.max_w,
         )
+
+    def _blankets(
+        self, match: np.ndarray, labels: np.ndarray, chroma: ChromaModels | None
+    ) -> np.ndarray:
+        """Classifier columns to drop as blankets (issue 6; ``blanket_rows``).
+
+        Nothing is dropped unless some model is not a blanket. With shadow matching and
+        its veto on, a blanket of the same surface as a non-blanket model
+        (:func:`.shadow.same_surface`: a square in sun and shade, or in one light) is kept.
+        """
+        cfg = self.config
+        blanket = blanket_models(match, labels, float(cfg.blanket_rows))
+        if not blanket.any() or blanket.all():
+            return np.zeros_like(blanket)
+        if chroma is not None and cfg.shadow_tolerance > 0 and cfg.shadow_veto_shift is not None:
+            same = same_surface(
+                chroma.rgb_mean[blanket],
+                chroma.rgb_mean[~blanket],
+                tolerance=cfg.shadow_tolerance,
+                max_ratio=cfg.shadow_max_ratio,
+                min_sum=cfg.shadow_min_sum,
+                min_red_shift=cfg.shadow_veto_shift,
+            ).any(axis=1)
+            blanket[np.flatnonzero(blanket)[same]] = False
+        return blanket
 
     def _status(self, path: PathModel, found: bool, n_mid: int, crop_rows: int) -> tuple[str, str]:
         """Return ``(status, reason)`` for one frame."""

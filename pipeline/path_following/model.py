@@ -39,12 +39,14 @@ __all__ = [
     "Pairwise",
     "PathModel",
     "SegmentModels",
+    "blanket_models",
     "build_path_model",
     "check_floor",
     "classify_segments",
     "floor_covariance",
     "hsv_difference",
     "mahalanobis_sq",
+    "match_segments",
     "merge_roi_segments",
     "pairwise_mahalanobis_sq",
     "roi_spread",
@@ -442,7 +444,7 @@ def build_path_model(
     return PathModel(merged=merged, coverage=cov_frac, kept=cov_frac > coverage, groups=groups)
 
 
-def classify_segments(
+def match_segments(
     segments: SegmentModels,
     path: PathModel,
     *,
@@ -451,15 +453,16 @@ def classify_segments(
     min_saturation_for_hue: float = 0.0,
     pairwise: Pairwise = pairwise_mahalanobis_sq,
     extra_d2: np.ndarray | None = None,
+    veto: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Classify every segment against the kept path models (equation 4.3).
+    """Which segment matches which kept path model (equation 4.3).
 
     Parameters
     ----------
     segments : SegmentModels
         All segments (K).
     path : PathModel
-        The path class; only its kept models are used.
+        The path class; only its kept models (M) are used.
     classify_floor : sequence of 3 float
         Floor of equation 4.4 for classification (separate from merging).
     threshold : float
@@ -473,26 +476,117 @@ def classify_segments(
         Squared distances of further channels independent of HSV, one column per kept
         model (e.g. :func:`.texture.texture_distance_sq`), added to the HSV term before
         the threshold: equation 4.3 with a block-diagonal covariance.
+    veto : ndarray of shape (K, M), bool, optional
+        Segment-model pairs that must not match whatever their distance (e.g.
+        :func:`.shadow.not_a_shadow`; issue 6).
+
+    Returns
+    -------
+    ndarray of shape (K, M), bool
+    """
+    kept = path.models
+    if len(kept) == 0 or len(segments) == 0:
+        return np.zeros((len(segments), len(kept)), dtype=bool)
+    d2 = pairwise(
+        segments.mean, segments.cov, kept.mean, kept.cov, classify_floor, min_saturation_for_hue
+    )
+    for name, extra in (("extra_d2", extra_d2), ("veto", veto)):
+        if extra is not None and np.shape(extra) != d2.shape:
+            raise ValueError(
+                f"{name} has shape {np.shape(extra)}; pass one column per kept model and "
+                f"one row per segment, {d2.shape}"
+            )
+    if extra_d2 is not None:
+        d2 = d2 + extra_d2
+    match = d2 <= threshold
+    if veto is not None:
+        match &= ~np.asarray(veto, dtype=bool)
+    return match
+
+
+def classify_segments(
+    segments: SegmentModels,
+    path: PathModel,
+    *,
+    classify_floor: tuple[float, float, float],
+    threshold: float = 1.0,
+    min_saturation_for_hue: float = 0.0,
+    pairwise: Pairwise = pairwise_mahalanobis_sq,
+    extra_d2: np.ndarray | None = None,
+    veto: np.ndarray | None = None,
+) -> np.ndarray:
+    """Classify every segment against the kept path models (equation 4.3).
+
+    Parameters are those of :func:`match_segments`.
 
     Returns
     -------
     ndarray of shape (K,), bool
         True for segments similar to at least one kept model.
     """
-    kept = path.models
-    if len(kept) == 0 or len(segments) == 0:
-        return np.zeros(len(segments), dtype=bool)
-    d2 = pairwise(
-        segments.mean, segments.cov, kept.mean, kept.cov, classify_floor, min_saturation_for_hue
+    match = match_segments(
+        segments,
+        path,
+        classify_floor=classify_floor,
+        threshold=threshold,
+        min_saturation_for_hue=min_saturation_for_hue,
+        pairwise=pairwise,
+        extra_d2=extra_d2,
+        veto=veto,
     )
-    if extra_d2 is not None:
-        if np.shape(extra_d2) != d2.shape:
-            raise ValueError(
-                f"extra_d2 has shape {np.shape(extra_d2)}; pass one column per kept model "
-                f"and one row per segment, {d2.shape}"
-            )
-        d2 = d2 + extra_d2
-    return np.any(d2 <= threshold, axis=1)
+    return np.any(match, axis=1)
+
+
+def blanket_models(
+    match: np.ndarray,
+    labels: np.ndarray,
+    max_rows: float,
+    *,
+    min_width_frac: float = 0.95,
+) -> np.ndarray:
+    """Kept models whose matches cover the crop like a blanket (issue 6).
+
+    A model is a blanket when the segments it matches cover at least ``min_width_frac``
+    of the crop's width on more than ``max_rows`` of its rows. A path seen from on it
+    narrows towards the horizon; a verge model that also matches the trees and the far
+    field does not.
+
+    Parameters
+    ----------
+    match : ndarray of shape (K, M), bool
+        :func:`match_segments`.
+    labels : ndarray of shape (H, W), int
+        Segment labels of the crop (``0 .. K - 1``).
+    max_rows : float
+        Fraction of the rows in [0, 1].
+    min_width_frac : float
+        Fraction of the width in (0, 1].
+
+    Returns
+    -------
+    ndarray of shape (M,), bool
+    """
+    m = np.asarray(match, dtype=bool)
+    lab = np.asarray(labels)
+    if m.ndim != 2 or lab.ndim != 2:
+        raise ValueError(
+            f"match has shape {m.shape} and labels {lab.shape}; pass (K, M) and (H, W)"
+        )
+    if not 0.0 <= max_rows <= 1.0:
+        raise ValueError(f"max_rows={max_rows} must be a fraction of the rows in [0, 1]")
+    if not 0.0 < min_width_frac <= 1.0:
+        raise ValueError(f"min_width_frac={min_width_frac} must be in (0, 1]")
+    k = m.shape[0]
+    h, w = lab.shape
+    if m.shape[1] == 0 or lab.size == 0:
+        return np.zeros(m.shape[1], dtype=bool)
+    if lab.min() < 0 or lab.max() >= k:
+        raise ValueError(f"labels must lie in 0..{k - 1} (one row of match per segment)")
+    rows = np.repeat(np.arange(h), w) * k + lab.reshape(-1)
+    per_row = np.bincount(rows, minlength=h * k).reshape(h, k).astype(np.float64)
+    covered = per_row @ m.astype(np.float64)  # (H, M) pixels per row
+    full = (covered >= min_width_frac * w).mean(axis=0)
+    return full > max_rows
 
 
 def roi_spread(path: PathModel) -> np.ndarray:

@@ -22,6 +22,12 @@ chromaticity (Finlayson et al. build their illumination-invariant image on the s
 shift along the illuminant direction). With ``min_blue_shift`` the darker of the pair
 must be bluer by at least that much; the bushes are darker and redder.
 
+The same physics gives a veto (:func:`not_a_shadow`): a pair at least ``min_ratio``
+apart in brightness whose darker side is *less* blue is two materials, not one in sun and
+shade; equation 4.3 with the wide classification floors of the robust method would
+otherwise join a dark verge to a brighter trail of similar hue (``freiburg_nb2``).
+:func:`same_surface` combines both: one surface seen in one light or in sun and shade.
+
 References
 ----------
 G. D. Finlayson, S. D. Hordley, C. Lu, M. S. Drew, "On the removal of shadows from
@@ -34,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ChromaModels", "chromaticity", "shadow_match"]
+__all__ = ["ChromaModels", "chromaticity", "not_a_shadow", "same_surface", "shadow_match"]
 
 
 def chromaticity(rgb_mean: np.ndarray) -> np.ndarray:
@@ -166,3 +172,106 @@ def shadow_match(
         darker = np.where(lo < hi, 1.0, -1.0)
         ok &= darker * diff[..., 2] >= min_blue_shift
     return np.any(ok, axis=1)
+
+
+def not_a_shadow(
+    rgb_mean: np.ndarray,
+    models: ChromaModels,
+    *,
+    min_ratio: float,
+    min_sum: float,
+    min_red_shift: float,
+) -> np.ndarray:
+    """Segment-model pairs whose brightness difference a shadow cannot explain.
+
+    A pair at least ``min_ratio`` apart in brightness (mean ``R + G + B``) whose darker
+    side is *less* blue (blue chromaticity lower by at least ``min_red_shift``) is not
+    one surface in sun and shade: a shadow is lit by the sky alone and turns bluer, so
+    the darker side is another, darker material (a brown verge beside a grey trail).
+
+    Parameters
+    ----------
+    rgb_mean : ndarray of shape (K, 3)
+        Mean RGB (0..255) of every segment.
+    models : ChromaModels
+        The kept path models' mean colours (M).
+    min_ratio : float
+        Smallest brightness factor, either way (>= 1).
+    min_sum : float
+        Pairs with a side darker than this mean ``R + G + B`` are never flagged.
+    min_red_shift : float
+        How much less blue the darker side must be (>= 0).
+
+    Returns
+    -------
+    ndarray of shape (K, M), bool
+    """
+    if not min_ratio >= 1:
+        raise ValueError(f"min_ratio={min_ratio} must be >= 1 (a brightness factor)")
+    if not min_red_shift >= 0:
+        raise ValueError(f"min_red_shift={min_red_shift} must be >= 0 (a chromaticity shift)")
+    if not min_sum >= 0:
+        raise ValueError(f"min_sum={min_sum} must be >= 0 (sum of mean R, G, B in 0..765)")
+    seg = np.asarray(rgb_mean, dtype=np.float64)
+    k = seg.shape[0] if seg.ndim == 2 else 0
+    if len(models) == 0 or k == 0:
+        return np.zeros((k, len(models)), dtype=bool)
+    seg_sum = seg.sum(axis=1)[:, None]
+    mod_sum = models.rgb_mean.sum(axis=1)[None, :]
+    lo = np.maximum(seg_sum, 1e-9)
+    hi = np.maximum(mod_sum, 1e-9)
+    ratio = np.maximum(lo / hi, hi / lo)
+    blue = chromaticity(seg)[:, None, 2] - chromaticity(models.rgb_mean)[None, :, 2]
+    darker = np.where(lo < hi, 1.0, -1.0)  # +1: the segment is the darker side
+    bright = (seg_sum >= min_sum) & (mod_sum >= min_sum)
+    return bright & (ratio >= min_ratio) & (darker * blue <= -min_red_shift)
+
+
+def same_surface(
+    rgb_a: np.ndarray,
+    rgb_b: np.ndarray,
+    *,
+    tolerance: float,
+    max_ratio: float,
+    min_sum: float,
+    min_red_shift: float,
+) -> np.ndarray:
+    """Pairs of mean colours that can be one surface, in the same light or in sun and shade.
+
+    Chromaticities within ``tolerance``, brightness within ``max_ratio`` either way, and
+    no :func:`not_a_shadow` contradiction at any brightness factor (the darker side is
+    not less blue by ``min_red_shift`` or more).
+
+    Parameters
+    ----------
+    rgb_a, rgb_b : ndarray of shape (A, 3) and (B, 3)
+        Mean RGB (0..255).
+    tolerance : float
+        Largest chromaticity distance (> 0).
+    max_ratio : float
+        Largest brightness factor (>= 1).
+    min_sum : float
+        See :func:`not_a_shadow`.
+    min_red_shift : float
+        See :func:`not_a_shadow`.
+
+    Returns
+    -------
+    ndarray of shape (A, B), bool
+    """
+    if not tolerance > 0:
+        raise ValueError(f"tolerance={tolerance} must be > 0 (a chromaticity distance)")
+    if not max_ratio >= 1:
+        raise ValueError(f"max_ratio={max_ratio} must be >= 1 (a brightness factor)")
+    a = np.asarray(rgb_a, dtype=np.float64).reshape(-1, 3)
+    b = np.asarray(rgb_b, dtype=np.float64).reshape(-1, 3)
+    if a.shape[0] == 0 or b.shape[0] == 0:
+        return np.zeros((a.shape[0], b.shape[0]), dtype=bool)
+    d = np.linalg.norm(chromaticity(a)[:, None] - chromaticity(b)[None], axis=-1)
+    sa = np.maximum(a.sum(axis=1), 1e-9)[:, None]
+    sb = np.maximum(b.sum(axis=1), 1e-9)[None, :]
+    ratio = np.maximum(sa / sb, sb / sa)
+    other = not_a_shadow(
+        a, ChromaModels(b), min_ratio=1.0, min_sum=min_sum, min_red_shift=min_red_shift
+    )
+    return (d <= tolerance) & (ratio <= max_ratio) & ~other
