@@ -183,3 +183,17 @@ def test_native_merging_matches_the_numpy_rounds(rng):
     assert len(empty) == 0 and none == []
     with pytest.raises(ValueError, match="floor="):
         merge_roi_segments_native(seg, (1.0, -1.0, 1.0))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_fused_robust_with_the_verge_blanket_gives_the_unfused_answers(seed, device):
+    """The veto and blanket test decide on the host; the fused frame only paints."""
+    from tests.test_path_robust import _verge_scene
+
+    frame, _ = _verge_scene(seed)
+    cfg = method_config("robust", segmenter="quickshift")
+    a = PathFollower(cfg, device=device, fused=False).step(frame)
+    b = PathFollower(cfg, device=device, fused=True).step(frame)
+    assert a.info == b.info
+    np.testing.assert_array_equal(a.mask, b.mask)
+    assert a.command == b.command
