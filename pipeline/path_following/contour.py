@@ -54,9 +54,18 @@ def _largest_contour(
     if roi is not None and len(contours) > 1:
         r0, c0, r1, c1 = roi
         overlaps = []
+        # Each filled contour is drawn only into an ROI-sized canvas (OpenCV clips the
+        # fill; the pixels inside are those of the full-size fill), and only when its
+        # bounding box meets the ROI: far cheaper than a full frame per contour.
+        canvas = np.zeros((max(r1 - r0, 0), max(c1 - c0, 0)), dtype=np.uint8)
         for c in contours:
-            filled = _fill(mask.shape, c)
-            overlaps.append(int(filled[r0:r1, c0:c1].sum()))
+            x, y, bw, bh = cv2.boundingRect(c)
+            if x >= c1 or y >= r1 or x + bw <= c0 or y + bh <= r0 or canvas.size == 0:
+                overlaps.append(0)
+                continue
+            canvas[:] = 0
+            cv2.drawContours(canvas, [c], -1, 1, thickness=cv2.FILLED, offset=(-c0, -r0))
+            overlaps.append(int(np.count_nonzero(canvas)))
         if max(overlaps) > 0:
             best = max(overlaps)
             tied = [i for i, o in enumerate(overlaps) if o == best]
@@ -101,7 +110,8 @@ def extract_path_contour(
         raise ValueError(f"mask has shape {m.shape}; pass one (H, W) mask")
     if opening_ksize < 0:
         raise ValueError(f"opening_ksize={opening_ksize} must be >= 0 (0 = no opening)")
-    m = np.ascontiguousarray((m != 0).astype(np.uint8))
+    # findContours reads any non-zero uint8 as foreground: convert only other dtypes.
+    m = np.ascontiguousarray(m) if m.dtype == np.uint8 else (m != 0).astype(np.uint8)
     empty = ContourResult(np.zeros_like(m), np.zeros((0, 2), dtype=np.int32))
     first = _largest_contour(m, roi)
     if first is None:
