@@ -81,13 +81,18 @@ def test_follow_frame(benchmark, frames, size, segmenter, method, device):
     assert result.n_midpoints > 0
     # Peer in the same run (absolute times drift here): OpenCV's graph segmentation of
     # the whole frame, t = 140, the segmentation step alone of the thesis's laptop path.
-    peer = cv2.ximgproc.segmentation.createGraphSegmentation(sigma=0.5, k=140.0, min_size=50)
-    peer.processImage(frame)
-    peer_ms = []
-    for _ in range(min(rounds, 20)):
-        t0 = time.perf_counter()
+    # Without the contrib OpenCV (the GPU machine) there is no peer: "n/a" in the table.
+    peer_ms = [float("nan")]
+    if hasattr(cv2, "ximgproc"):
+        peer = cv2.ximgproc.segmentation.createGraphSegmentation(sigma=0.5, k=140.0,
+                                                                 min_size=50)  # fmt: skip
         peer.processImage(frame)
-        peer_ms.append(1000.0 * (time.perf_counter() - t0))
+        peer_ms = []
+        for _ in range(min(rounds, 20)):
+            t0 = time.perf_counter()
+            peer.processImage(frame)
+            peer_ms.append(1000.0 * (time.perf_counter() - t0))
+    benchmark.extra_info["frame_median_ms"] = round(1e3 * benchmark.stats.stats.median, 4)
     table = np.array([[t[k] for k in STAGES] for t in timings])
     mean, std = table.mean(axis=0), table.std(axis=0)
     total = table.sum(axis=1)
@@ -95,15 +100,18 @@ def test_follow_frame(benchmark, frames, size, segmenter, method, device):
         device=_device_name(device), warp=wp.__version__, commit=_commit(),
         segmenter=segmenter, method=method, n=len(timings),
         stages_ms={k: round(float(m), 4) for k, m in zip(STAGES, mean, strict=True)},
-        segments=result.info["n_segments"], peer_graph_ms=round(float(np.median(peer_ms)), 3),
+        segments=result.info["n_segments"],
+        peer_graph_ms=None if np.isnan(peer_ms[0]) else round(float(np.median(peer_ms)), 3),
     )  # fmt: skip
     cells = " | ".join(f"{m:.2f} ± {s:.2f}" for m, s in zip(mean, std, strict=True))
     label = _LABEL[method].format(segmenter)
+    peer_med = float(np.median(peer_ms))
+    peer_cells = ("n/a | n/a" if np.isnan(peer_med)
+                  else f"{peer_med:.2f} | {np.median(total) / peer_med:.2f}")  # fmt: skip
     _rows[(device, label, size)] = (
         f"| {_device_name(device)} | {label} | {size} | {cells} | "
         f"**{total.mean():.2f} ± {total.std():.2f}** | {np.median(total):.2f} | "
-        f"{np.median(peer_ms):.2f} | {np.median(total) / np.median(peer_ms):.2f} | "
-        f"{len(timings)} |"
+        f"{peer_cells} | {len(timings)} |"
     )
 
 

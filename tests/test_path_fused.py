@@ -197,3 +197,21 @@ def test_fused_robust_with_the_verge_blanket_gives_the_unfused_answers(seed, dev
     assert a.info == b.info
     np.testing.assert_array_equal(a.mask, b.mask)
     assert a.command == b.command
+
+
+@pytest.mark.parametrize("method", ["thesis", "robust"])
+def test_staged_classification_gives_the_same_masks(method, device):
+    """The graph-ready classification (per-frame values read from device memory)."""
+    from pipeline.path_following.fused import FusedFrames
+
+    cfg = method_config(method, segmenter="quickshift")
+    plain = PathFollower(cfg, device=device, fused=False)
+    staged = PathFollower(cfg, device=device, fused=True)
+    staged._fused = FusedFrames(device, blur_ksize=cfg.blur_ksize, sigma=cfg.quickshift_sigma,
+                                tau=cfg.quickshift_tau, ratio=cfg.quickshift_ratio,
+                                staged=True)  # fmt: skip
+    for kind, seed in (("straight", 1), ("shadow", 3), ("curved_left", 2)):
+        frame = make_scene(kind, 160, 120, seed=seed).image
+        a, b = plain.step(frame), staged.step(frame)
+        np.testing.assert_array_equal(a.mask, b.mask)
+        assert a.command == b.command and a.info == b.info

@@ -122,3 +122,40 @@ def classify_table(
             if d2 <= threshold:
                 hit = True
     out[k] = wp.uint8(1) if hit else wp.uint8(0)
+
+
+@wp.kernel
+def classify_counted(
+    table: wp.array2d[wp.float64],
+    models: wp.array2d[wp.float64],
+    params: wp.array[wp.float64],
+    n_labels: wp.array[wp.int32],
+    n_models: wp.array[wp.int32],
+    forced: wp.array[wp.uint8],
+    out: wp.array[wp.uint8],
+):
+    """:func:`classify_table` with every per-frame value read from device memory.
+
+    For a recorded CUDA graph: ``params`` = (floor H, S, V, min_sat, threshold),
+    ``n_labels[0]`` = K (threads ``>= K`` do nothing), ``n_models[0]`` = M; no texture.
+    """
+    k = wp.tid()
+    if k >= n_labels[0]:
+        return
+    floor = wp.vec3d(params[0], params[1], params[2])
+    min_sat = params[3]
+    threshold = params[4]
+    mean_a = wp.vec3d(table[k, 4], table[k, 5], table[k, 6])
+    cov_a = wp.mat33d(
+        table[k, 7], table[k, 8], table[k, 9],
+        table[k, 10], table[k, 11], table[k, 12],
+        table[k, 13], table[k, 14], table[k, 15],
+    )  # fmt: skip
+    hit = forced[k] != wp.uint8(0)
+    for m in range(n_models[0]):
+        if not hit:
+            mean_b = wp.vec3d(models[m, 0], models[m, 1], models[m, 2])
+            d2 = floored_distance(mean_a, cov_a, mean_b, unpack(models, m), floor, min_sat)
+            if d2 <= threshold:
+                hit = True
+    out[k] = wp.uint8(1) if hit else wp.uint8(0)

@@ -80,6 +80,8 @@ class _Row:
     graph: Any = None
     keepalive: Any = None
     captured: bool = False
+    paint_graph: Any = None
+    paint_captured: bool = False
 
 
 @dataclass
@@ -123,6 +125,10 @@ class FusedFrames:
         Quick shift parameters.
     use_graphs : bool, optional
         Record and replay CUDA graphs (default: on CUDA only).
+    staged : bool, optional
+        Run the classification and paint in their graph-ready form (every per-frame
+        input staged in device memory; default: as ``use_graphs``). On the CPU this runs
+        that form eagerly, which is how the tests check it.
     """
 
     def __init__(
@@ -134,6 +140,7 @@ class FusedFrames:
         tau: float,
         ratio: float,
         use_graphs: bool | None = None,
+        staged: bool | None = None,
     ) -> None:
         self.device = wp.get_device(device)
         self.blur_ksize = int(blur_ksize)
@@ -141,6 +148,7 @@ class FusedFrames:
         self.use_graphs = self.device.is_cuda if use_graphs is None else bool(use_graphs)
         if self.use_graphs and not self.device.is_cuda:
             raise ValueError(f"use_graphs=True needs a CUDA device, not {self.device}")
+        self.staged = self.use_graphs if staged is None else bool(staged)
         self._sizes: dict[tuple[int, int], _Size] = {}
         self._models_host: wp.array | None = None
         self._models_view = np.zeros((0, 12))
@@ -352,9 +360,18 @@ class FusedFrames:
             self._models_host, self._models_view = self._host((cap, 12), wp.float64)
             self._models_dev = wp.zeros((cap, 12), dtype=wp.float64, device=dev)
             self._no_extra = wp.zeros((0, 1), dtype=wp.float64, device=dev)
+            self._params_host, self._params_view = self._host((5,), wp.float64)
+            self._params_dev = wp.zeros(5, dtype=wp.float64, device=dev)
+            self._m_host, self._m_view = self._host((1,), wp.int32)
+            self._m_dev = wp.zeros(1, dtype=wp.int32, device=dev)
         if m:
             self._models_view[:m, :3] = models_mean
             self._models_view[:m, 3:] = np.reshape(models_cov, (m, 9))
+        prefix = min(TABLE_PREFIX_ROWS, size.stats_buffers.capacity)
+        if self.staged and extra_d2 is None and k <= prefix and m <= MODEL_CAPACITY:
+            return self._classify_paint_graph(entry, size, t, min_saturation_for_hue,
+                                              threshold, forced, m, prefix)  # fmt: skip
+        if m:
             wp.copy(self._models_dev, self._models_host, count=m * 12)
         if extra_d2 is None:
             extra_dev = self._no_extra
@@ -372,6 +389,44 @@ class FusedFrames:
                           wp.float64(threshold), extra_dev, size.values_dev[:k]],
                   outputs=[decided], device=dev)  # fmt: skip
         return self._paint_device(decided, entry, size)
+
+    def _classify_paint_graph(
+        self,
+        entry: _Row,
+        size: _Size,
+        floor: np.ndarray,
+        min_sat: float,
+        threshold: float,
+        forced: np.ndarray,
+        m: int,
+        prefix: int,
+    ) -> np.ndarray:
+        """:meth:`classify_paint` as one recorded graph per crop (every input staged)."""
+        k = int(np.shape(forced)[0])
+        hc, w = entry.crop_rows, size.frame_dev.shape[1]
+        self._params_view[:3] = floor
+        self._params_view[3] = min_sat
+        self._params_view[4] = threshold
+        self._m_view[0] = m
+        size.values_view[:k] = forced
+        if entry.mask is None:
+            entry.mask = wp.zeros((hc, w), dtype=wp.uint8, device=self.device)
+
+        def record() -> None:
+            wp.copy(self._models_dev, self._models_host)
+            wp.copy(self._params_dev, self._params_host)
+            wp.copy(self._m_dev, self._m_host)
+            wp.copy(size.values_dev, size.values_host, count=prefix)
+            wp.launch(_mk.classify_counted, dim=prefix,
+                      inputs=[size.stats_buffers.table, self._models_dev, self._params_dev,
+                              entry.n_labels, self._m_dev, size.values_dev],
+                      outputs=[size.decided_dev], device=self.device)  # fmt: skip
+            stats.lookup_labels_launch(entry.labels, size.decided_dev, out=entry.mask)
+            wp.copy(size.mask_host, entry.mask.flatten(), count=hc * w)
+
+        self._replay(entry, "paint_graph", record)
+        self._wait()
+        return size.mask_view[: hc * w].reshape(hc, w).copy()
 
     def _paint_device(self, values_dev: wp.array, entry: _Row, size: _Size) -> np.ndarray:
         hc, w = entry.crop_rows, size.frame_dev.shape[1]
