@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -11,6 +12,12 @@ from pipeline.path_following.follower import STAGES, resolve_blur
 from pipeline.path_following.segmentation import graph_segment, resolve_segmenter
 from robot.types import Pose2D
 from tests.scenes import KINDS, iou, make_scene
+
+# The graph segmenter needs the contrib OpenCV (installed by pyproject; the GPU machine's
+# OpenCV lacks it, so these cases are skipped there and run everywhere else).
+requires_graph = pytest.mark.skipif(
+    not hasattr(cv2, "ximgproc"), reason="cv2.ximgproc (contrib OpenCV) missing"
+)
 
 # Quick shift runs at 160x120 to keep the CPU suite fast; graph at the thesis's 320x240.
 SIZES = {"graph": (320, 240), "quickshift": (160, 120)}
@@ -73,6 +80,7 @@ def test_mirrored_frame_mirrors_the_steering(segmenter, device):
     assert iou(a.mask[:, ::-1], b.mask) > 0.95
 
 
+@requires_graph
 def test_larger_frames_work(device):
     scene = make_scene("curved_right", 640, 480, seed=4)
     result = _follower("graph", device).step(scene.image)
@@ -81,6 +89,7 @@ def test_larger_frames_work(device):
     assert result.w < 0
 
 
+@requires_graph
 def test_all_black_frame_is_no_path(device):
     for segmenter in ("graph", "quickshift"):
         result = _follower(segmenter, device).step(make_scene("black", 160, 120).image)
@@ -105,6 +114,7 @@ def test_bad_frames_are_rejected(frame, match, device):
         _follower("graph", device).step(frame)
 
 
+@requires_graph
 def test_result_is_a_navigator_output_with_stage_timings(device):
     follower = _follower("graph", device)
     assert isinstance(follower, Navigator)
@@ -119,6 +129,7 @@ def test_result_is_a_navigator_output_with_stage_timings(device):
     assert img.shape == (120, 160, 3) and (img != out.frame).any()
 
 
+@requires_graph
 def test_injected_clock_gives_exact_timings(device):
     ticks = iter(np.arange(0, 100, 0.002))
     follower = PathFollower(
@@ -128,6 +139,7 @@ def test_injected_clock_gives_exact_timings(device):
     assert out.timings_ms == pytest.approx({name: 2.0 for name in STAGES})
 
 
+@requires_graph
 def test_steps_are_deterministic(device):
     scene = make_scene("tiles", 160, 120, seed=5)
     follower = _follower("graph", device)
@@ -180,6 +192,7 @@ def test_opencv_and_kernel_blur_give_identical_results():
         PathFollowerConfig(blur="median")
 
 
+@requires_graph
 def test_low_confidence_when_few_midpoints_or_little_roi_explained(device):
     scene = make_scene("straight", 160, 120, seed=8)
     strict_rows = PathFollowerConfig(segmenter="graph", min_midpoints_frac=0.99)
