@@ -43,6 +43,7 @@ _LAZY = {
     "segment_stats_counted_launch": "kernels.stats",
     "StatsBuffers": "kernels.stats",
     "lookup_labels_launch": "kernels.stats",
+    "row_flag_counts_launch": "kernels.stats",
 }
 
 __all__ = ["cuda_available", "init", "is_cuda", "resolve_device", *sorted(_LAZY)]

@@ -262,3 +262,20 @@ def lookup_labels(
     if lab >= 0 and lab < values.shape[0]:
         v = values[lab]
     out[i, j] = v
+
+
+@wp.kernel
+def row_flag_counts(
+    labels: wp.array2d[wp.int32],
+    flags: wp.array2d[wp.uint8],
+    out: wp.array2d[wp.int32],
+):
+    """``out[i, m]``: pixels of row ``i`` whose label ``l`` has ``flags[l, m]`` set."""
+    i, m = wp.tid()
+    n = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
+    for j in range(labels.shape[1]):
+        lab = labels[i, j]
+        if lab >= 0 and lab < flags.shape[0]:
+            if flags[lab, m] != wp.uint8(0):
+                n += 1
+    out[i, m] = n

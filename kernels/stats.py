@@ -26,6 +26,7 @@ __all__ = [
     "SegmentStats",
     "StatsBuffers",
     "lookup_labels_launch",
+    "row_flag_counts_launch",
     "segment_stats",
     "segment_stats_counted_launch",
     "segment_stats_device",
@@ -306,6 +307,44 @@ def lookup_labels_launch(
     result = output_array(out, (h, w), wp.uint8, dev)
     wp.launch(_k.lookup_labels, dim=(h, w), inputs=[labels_dev, values_dev], outputs=[result],
               device=dev)  # fmt: skip
+    return result
+
+
+def row_flag_counts_launch(
+    labels_dev: wp.array, flags_dev: wp.array, *, out: wp.array | None = None
+) -> wp.array:
+    """Count, per image row and per flag column, the pixels whose label has the flag set.
+
+    With ``flags[k, m]`` = "segment k matches model m", ``out[i, m]`` is how much of row
+    ``i`` model ``m`` covers (the robust follower's blanket test) without the labels
+    leaving the device. Nothing waits.
+
+    Parameters
+    ----------
+    labels_dev : wp.array2d of shape (H, W), int32
+        Labels on any Warp device.
+    flags_dev : wp.array2d of shape (C, M), uint8
+        Flags per label on the same device; labels outside ``0 .. C-1`` count for none.
+    out : wp.array2d of shape (H, M), int32, optional
+        Preallocated output on the same device.
+
+    Returns
+    -------
+    wp.array2d of shape (H, M), int32
+    """
+    init()
+    check_device_array(labels_dev, "labels_dev", 2, (wp.int32,))
+    if not isinstance(flags_dev, wp.array) or flags_dev.ndim != 2 or flags_dev.dtype != wp.uint8:
+        raise ValueError("flags_dev must be a 2-D uint8 warp array (labels x flags)")
+    dev = labels_dev.device
+    if flags_dev.device != dev:
+        raise ValueError(f"flags_dev is on {flags_dev.device} but labels_dev on {dev}")
+    h = labels_dev.shape[0]
+    m = flags_dev.shape[1]
+    result = output_array(out, (h, m), wp.int32, dev)
+    if m:
+        wp.launch(_k.row_flag_counts, dim=(h, m), inputs=[labels_dev, flags_dev],
+                  outputs=[result], device=dev)  # fmt: skip
     return result
 
 

@@ -215,3 +215,21 @@ def test_staged_classification_gives_the_same_masks(method, device):
         a, b = plain.step(frame), staged.step(frame)
         np.testing.assert_array_equal(a.mask, b.mask)
         assert a.command == b.command and a.info == b.info
+
+
+def test_row_flag_counts_match_the_blanket_coverage(device, rng):
+    from pipeline.path_following.model import blanket_models, blankets_from_coverage
+
+    init()
+    labels = np.sort(rng.integers(0, 30, (23, 41)), axis=1).astype(np.int32)
+    match = rng.random((30, 3)) < 0.5
+    got = stats.row_flag_counts_launch(
+        wp.array(labels, device=device), wp.array(match.astype(np.uint8), device=device)
+    ).numpy()
+    expected = np.stack([np.take(match[:, m], labels).sum(axis=1) for m in range(3)], axis=1)
+    np.testing.assert_array_equal(got, expected)
+    for rows in (0.0, 0.3, 0.7):
+        np.testing.assert_array_equal(blankets_from_coverage(got, 41, rows),
+                                      blanket_models(match, labels, rows))  # fmt: skip
+    with pytest.raises(ValueError, match="flags_dev"):
+        stats.row_flag_counts_launch(wp.array(labels, device=device), wp.zeros(3, device=device))

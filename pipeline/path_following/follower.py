@@ -50,6 +50,7 @@ from pipeline.path_following.model import (
     PathModel,
     SegmentModels,
     blanket_models,
+    blankets_from_coverage,
     build_path_model,
     match_segments,
     roi_spread,
@@ -681,7 +682,7 @@ class PathFollower:
             # Issue 6: a model whose equation 4.3 matches cover nearly the whole width on
             # most rows, of another material than a kept model that does not, is the
             # verge, not the path (measured before the veto, which cuts holes in it).
-            drop = self._blankets(match, crop_labels(), chroma)
+            drop = self._blankets(match, crop_labels, chroma)
             if drop.any():
                 match = match[:, ~drop]
                 veto = None if veto is None else veto[:, ~drop]
@@ -791,7 +792,10 @@ class PathFollower:
         )
 
     def _blankets(
-        self, match: np.ndarray, labels: np.ndarray, chroma: ChromaModels | None
+        self,
+        match: np.ndarray,
+        crop_labels: Callable[[], np.ndarray],
+        chroma: ChromaModels | None,
     ) -> np.ndarray:
         """Classifier columns to drop as blankets (issue 6; ``blanket_rows``).
 
@@ -800,7 +804,13 @@ class PathFollower:
         (:func:`.shadow.same_surface`: a square in sun and shade, or in one light) is kept.
         """
         cfg = self.config
-        blanket = blanket_models(match, labels, float(cfg.blanket_rows))
+        if self._fused is not None:
+            # Fused: the per-row coverage is counted on the device (the labels stay there).
+            covered = self._fused.row_coverage(match)
+            blanket = blankets_from_coverage(covered, self._fused.crop_width,
+                                             float(cfg.blanket_rows))  # fmt: skip
+        else:
+            blanket = blanket_models(match, crop_labels(), float(cfg.blanket_rows))
         if not blanket.any() or blanket.all():
             return np.zeros_like(blanket)
         if chroma is not None and cfg.shadow_tolerance > 0 and cfg.shadow_veto_shift is not None:

@@ -315,7 +315,37 @@ class FusedFrames:
         entry, size = self._row, self._size
         if entry is None or size is None or entry.labels is None:
             raise RuntimeError("labels() needs segment() first")
-        return entry.labels.numpy()
+        hc, w = entry.crop_rows, size.frame_dev.shape[1]
+        wp.copy(size.labels_host, entry.labels.flatten(), count=hc * w)  # pinned: no allocation
+        self._wait()
+        return size.labels_view[: hc * w].reshape(hc, w).copy()
+
+    @property
+    def crop_width(self) -> int:
+        """Width W [px] of the last crop."""
+        if self._size is None:
+            raise RuntimeError("crop_width needs horizon_counts() first")
+        return int(self._size.frame_dev.shape[1])
+
+    def row_coverage(self, match: np.ndarray) -> np.ndarray:
+        """Per crop row, the pixels whose segment matches each model (device count).
+
+        Parameters
+        ----------
+        match : ndarray of shape (K, M), bool
+            Segment-model matches of the last crop.
+
+        Returns
+        -------
+        ndarray of shape (crop rows, M), int32
+        """
+        entry, size = self._row, self._size
+        if entry is None or size is None or entry.labels is None:
+            raise RuntimeError("row_coverage() needs segment() first")
+        flags = wp.array(np.ascontiguousarray(match, dtype=np.uint8), dtype=wp.uint8,
+                         device=self.device)  # fmt: skip
+        out = stats.row_flag_counts_launch(entry.labels, flags)
+        return out.numpy()
 
     # -- stage 3: the mask --------------------------------------------------------------------
     def classify_paint(

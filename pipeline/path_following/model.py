@@ -40,6 +40,7 @@ __all__ = [
     "PathModel",
     "SegmentModels",
     "blanket_models",
+    "blankets_from_coverage",
     "build_path_model",
     "check_floor",
     "classify_segments",
@@ -598,7 +599,34 @@ def blanket_models(
     rows = np.repeat(np.arange(h), w) * k + lab.reshape(-1)
     per_row = np.bincount(rows, minlength=h * k).reshape(h, k).astype(np.float64)
     covered = per_row @ m.astype(np.float64)  # (H, M) pixels per row
-    full = (covered >= min_width_frac * w).mean(axis=0)
+    return blankets_from_coverage(covered, w, max_rows, min_width_frac=min_width_frac)
+
+
+def blankets_from_coverage(
+    covered: np.ndarray, width: int, max_rows: float, *, min_width_frac: float = 0.95
+) -> np.ndarray:
+    """Apply the test of :func:`blanket_models` to per-row coverage counted elsewhere.
+
+    Parameters
+    ----------
+    covered : ndarray of shape (H, M)
+        Pixels of each crop row that each model's matched segments cover (e.g. from
+        :func:`kernels.stats.row_flag_counts_launch`, on the device).
+    width : int
+        Crop width W [px].
+    max_rows, min_width_frac
+        As in :func:`blanket_models`.
+
+    Returns
+    -------
+    ndarray of shape (M,), bool
+    """
+    c = np.asarray(covered, dtype=np.float64)
+    if c.ndim != 2 or width < 1:
+        raise ValueError(f"covered has shape {c.shape} and width={width}; pass (H, M) and >= 1")
+    if c.shape[0] == 0 or c.shape[1] == 0:
+        return np.zeros(c.shape[1], dtype=bool)
+    full = (c >= min_width_frac * width).mean(axis=0)
     return full > max_rows
 
 
