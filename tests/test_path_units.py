@@ -336,3 +336,23 @@ def test_graph_segmenter_without_contrib_says_what_to_install(monkeypatch):
     image = np.zeros((32, 32, 3), np.uint8)
     with pytest.raises(ImportError, match="opencv-contrib-python-headless"):
         graph_segment(image)
+
+
+def test_perspective_cut_removes_what_widens_above_a_neck():
+    from pipeline.path_following.contour import cut_where_widening
+
+    region = np.zeros((60, 80), np.uint8)
+    for r in range(30, 60):  # a path narrowing upwards, 40 px at the bottom to 12 px
+        half = 6 + (r - 30) * 14 // 30
+        region[r, 40 - half : 40 + half] = 1
+    assert cut_where_widening(region, 3.0) == 0  # a plain path keeps every row
+    region[28:30, 38:42] = 1  # a 4 px neck...
+    region[5:28, 0:80] = 1  # ...under a tree band as wide as the frame
+    assert cut_where_widening(region, 3.0) == 28
+    res = extract_path_contour(region, 0, widen=3.0)
+    assert res.mask[:28].sum() == 0 and res.mask[30:].sum() == region[30:].sum()
+    assert extract_path_contour(region, 0).mask[:28].sum() > 0  # the thesis keeps it
+    with pytest.raises(ValueError, match=r"widen=1\.0"):
+        cut_where_widening(region, 1.0)
+    with pytest.raises(ValueError, match=r"widen=0\.5"):
+        PathFollowerConfig(widen=0.5)

@@ -108,6 +108,10 @@ class PathFollowerConfig:
         How the path patch is chosen among the classified patches: ``"perimeter"``
         (largest contour perimeter, thesis 4.7) or ``"roi_overlap"`` (largest overlap with
         the ROI, issue 6).
+    widen : float or None
+        Perspective prior on the path region (issue 6): going up from the bottom, cut the
+        region at the first row wider than ``widen`` times the narrowest row below it
+        (:func:`.contour.cut_where_widening`). None: the thesis (no cut).
     shadow_tolerance : float
         Shadow-tolerant matching (:mod:`.shadow`; issues 6, 8): a segment whose mean
         chromaticity ``rgb / (r + g + b)`` lies within this Euclidean distance of a kept
@@ -195,6 +199,7 @@ class PathFollowerConfig:
     min_saturation_for_hue: float = 0.15
     opening_ksize: int = 7
     region: str = "perimeter"
+    widen: float | None = None
     shadow_tolerance: float = 0.0
     shadow_max_ratio: float = 8.0
     shadow_min_sum: float = 30.0
@@ -275,6 +280,8 @@ class PathFollowerConfig:
             )
         if self.opening_ksize < 0:
             raise ValueError(f"opening_ksize={self.opening_ksize} must be >= 0 (0 = off)")
+        if self.widen is not None and not self.widen > 1.0:
+            raise ValueError(f"widen={self.widen} must be > 1 (or None: no perspective cut)")
         if not 0.0 <= self.shadow_tolerance < 1.0:
             raise ValueError(
                 f"shadow_tolerance={self.shadow_tolerance} must be a chromaticity distance "
@@ -378,4 +385,9 @@ ROBUST: dict[str, object] = {
     # another material than a kept model that does not, is the verge (freiburg_nb2;
     # 0.3-0.5 give the same scores).
     "blanket_rows": 0.5,
+    # Perspective: a path narrows towards the horizon; above a row 3x wider than the
+    # narrowest below it the region is a tree band or verge joined over a neck
+    # (freiburg_nb2 with graph: the sign right, dev 0.748 -> 0.749; Quick shift and every
+    # rendered measure unchanged; 2.0 flips ra_forest_road's command, 4.0 cuts nothing).
+    "widen": 3.0,
 }

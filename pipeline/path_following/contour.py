@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["ContourResult", "extract_path_contour", "middle_points"]
+__all__ = ["ContourResult", "cut_where_widening", "extract_path_contour", "middle_points"]
 
 
 @dataclass(frozen=True)
@@ -86,6 +86,7 @@ def extract_path_contour(
     opening_ksize: int = 7,
     *,
     roi: tuple[int, int, int, int] | None = None,
+    widen: float | None = None,
 ) -> ContourResult:
     """Select the path patch with the largest contour, open it, and contour it again.
 
@@ -99,6 +100,11 @@ def extract_path_contour(
         ``(r0, c0, r1, c1)`` in mask coordinates: choose the patch overlapping the ROI
         most instead of the largest perimeter (issue 6; the thesis found the perimeter
         more robust on its data).
+    widen : float, optional
+        Perspective prior (issue 6): a path narrows towards the horizon, so going up
+        from the bottom row, the region is cut at the first row whose width exceeds
+        ``widen`` times the narrowest row below it (see :func:`cut_where_widening`).
+        None (the thesis) keeps the whole region.
 
     Returns
     -------
@@ -123,7 +129,62 @@ def extract_path_contour(
     final = _largest_contour(patch, roi)
     if final is None:
         return empty
-    return ContourResult(_fill(m.shape, final), final.reshape(-1, 2).astype(np.int32))
+    region = _fill(m.shape, final)
+    if widen is not None:
+        cut = cut_where_widening(region, widen)
+        if cut > 0:
+            region[:cut] = 0
+            final = _largest_contour(region, roi)
+            if final is None:
+                return empty
+            region = _fill(m.shape, final)
+    return ContourResult(region, final.reshape(-1, 2).astype(np.int32))
+
+
+def cut_where_widening(region: np.ndarray, widen: float, *, min_rows: int = 3) -> int:
+    """Return the first row to keep under the perspective prior (0: keep every row).
+
+    Scanning up from the bottom, the width of each row (its path pixels) is compared with
+    the narrowest row seen below it; the first row wider than ``widen`` times that
+    minimum, after at least ``min_rows`` rows with path pixels, starts what is cut (that
+    row and every row above it). The scan stops at the region's top (its first empty
+    row). A path seen from the ground narrows with distance; a
+    tree band or a verge that the classification joins to it above a neck widens again.
+
+    Parameters
+    ----------
+    region : ndarray of shape (H, W)
+        Non-zero = path.
+    widen : float
+        Allowed widening factor (> 1).
+    min_rows : int
+        Rows with path pixels scanned before the test starts.
+
+    Returns
+    -------
+    int
+        Index of the first row kept (rows above it are cut); 0 when nothing is cut.
+    """
+    if not widen > 1.0:
+        raise ValueError(f"widen={widen} must be > 1 (a factor on the narrowest row below)")
+    if min_rows < 1:
+        raise ValueError(f"min_rows={min_rows} must be >= 1")
+    up = np.count_nonzero(np.asarray(region), axis=1)[::-1].astype(np.float64)  # bottom first
+    n = up.shape[0]
+    filled = np.flatnonzero(up > 0)
+    if filled.size == 0:
+        return 0
+    start = int(filled[0])
+    run = up[start:]
+    gap = np.flatnonzero(run == 0)
+    end = int(gap[0]) if gap.size else run.shape[0]  # the region's rows end at a gap
+    run = run[:end]
+    narrowest = np.minimum.accumulate(run)
+    # Row i (i >= min_rows, i.e. after min_rows rows) against the narrowest of rows < i.
+    wider = np.flatnonzero(run[min_rows:] > widen * narrowest[min_rows - 1 : -1]) + min_rows
+    if wider.size:
+        return n - (start + int(wider[0]))
+    return 0  # (rows above a gap hold no path pixels of this region: nothing to cut)
 
 
 def middle_points(region: np.ndarray) -> np.ndarray:

@@ -745,7 +745,8 @@ class PathFollower:
             )
             crop_mask = (prob[row:] >= 0.5).astype(np.uint8)
         region = extract_path_contour(
-            crop_mask, cfg.opening_ksize, roi=roi_crop if cfg.region == "roi_overlap" else None
+            crop_mask, cfg.opening_ksize, roi=roi_crop if cfg.region == "roi_overlap" else None,
+            widen=cfg.widen,
         )
         t8 = clock()
         t["contour"] = t8 - t7
