@@ -128,6 +128,25 @@ def _check_n_labels(n_labels: object) -> int:
     return int(n_labels)
 
 
+def _check_image_pair(rgb_dev: wp.array, labels_dev: wp.array) -> tuple[int, int]:
+    """Check an RGB and a label device array of one (H, W) on one device; return (H, W)."""
+    check_device_array(rgb_dev, "rgb_dev", 3, (wp.uint8,), channels=3)
+    check_device_array(labels_dev, "labels_dev", 2, (wp.int32,))
+    h, w = labels_dev.shape
+    if tuple(rgb_dev.shape[:2]) != (h, w):
+        raise ValueError(
+            f"labels_dev has shape {tuple(labels_dev.shape)} but rgb_dev is "
+            f"{tuple(rgb_dev.shape)}; they must cover the same (H, W) pixels"
+        )
+    if labels_dev.device != rgb_dev.device:
+        raise ValueError(
+            f"labels_dev is on {labels_dev.device} but rgb_dev on {rgb_dev.device}; use one device"
+        )
+    if h * w > MAX_PIXELS:
+        raise ValueError(f"rgb_dev has {h * w} pixels; at most {MAX_PIXELS} are supported")
+    return int(h), int(w)
+
+
 def segment_stats_launch(
     rgb_dev: wp.array,
     labels_dev: wp.array,
@@ -144,20 +163,7 @@ def segment_stats_launch(
     preallocated (K, 18) float64 table on the same device.
     """
     init()
-    check_device_array(rgb_dev, "rgb_dev", 3, (wp.uint8,), channels=3)
-    check_device_array(labels_dev, "labels_dev", 2, (wp.int32,))
-    h, w = labels_dev.shape
-    if tuple(rgb_dev.shape[:2]) != (h, w):
-        raise ValueError(
-            f"labels_dev has shape {tuple(labels_dev.shape)} but rgb_dev is "
-            f"{tuple(rgb_dev.shape)}; they must cover the same (H, W) pixels"
-        )
-    if labels_dev.device != rgb_dev.device:
-        raise ValueError(
-            f"labels_dev is on {labels_dev.device} but rgb_dev on {rgb_dev.device}; use one device"
-        )
-    if h * w > MAX_PIXELS:
-        raise ValueError(f"rgb_dev has {h * w} pixels; at most {MAX_PIXELS} are supported")
+    h, w = _check_image_pair(rgb_dev, labels_dev)
     k = _check_n_labels(n_labels)
     r0, c0, r1, c1 = _check_roi(roi, h, w)
     dev = rgb_dev.device
@@ -242,16 +248,7 @@ def segment_stats_counted_launch(
         ``buffers.table``.
     """
     init()
-    check_device_array(rgb_dev, "rgb_dev", 3, (wp.uint8,), channels=3)
-    check_device_array(labels_dev, "labels_dev", 2, (wp.int32,))
-    h, w = labels_dev.shape
-    if tuple(rgb_dev.shape[:2]) != (h, w):
-        raise ValueError(
-            f"labels_dev has shape {tuple(labels_dev.shape)} but rgb_dev is "
-            f"{tuple(rgb_dev.shape)}; they must cover the same (H, W) pixels"
-        )
-    if h * w > MAX_PIXELS:
-        raise ValueError(f"rgb_dev has {h * w} pixels; at most {MAX_PIXELS} are supported")
+    h, w = _check_image_pair(rgb_dev, labels_dev)
     if not isinstance(buffers, StatsBuffers):
         raise ValueError(f"buffers must be StatsBuffers; got {type(buffers).__name__}")
     if buffers.capacity < h * w:

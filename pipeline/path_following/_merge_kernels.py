@@ -9,6 +9,8 @@ step for step (same candidate order, same ties, same order of the models after a
 
 import warp as wp
 
+from pipeline.path_following._mahalanobis_kernels import unpack
+
 wp.set_module_options({"enable_backward": False})
 
 TINY = wp.constant(wp.float64(1e-300))
@@ -86,20 +88,11 @@ def slot_mean(packed: wp.array2d[wp.float64], s: int) -> wp.vec3d:
 
 
 @wp.func
-def slot_cov(packed: wp.array2d[wp.float64], s: int) -> wp.mat33d:
-    return wp.mat33d(
-        packed[s, 3], packed[s, 4], packed[s, 5],
-        packed[s, 6], packed[s, 7], packed[s, 8],
-        packed[s, 9], packed[s, 10], packed[s, 11],
-    )  # fmt: skip
-
-
-@wp.func
 def slot_distance(
     packed: wp.array2d[wp.float64], a: int, b: int, floor: wp.vec3d, min_sat: wp.float64
 ) -> wp.float64:
     return closed_form_distance(
-        slot_mean(packed, a), slot_cov(packed, a), slot_mean(packed, b), slot_cov(packed, b),
+        slot_mean(packed, a), unpack(packed, a), slot_mean(packed, b), unpack(packed, b),
         floor, min_sat,
     )
 
