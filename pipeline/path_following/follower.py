@@ -582,7 +582,7 @@ class PathFollower:
         t6 = clock()
         t["detect_segments"] = t6 - t5
         return self._finish(frame, row, roi_crop, segments, seg_stats, texture, n_labels,
-                            fused.paint, t, t6, memory, fused.labels)  # paint: see _finish
+                            None, t, t6, memory, fused.labels)
 
     def _finish(
         self,
@@ -593,7 +593,7 @@ class PathFollower:
         seg_stats: Any,
         texture: TextureStats | None,
         n_labels: int,
-        paint: Callable[[np.ndarray], np.ndarray],
+        paint: Callable[[np.ndarray], np.ndarray] | None,
         t: dict[str, float],
         t6: float,
         memory: _Memory | None,
@@ -718,6 +718,7 @@ class PathFollower:
         t["classify"] = t7 - t6
 
         if self._fused is None:
+            assert paint is not None  # the unfused path paints on the host
             crop_mask = paint(is_path)
         else:
             # With the decision made on the host, no models go up: the kernel paints

@@ -1,7 +1,7 @@
 """The follower's device work with Quick shift, fused: few launches, few waits, small copies.
 
 :class:`FusedFrames` runs the per-frame kernels of :class:`~.follower.PathFollower` with
-the Quick shift segmenter as two recorded CUDA graphs and one lookup launch per frame:
+the Quick shift segmenter as three recorded CUDA graphs per frame:
 
 1. **horizon graph** (one per frame size): the copy of the frame from a pinned staging
    buffer to the device, the three horizon kernels, and the copy of the per-row counts
@@ -9,13 +9,19 @@ the Quick shift segmenter as two recorded CUDA graphs and one lookup launch per 
 2. **crop graph** (one per horizon row, least recently used of :data:`MAX_ROW_GRAPHS`
    dropped): the median blur of the crop, Quick shift (density, link, roots, labels and
    K), the segment statistics sized for the largest possible K (so nothing waits for K),
-   and the copy of K back. One wait; then K rows of the statistics table (and, for the
-   robust method's centre weighting, the ROI's rows of labels) come back. One wait.
-3. **paint**: the per-segment path decision goes up (K bytes), one kernel turns it into
-   the crop's mask on the device, and the uint8 mask comes back. One wait.
+   and the copies back of K, of the table's first :data:`TABLE_PREFIX_ROWS` rows and
+   (for the robust method's centre weighting) of the ROI's rows of labels. One wait
+   (a second only when K exceeds the prefix).
+3. **classify and paint graph** (one per horizon row): the M kept path models, the
+   floors and the K forced flags (segments the host already decided, e.g. shadow
+   matches) go up from staging buffers, one kernel classifies every segment against the
+   models (eq. 4.3) straight from the statistics table on the device, one kernel turns
+   the decisions into the crop's mask, and the uint8 mask comes back. One wait. Methods
+   that need every segment-model match on the host (the robust veto and blanket test)
+   send no models: the kernel then paints exactly the host's decision.
 
-So only the small per-segment tables and the mask cross the bus, and the host runs the
-ROI model, the classification, the contour and the control law on them. On the CPU the
+So only the small per-segment tables and the mask cross the bus; the host runs the ROI
+model merging, the contour and the control law. On the CPU the
 same launches run eagerly (no graphs), which is how the tests check on CI that the fused
 frame gives exactly the follower's unfused answers.
 """
@@ -466,22 +472,3 @@ class FusedFrames:
         wp.copy(size.mask_host, entry.mask.flatten(), count=hc * w)
         self._wait()
         return size.mask_view[: hc * w].reshape(hc, w).copy()
-
-    def paint(self, is_path: np.ndarray) -> np.ndarray:
-        """Return the crop's uint8 mask, 1 where the pixel's segment is path.
-
-        Parameters
-        ----------
-        is_path : ndarray of shape (K,), bool
-            The decision for each segment of the last :meth:`segment`.
-        """
-        entry, size = self._row, self._size
-        if entry is None or size is None or entry.labels is None:
-            raise RuntimeError("paint() needs segment() first")
-        k = int(np.shape(is_path)[0])
-        hc, w = entry.crop_rows, size.frame_dev.shape[1]
-        if k == 0:
-            return np.zeros((hc, w), np.uint8)
-        size.values_view[:k] = is_path
-        wp.copy(size.values_dev, size.values_host, count=k)
-        return self._paint_device(size.values_dev[:k], entry, size)
