@@ -19,7 +19,7 @@ import warp as wp
 
 from kernels.device import init, resolve_device
 from pipeline.path_following import _mahalanobis_kernels as _k
-from pipeline.path_following.model import check_floor, pairwise_mahalanobis_sq
+from pipeline.path_following.model import check_floor, hsv_difference, pairwise_mahalanobis_sq
 
 __all__ = ["WarpPairwise", "pairwise_closed_form", "pairwise_host", "pairwise_numpy"]
 
@@ -85,14 +85,9 @@ def pairwise_closed_form(
     if na == 0 or nb == 0:
         return np.zeros((na, nb), dtype=np.float64)
     r = np.sqrt(t)
-    # Differences in floor units, hue on the circle and scaled for grey (hsv_difference).
-    dh = np.mod(ma[:, None, 0] - mb[None, :, 0] + 180.0, 360.0) - 180.0
-    if min_saturation_for_hue > 0:
-        s_min = np.minimum(ma[:, None, 1], mb[None, :, 1])
-        dh = dh * np.clip(s_min / min_saturation_for_hue, 0.0, 1.0)
-    y0 = dh / r[0]
-    y1 = (ma[:, None, 1] - mb[None, :, 1]) / r[1]
-    y2 = (ma[:, None, 2] - mb[None, :, 2]) / r[2]
+    # Differences in floor units, hue on the circle and scaled for grey.
+    y = hsv_difference(ma[:, None], mb[None], min_saturation_for_hue) / r
+    y0, y1, y2 = y[..., 0], y[..., 1], y[..., 2]
     # The six entries of the symmetrised A = (cov_a + cov_b) in floor units.
     scale = 1.0 / (r[:, None] * r[None, :])
     sa = 0.5 * (ca + np.swapaxes(ca, 1, 2)) * scale
