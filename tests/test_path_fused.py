@@ -187,13 +187,23 @@ def test_native_merging_matches_the_numpy_rounds(rng):
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_fused_robust_with_the_verge_blanket_gives_the_unfused_answers(seed, device):
-    """The veto and blanket test decide on the host; the fused frame only paints."""
+    """The veto, blanket test and shadow match run on the device, as on the host."""
     from tests.test_path_robust import _verge_scene
 
     frame, _ = _verge_scene(seed)
     cfg = method_config("robust", segmenter="quickshift")
     a = PathFollower(cfg, device=device, fused=False).step(frame)
-    b = PathFollower(cfg, device=device, fused=True).step(frame)
+    fused = PathFollower(cfg, device=device, fused=True)
+    calls = []
+    run = fused._fused.classify_robust
+
+    def spy(*args, **kwargs):
+        calls.append(1)
+        return run(*args, **kwargs)
+
+    fused._fused.classify_robust = spy
+    b = fused.step(frame)
+    assert calls == [1]  # the device classified
     assert a.info == b.info
     np.testing.assert_array_equal(a.mask, b.mask)
     assert a.command == b.command
@@ -233,3 +243,104 @@ def test_row_flag_counts_match_the_blanket_coverage(device, rng):
                                       blanket_models(match, labels, rows))  # fmt: skip
     with pytest.raises(ValueError, match="flags_dev"):
         stats.row_flag_counts_launch(wp.array(labels, device=device), wp.zeros(3, device=device))
+
+
+def _robust_reference(seg, rgb_seg, labels, models_mean, models_cov, models_rgb, p):
+    """The robust classification from the host's NumPy functions (the kernels' reference)."""
+    from pipeline.path_following.model import blanket_models
+    from pipeline.path_following.shadow import (
+        ChromaModels,
+        not_a_shadow,
+        same_surface,
+        shadow_match,
+    )
+
+    d2 = pairwise_numpy(seg.mean, seg.cov, models_mean, models_cov, p["floor"], p["min_sat"])
+    match = d2 <= p["threshold"]
+    chroma = ChromaModels(models_rgb)
+    veto = np.zeros_like(match)
+    if p["veto_shift"] is not None:
+        veto = not_a_shadow(rgb_seg, chroma, min_ratio=p["shadow_min_ratio"],
+                            min_sum=p["shadow_min_sum"], min_red_shift=p["veto_shift"])  # fmt: skip
+    drop = np.zeros(match.shape[1], dtype=bool)
+    if p["blanket_rows"] is not None and match.shape[1] > 1:
+        blanket = blanket_models(match, labels, p["blanket_rows"])
+        if blanket.any() and not blanket.all():
+            if p["shadow_tolerance"] > 0 and p["veto_shift"] is not None:
+                same = same_surface(models_rgb[blanket], models_rgb[~blanket],
+                                    tolerance=p["shadow_tolerance"],
+                                    max_ratio=p["shadow_max_ratio"],
+                                    min_sum=p["shadow_min_sum"],
+                                    min_red_shift=p["veto_shift"]).any(axis=1)  # fmt: skip
+                blanket[np.flatnonzero(blanket)[same]] = False
+            drop = blanket
+    is_path = (match & ~veto)[:, ~drop].any(axis=1)
+    shadow = np.zeros(len(seg), dtype=bool)
+    if p["shadow_tolerance"] > 0:
+        shadow = shadow_match(rgb_seg, ChromaModels(models_rgb[~drop]),
+                              tolerance=p["shadow_tolerance"], max_ratio=p["shadow_max_ratio"],
+                              min_sum=p["shadow_min_sum"], min_ratio=p["shadow_min_ratio"],
+                              min_blue_shift=p["shadow_min_blue_shift"])  # fmt: skip
+    return is_path | shadow, drop, {"veto": veto[:, ~drop] & match[:, ~drop], "shadow": shadow}
+
+
+@pytest.mark.parametrize(
+    ("veto_shift", "blanket_rows", "tolerance", "blue"),
+    [(0.02, 0.5, 0.07, 0.01), (None, 0.5, 0.07, None), (0.0, None, 0.07, -0.01),
+     (0.02, 0.3, 0.0, 0.01), (None, None, 0.0, None)],
+)  # fmt: skip
+def test_robust_device_classification_matches_the_host_functions(
+    device, rng, veto_shift, blanket_rows, tolerance, blue
+):
+    """Equation 4.3, veto, blankets with their same-surface exception and shadow matches."""
+    from pipeline.path_following.fused import FusedFrames
+    from pipeline.path_following.model import SegmentModels
+
+    init()
+    frame = make_scene("shadow", 160, 120, seed=3).image
+    fused = FusedFrames(device, blur_ksize=5, sigma=2.0, tau=6.0, ratio=0.5)
+    fused.horizon_counts(frame)
+    crop = fused.segment(30, (66, 64, 90, 96))
+    labels = fused.labels()
+    seg = SegmentModels.from_stats(crop.stats)
+    rgb_seg = crop.stats.rgb_mean
+    k = crop.n_labels
+    assert k > 20
+    pick = rng.choice(k, 4, replace=False)
+    models_mean = seg.mean[pick].copy()
+    models_cov = seg.cov[pick] * 4.0
+    models_cov[0] = np.diag([1e6, 10.0, 10.0])  # matches everything: a blanket
+    # A model twice as bright as segments, less blue (their shadows) or bluer (a veto).
+    models_rgb = np.stack([
+        [40.0, 170.0, 30.0], rgb_seg[pick[1]] * 2.0 * np.array([1.04, 1.0, 0.9]),
+        rgb_seg[pick[2]] * 2.0 * np.array([0.9, 1.0, 1.12]), rgb_seg[pick[3]],
+    ])  # fmt: skip
+    for case in ("all", "same_surface"):
+        if case == "same_surface":  # the blanket has a non-blanket model's colour
+            models_rgb[0] = models_rgb[3]
+        p = dict(floor=(400.0, 0.01, 0.01), min_sat=0.1, threshold=1.0,
+                 shadow_tolerance=tolerance, shadow_max_ratio=8.0, shadow_min_ratio=1.5,
+                 shadow_min_sum=30.0, shadow_min_blue_shift=blue, veto_shift=veto_shift,
+                 blanket_rows=blanket_rows)  # fmt: skip
+        is_path, drop, seen = _robust_reference(seg, rgb_seg, labels, models_mean, models_cov,
+                                                models_rgb, p)  # fmt: skip
+        mask, got_drop = fused.classify_robust(
+            models_mean, models_cov, models_rgb, floor=p["floor"], threshold=p["threshold"],
+            min_saturation_for_hue=p["min_sat"], shadow_tolerance=tolerance,
+            shadow_max_ratio=8.0, shadow_min_ratio=1.5, shadow_min_sum=30.0,
+            shadow_min_blue_shift=blue, veto_shift=veto_shift, blanket_rows=blanket_rows,
+        )  # fmt: skip
+        np.testing.assert_array_equal(got_drop, drop)
+        np.testing.assert_array_equal(mask, is_path.astype(np.uint8)[labels])
+        if blanket_rows is not None:  # the test decides something
+            assert drop[0] == (case == "all" or tolerance == 0 or veto_shift is None)
+        if veto_shift is not None and case == "all":
+            assert seen["veto"].any()
+        if tolerance > 0:
+            assert seen["shadow"].any()
+    with pytest.raises(ValueError, match="models_rgb has shape"):
+        fused.classify_robust(models_mean, models_cov, models_rgb[:2], floor=p["floor"],
+                              threshold=1.0, min_saturation_for_hue=0.1, shadow_tolerance=0.0,
+                              shadow_max_ratio=8.0, shadow_min_ratio=1.5, shadow_min_sum=30.0,
+                              shadow_min_blue_shift=None, veto_shift=None,
+                              blanket_rows=None)  # fmt: skip

@@ -638,12 +638,18 @@ class PathFollower:
             if cfg.classify_floor_gain > 0:
                 tex_floor = max(tex_floor, cfg.classify_floor_gain * _mixture_var(own_tex))
             extra = texture_distance_sq(texture, models_tex, tex_floor)
-        # Fused without the issue-6 veto and blanket test (which need every segment's
-        # match to every model on the host): the device classifies, with the paint.
-        on_device = self._fused is not None and (
-            cfg.shadow_veto_shift is None and cfg.blanket_rows is None
-        )
-        own_chroma = chroma = veto = None
+        robust = (
+            cfg.shadow_tolerance > 0 or cfg.shadow_veto_shift is not None
+            or cfg.blanket_rows is not None
+        )  # fmt: skip
+        # Fused, the device classifies every segment (with the paint): the thesis method
+        # in one kernel, the robust one (veto, blanket test, shadow match) in four.
+        on_device = self._fused is not None and not robust
+        robust_on_device = (
+            self._fused is not None and robust and extra is None and classifier is path
+            and self._fused.fits_robust(len(segments), len(models))
+        )  # fmt: skip
+        own_chroma = chroma = None
         if cfg.shadow_tolerance > 0 or cfg.shadow_veto_shift is not None:
             own_chroma = ChromaModels.from_groups(
                 seg_stats.rgb_mean,
@@ -657,72 +663,39 @@ class PathFollower:
                 chroma = own_chroma.concat(memory.models_chroma)
             if len(chroma) != len(classifier.models):
                 chroma = None  # a previous frame without colours: no veto, no spare
-        if cfg.shadow_veto_shift is not None and chroma is not None:
-            # Issue 6: a darker match that is not bluer is another material, not shade.
-            veto = not_a_shadow(
-                seg_stats.rgb_mean,
-                chroma,
-                min_ratio=cfg.shadow_min_ratio,
-                min_sum=cfg.shadow_min_sum,
-                min_red_shift=cfg.shadow_veto_shift,
-            )
-        if on_device:
-            match = np.zeros((len(segments), 0), dtype=bool)  # the device decides
-        else:
-            match = match_segments(
-                segments,
-                classifier,
-                classify_floor=tuple(floor),
-                threshold=cfg.mahalanobis_threshold,
-                min_saturation_for_hue=cfg.min_saturation_for_hue,
-                pairwise=self._pairwise,
-                extra_d2=extra,
-            )
-        if cfg.blanket_rows is not None and match.shape[1] > 1:
-            # Issue 6: a model whose equation 4.3 matches cover nearly the whole width on
-            # most rows, of another material than a kept model that does not, is the
-            # verge, not the path (measured before the veto, which cuts holes in it).
-            drop = self._blankets(match, crop_labels, chroma)
-            if drop.any():
-                match = match[:, ~drop]
-                veto = None if veto is None else veto[:, ~drop]
-                own = drop[: len(models)]
-                keep = path.kept.copy()
-                keep[np.flatnonzero(path.kept)[own]] = False
-                path = PathModel(path.merged, path.coverage, keep, path.groups)
-                models = path.models
-                if own_chroma is not None:
-                    own_chroma = ChromaModels(own_chroma.rgb_mean[~own])
-                if chroma is not None:
-                    chroma = ChromaModels(chroma.rgb_mean[~drop])
-                if own_tex is not None:
-                    own_tex = TextureStats(
-                        own_tex.count[~own], own_tex.total[~own], own_tex.total_sq[~own]
-                    )
-        if veto is not None:
-            match &= ~veto
-        is_path = match.any(axis=1)
-        if cfg.shadow_tolerance > 0 and chroma is not None:
-            # Issues 6 and 8: a shadow changes brightness, not chromaticity; segments
-            # matching a kept model's chromaticity at another brightness are path too.
-            is_path = is_path | shadow_match(
-                seg_stats.rgb_mean,
-                chroma,
-                tolerance=cfg.shadow_tolerance,
-                max_ratio=cfg.shadow_max_ratio,
-                min_sum=cfg.shadow_min_sum,
-                min_ratio=cfg.shadow_min_ratio,
-                min_blue_shift=cfg.shadow_min_blue_shift,
+        is_path = None
+        if not robust_on_device:
+            is_path, drop = self._classify_host(
+                segments, seg_stats, classifier, floor, extra, chroma, on_device, crop_labels
             )
         t7 = clock()
         t["classify"] = t7 - t6
 
-        if self._fused is None:
-            assert paint is not None  # the unfused path paints on the host
+        if robust_on_device:
+            assert self._fused is not None
+            rgb = np.zeros((len(models), 3)) if own_chroma is None else own_chroma.rgb_mean
+            crop_mask, drop = self._fused.classify_robust(
+                models.mean,
+                models.cov,
+                rgb,
+                floor=tuple(floor),
+                threshold=cfg.mahalanobis_threshold,
+                min_saturation_for_hue=cfg.min_saturation_for_hue,
+                shadow_tolerance=cfg.shadow_tolerance if own_chroma is not None else 0.0,
+                shadow_max_ratio=cfg.shadow_max_ratio,
+                shadow_min_ratio=cfg.shadow_min_ratio,
+                shadow_min_sum=cfg.shadow_min_sum,
+                shadow_min_blue_shift=cfg.shadow_min_blue_shift,
+                veto_shift=cfg.shadow_veto_shift if own_chroma is not None else None,
+                blanket_rows=cfg.blanket_rows,
+            )
+        elif self._fused is None:
+            assert paint is not None and is_path is not None  # unfused: paint on the host
             crop_mask = paint(is_path)
         else:
             # With the decision made on the host, no models go up: the kernel paints
             # exactly ``is_path`` (its forced segments).
+            assert is_path is not None
             kept = classifier.models if on_device else classifier.models.take(np.zeros(0, int))
             crop_mask = self._fused.classify_paint(
                 kept.mean,
@@ -733,6 +706,19 @@ class PathFollower:
                 forced=is_path,
                 extra_d2=extra if on_device else None,
             )
+        if drop.any():
+            # Blankets leave the path model (its kept flags, the memory and the status).
+            own = drop[: len(models)]
+            keep = path.kept.copy()
+            keep[np.flatnonzero(path.kept)[own]] = False
+            path = PathModel(path.merged, path.coverage, keep, path.groups)
+            models = path.models
+            if own_chroma is not None:
+                own_chroma = ChromaModels(own_chroma.rgb_mean[~own])
+            if own_tex is not None:
+                own_tex = TextureStats(
+                    own_tex.count[~own], own_tex.total[~own], own_tex.total_sq[~own]
+                )
         if cfg.temporal_alpha > 0:
             # Issue 6, video: exponential smoothing of the classified mask over frames;
             # a pixel is path when its smoothed value reaches 1/2.
@@ -792,6 +778,76 @@ class PathFollower:
             max_v=cfg.max_v,
             max_w=cfg.max_w,
         )
+
+    def _classify_host(
+        self,
+        segments: SegmentModels,
+        seg_stats: Any,
+        classifier: PathModel,
+        floor: np.ndarray,
+        extra: np.ndarray | None,
+        chroma: ChromaModels | None,
+        on_device: bool,
+        crop_labels: Callable[[], np.ndarray],
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Equation 4.3 and the issue-6 tests on the host: the path segments and the blankets.
+
+        Returns ``(is_path, drop)``: per segment (K,) whether it is path, and per
+        classifier model (M,) whether it was dropped as a blanket. With ``on_device`` (the
+        fused thesis method) nothing is matched here: ``is_path`` holds only the shadow
+        matches and the device adds equation 4.3.
+        """
+        cfg = self.config
+        veto = None
+        if cfg.shadow_veto_shift is not None and chroma is not None:
+            # Issue 6: a darker match that is not bluer is another material, not shade.
+            veto = not_a_shadow(
+                seg_stats.rgb_mean,
+                chroma,
+                min_ratio=cfg.shadow_min_ratio,
+                min_sum=cfg.shadow_min_sum,
+                min_red_shift=cfg.shadow_veto_shift,
+            )
+        n_models = len(classifier.models)
+        drop = np.zeros(n_models, dtype=bool)
+        if on_device:
+            match = np.zeros((len(segments), 0), dtype=bool)  # the device decides
+        else:
+            match = match_segments(
+                segments,
+                classifier,
+                classify_floor=tuple(floor),
+                threshold=cfg.mahalanobis_threshold,
+                min_saturation_for_hue=cfg.min_saturation_for_hue,
+                pairwise=self._pairwise,
+                extra_d2=extra,
+            )
+        if cfg.blanket_rows is not None and match.shape[1] > 1:
+            # Issue 6: a model whose equation 4.3 matches cover nearly the whole width on
+            # most rows, of another material than a kept model that does not, is the
+            # verge, not the path (measured before the veto, which cuts holes in it).
+            drop = self._blankets(match, crop_labels, chroma)
+            if drop.any():
+                match = match[:, ~drop]
+                veto = None if veto is None else veto[:, ~drop]
+                if chroma is not None:
+                    chroma = ChromaModels(chroma.rgb_mean[~drop])
+        if veto is not None:
+            match &= ~veto
+        is_path = match.any(axis=1)
+        if cfg.shadow_tolerance > 0 and chroma is not None:
+            # Issues 6 and 8: a shadow changes brightness, not chromaticity; segments
+            # matching a kept model's chromaticity at another brightness are path too.
+            is_path = is_path | shadow_match(
+                seg_stats.rgb_mean,
+                chroma,
+                tolerance=cfg.shadow_tolerance,
+                max_ratio=cfg.shadow_max_ratio,
+                min_sum=cfg.shadow_min_sum,
+                min_ratio=cfg.shadow_min_ratio,
+                min_blue_shift=cfg.shadow_min_blue_shift,
+            )
+        return is_path, drop
 
     def _blankets(
         self,

@@ -39,6 +39,7 @@ import warp as wp
 
 from kernels import filters, horizon, quickshift, stats
 from pipeline.path_following import _mahalanobis_kernels as _mk
+from pipeline.path_following import _robust_kernels as _rk
 from pipeline.path_following.model import check_floor
 
 __all__ = ["MAX_ROW_GRAPHS", "FusedFrames", "SegmentedCrop"]
@@ -88,6 +89,8 @@ class _Row:
     captured: bool = False
     paint_graph: Any = None
     paint_captured: bool = False
+    robust_graph: Any = None
+    robust_captured: bool = False
 
 
 @dataclass
@@ -116,6 +119,8 @@ class _Size:
     horizon_graph: Any = None
     horizon_captured: bool = False
     rows: OrderedDict = None  # type: ignore[assignment]
+    flags_dev: wp.array | None = None
+    counts_m_dev: wp.array | None = None
 
 
 class FusedFrames:
@@ -391,18 +396,7 @@ class FusedFrames:
         t = check_floor(floor)
         m = int(np.shape(models_mean)[0])
         dev = self.device
-        if self._models_host is None or self._models_view.shape[0] < m:
-            cap = max(MODEL_CAPACITY, m)
-            self._models_host, self._models_view = self._host((cap, 12), wp.float64)
-            self._models_dev = wp.zeros((cap, 12), dtype=wp.float64, device=dev)
-            self._no_extra = wp.zeros((0, 1), dtype=wp.float64, device=dev)
-            self._params_host, self._params_view = self._host((5,), wp.float64)
-            self._params_dev = wp.zeros(5, dtype=wp.float64, device=dev)
-            self._m_host, self._m_view = self._host((1,), wp.int32)
-            self._m_dev = wp.zeros(1, dtype=wp.int32, device=dev)
-        if m:
-            self._models_view[:m, :3] = models_mean
-            self._models_view[:m, 3:] = np.reshape(models_cov, (m, 9))
+        self._stage_models(models_mean, models_cov)
         prefix = min(TABLE_PREFIX_ROWS, size.stats_buffers.capacity)
         if self.staged and extra_d2 is None and k <= prefix and m <= MODEL_CAPACITY:
             return self._classify_paint_graph(entry, size, t, min_saturation_for_hue,
@@ -425,6 +419,158 @@ class FusedFrames:
                           wp.float64(threshold), extra_dev, size.values_dev[:k]],
                   outputs=[decided], device=dev)  # fmt: skip
         return self._paint_device(decided, entry, size)
+
+    def _stage_models(self, models_mean: np.ndarray, models_cov: np.ndarray) -> None:
+        """Write the M kept models into the pinned staging buffer (allocated on first use)."""
+        m = int(np.shape(models_mean)[0])
+        dev = self.device
+        if self._models_host is None or self._models_view.shape[0] < m:
+            cap = max(MODEL_CAPACITY, m)
+            self._models_host, self._models_view = self._host((cap, 12), wp.float64)
+            self._models_dev = wp.zeros((cap, 12), dtype=wp.float64, device=dev)
+            self._rgb_host, self._rgb_view = self._host((cap, 3), wp.float64)
+            self._rgb_dev = wp.zeros((cap, 3), dtype=wp.float64, device=dev)
+            self._no_extra = wp.zeros((0, 1), dtype=wp.float64, device=dev)
+            self._params_host, self._params_view = self._host((5,), wp.float64)
+            self._params_dev = wp.zeros(5, dtype=wp.float64, device=dev)
+            self._robust_host, self._robust_view = self._host((_rk.N_PARAMS,), wp.float64)
+            self._robust_dev = wp.zeros(_rk.N_PARAMS, dtype=wp.float64, device=dev)
+            self._m_host, self._m_view = self._host((1,), wp.int32)
+            self._m_dev = wp.zeros(1, dtype=wp.int32, device=dev)
+            self._drop_host, self._drop_view = self._host((cap,), wp.uint8)
+            self._drop_dev = wp.zeros(cap, dtype=wp.uint8, device=dev)
+            self._blanket_dev = wp.zeros(cap, dtype=wp.uint8, device=dev)
+            for size in self._sizes.values():  # their per-model buffers have the old width
+                size.flags_dev = size.counts_m_dev = None
+                for entry in size.rows.values():
+                    entry.robust_graph, entry.robust_captured = None, False
+                    entry.paint_graph, entry.paint_captured = None, False
+        if m:
+            self._models_view[:m, :3] = models_mean
+            self._models_view[:m, 3:] = np.reshape(models_cov, (m, 9))
+
+    def fits_robust(self, n_segments: int, n_models: int) -> bool:
+        """Whether :meth:`classify_robust` takes a crop of this many segments and models."""
+        size = self._size
+        if size is None:
+            return False
+        prefix = min(TABLE_PREFIX_ROWS, size.stats_buffers.capacity)
+        return 0 < n_segments <= prefix and n_models <= MODEL_CAPACITY
+
+    def classify_robust(
+        self,
+        models_mean: np.ndarray,
+        models_cov: np.ndarray,
+        models_rgb: np.ndarray,
+        *,
+        floor: tuple[float, float, float],
+        threshold: float,
+        min_saturation_for_hue: float,
+        shadow_tolerance: float,
+        shadow_max_ratio: float,
+        shadow_min_ratio: float,
+        shadow_min_sum: float,
+        shadow_min_blue_shift: float | None,
+        veto_shift: float | None,
+        blanket_rows: float | None,
+        min_width_frac: float = 0.95,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Classify the last crop's segments by the robust method on the device; paint them.
+
+        One recorded graph per crop (eager on the CPU) runs the four kernels of
+        :mod:`._robust_kernels`: every segment against every kept model (equation 4.3, the
+        shadow veto and the shadow match), the per-row coverage of each model's matches,
+        the blanket test with its same-surface exception, and the decision; then the
+        paint. The mask and the dropped models come back. The arguments are those of
+        :func:`.model.match_segments`, :func:`.shadow.not_a_shadow`,
+        :func:`.shadow.shadow_match` and :func:`.model.blankets_from_coverage` (from
+        :class:`.config.PathFollowerConfig`; ``shadow_tolerance`` 0 turns the shadow
+        match off, ``None`` the veto or the blanket test). Check :meth:`fits_robust` first.
+
+        Parameters
+        ----------
+        models_mean, models_cov : ndarray of shape (M, 3) and (M, 3, 3)
+            The kept path models.
+        models_rgb : ndarray of shape (M, 3)
+            Their mean RGB (:class:`.shadow.ChromaModels`).
+
+        Returns
+        -------
+        mask : ndarray of shape (crop rows, W), uint8
+            1 on the path class.
+        drop : ndarray of shape (M,), bool
+            Models dropped as blankets.
+        """
+        entry, size = self._row, self._size
+        if entry is None or size is None or entry.labels is None:
+            raise RuntimeError("classify_robust() needs segment() first")
+        m = int(np.shape(models_mean)[0])
+        k = int(size.n_labels_view[0])
+        if not self.fits_robust(k, m):
+            raise ValueError(
+                f"classify_robust() takes 1..{TABLE_PREFIX_ROWS} segments and at most "
+                f"{MODEL_CAPACITY} models, not {k} and {m}; classify on the host instead"
+            )
+        if np.shape(models_rgb) != (m, 3):
+            raise ValueError(f"models_rgb has shape {np.shape(models_rgb)}; expected {(m, 3)}")
+        t = check_floor(floor)
+        self._stage_models(models_mean, models_cov)
+        hc, w = entry.crop_rows, size.frame_dev.shape[1]
+        prefix = min(TABLE_PREFIX_ROWS, size.stats_buffers.capacity)
+        cap = self._models_view.shape[0]
+        if size.flags_dev is None:
+            h = size.frame_dev.shape[0]
+            size.flags_dev = wp.zeros((prefix, cap), dtype=wp.uint8, device=self.device)
+            size.counts_m_dev = wp.zeros((h, cap), dtype=wp.int32, device=self.device)
+        if entry.mask is None:
+            entry.mask = wp.zeros((hc, w), dtype=wp.uint8, device=self.device)
+        self._rgb_view[:m] = models_rgb
+        p = self._robust_view
+        p[_rk.P_FLOOR : _rk.P_FLOOR + 3] = t
+        p[_rk.P_MIN_SAT] = min_saturation_for_hue
+        p[_rk.P_THRESHOLD] = threshold
+        p[_rk.P_TOLERANCE] = shadow_tolerance
+        p[_rk.P_MAX_RATIO] = shadow_max_ratio
+        p[_rk.P_MIN_RATIO] = shadow_min_ratio
+        p[_rk.P_MIN_SUM] = shadow_min_sum
+        p[_rk.P_USE_BLUE] = 0.0 if shadow_min_blue_shift is None else 1.0
+        p[_rk.P_BLUE_SHIFT] = 0.0 if shadow_min_blue_shift is None else shadow_min_blue_shift
+        p[_rk.P_VETO_SHIFT] = -1.0 if veto_shift is None else veto_shift
+        p[_rk.P_BLANKET_ROWS] = -1.0 if blanket_rows is None else blanket_rows
+        p[_rk.P_WIDTH_FRAC] = min_width_frac
+        p[_rk.P_SAME_SURFACE] = float(shadow_tolerance > 0 and veto_shift is not None)
+        p[_rk.P_WIDTH] = w
+        self._m_view[0] = m
+        flags, counts = size.flags_dev, size.counts_m_dev[:hc]
+
+        def record() -> None:
+            wp.copy(self._models_dev, self._models_host)
+            wp.copy(self._rgb_dev, self._rgb_host)
+            wp.copy(self._robust_dev, self._robust_host)
+            wp.copy(self._m_dev, self._m_host)
+            dev = self.device
+            wp.launch(_rk.pair_flags, dim=prefix,
+                      inputs=[size.stats_buffers.table, self._models_dev, self._rgb_dev,
+                              self._robust_dev, entry.n_labels, self._m_dev],
+                      outputs=[flags], device=dev)  # fmt: skip
+            wp.launch(_rk.row_match_counts, dim=(hc, cap),
+                      inputs=[entry.labels, flags, entry.n_labels, self._m_dev],
+                      outputs=[counts], device=dev)  # fmt: skip
+            wp.launch(_rk.drop_blankets, dim=1,
+                      inputs=[counts, self._rgb_dev, self._robust_dev, self._m_dev,
+                              self._blanket_dev],
+                      outputs=[self._drop_dev], device=dev)  # fmt: skip
+            wp.launch(_rk.decide, dim=prefix,
+                      inputs=[flags, self._drop_dev, entry.n_labels, self._m_dev],
+                      outputs=[size.decided_dev], device=dev)  # fmt: skip
+            stats.lookup_labels_launch(entry.labels, size.decided_dev, out=entry.mask)
+            wp.copy(size.mask_host, entry.mask.flatten(), count=hc * w)
+            wp.copy(self._drop_host, self._drop_dev)
+
+        self._replay(entry, "robust_graph", record)
+        self._wait()
+        mask = size.mask_view[: hc * w].reshape(hc, w).copy()
+        return mask, self._drop_view[:m].astype(bool)
 
     def _classify_paint_graph(
         self,
