@@ -166,17 +166,12 @@ def segment_hsv_moments(
             vv += dv * dv
 
 
-@wp.kernel
-def segment_finalize(
-    sums: wp.array2d[wp.int32], moments: wp.array2d[wp.float64], out: wp.array2d[wp.float64]
+@wp.func
+def finalize_row(
+    sums: wp.array2d[wp.int32], moments: wp.array2d[wp.float64], k: int,
+    out: wp.array2d[wp.float64],
 ):
-    """Pass 3, one thread per label: the table of :func:`kernels.stats.segment_stats`.
-
-    Columns: count, R, G, B means, H, S, V of the mean colour, the 3x3 HSV covariance
-    (row major, denominator count - 1; 0 when count < 2), roi_count, roi_fraction. Empty
-    labels get a row of zeros.
-    """
-    k = wp.tid()
+    """Write row ``k`` of the table of :func:`segment_finalize` from the sums."""
     for c in range(N_OUT):
         out[k, c] = wp.float64(0.0)
     count = sums[k, SUM_COUNT]
@@ -201,6 +196,19 @@ def segment_finalize(
             out[k, 15] = moments[k, 5] / d
         out[k, 16] = wp.float64(sums[k, SUM_ROI])
         out[k, 17] = wp.float64(sums[k, SUM_ROI]) / n
+
+
+@wp.kernel
+def segment_finalize(
+    sums: wp.array2d[wp.int32], moments: wp.array2d[wp.float64], out: wp.array2d[wp.float64]
+):
+    """Pass 3, one thread per label: the table of :func:`kernels.stats.segment_stats`.
+
+    Columns: count, R, G, B means, H, S, V of the mean colour, the 3x3 HSV covariance
+    (row major, denominator count - 1; 0 when count < 2), roi_count, roi_fraction. Empty
+    labels get a row of zeros.
+    """
+    finalize_row(sums, moments, wp.tid(), out)
 
 
 @wp.kernel
@@ -219,30 +227,7 @@ def segment_finalize_counted(
     k = wp.tid()
     if k >= n_labels[0]:
         return
-    for c in range(N_OUT):
-        out[k, c] = wp.float64(0.0)
-    count = sums[k, SUM_COUNT]
-    if count > 0:
-        n = wp.float64(count)
-        out[k, 0] = n
-        for c in range(3):
-            out[k, 1 + c] = wp.float64(sums[k, SUM_R + c]) / n
-        mean = mean_hsv(sums, k)
-        for c in range(3):
-            out[k, 4 + c] = mean[c]
-        if count > 1:
-            d = n - wp.float64(1.0)
-            out[k, 7] = moments[k, 0] / d
-            out[k, 8] = moments[k, 1] / d
-            out[k, 9] = moments[k, 2] / d
-            out[k, 10] = moments[k, 1] / d
-            out[k, 11] = moments[k, 3] / d
-            out[k, 12] = moments[k, 4] / d
-            out[k, 13] = moments[k, 2] / d
-            out[k, 14] = moments[k, 4] / d
-            out[k, 15] = moments[k, 5] / d
-        out[k, 16] = wp.float64(sums[k, SUM_ROI])
-        out[k, 17] = wp.float64(sums[k, SUM_ROI]) / n
+    finalize_row(sums, moments, k, out)
     for c in range(N_SUMS):
         sums[k, c] = 0
     for c in range(6):

@@ -31,38 +31,6 @@ def unpack(rows: wp.array2d[wp.float64], i: int) -> wp.mat33d:
     )  # fmt: skip
 
 
-@wp.kernel
-def pairwise_mahalanobis(
-    a: wp.array2d[wp.float64],
-    b: wp.array2d[wp.float64],
-    floor: wp.vec3d,
-    min_sat: wp.float64,
-    out: wp.array2d[wp.float64],
-):
-    """Compute ``d^T floor(cov_a[i] + cov_b[j])^-1 d``, ``d = mean_a[i] - mean_b[j]``.
-
-    ``a`` and ``b`` are packed (N, 12) rows: the HSV mean (3) then the covariance,
-    row-major (9). The floor is applied in floor units (``floor`` > 0; model notes).
-    """
-    i, j = wp.tid()
-    r = wp.vec3d(wp.sqrt(floor[0]), wp.sqrt(floor[1]), wp.sqrt(floor[2]))
-    mean_a = wp.vec3d(a[i, 0], a[i, 1], a[i, 2])
-    mean_b = wp.vec3d(b[j, 0], b[j, 1], b[j, 2])
-    d = wp.cw_div(hue_scaled_difference(mean_a, mean_b, min_sat), r)
-    s = unpack(a, i) + unpack(b, j)
-    s = wp.float64(0.5) * (s + wp.transpose(s))
-    for p in range(3):
-        for q in range(3):
-            s[p, q] = s[p, q] / (r[p] * r[q])
-    vecs, ev = wp.eig3(s)
-    acc = wp.float64(0.0)
-    for c in range(3):
-        v = wp.vec3d(vecs[0, c], vecs[1, c], vecs[2, c])
-        x = wp.dot(v, d)
-        acc = acc + x * x / wp.max(ev[c], wp.float64(1.0))
-    out[i, j] = acc
-
-
 @wp.func
 def floored_distance(
     mean_a: wp.vec3d, cov_a: wp.mat33d, mean_b: wp.vec3d, cov_b: wp.mat33d, floor: wp.vec3d,
@@ -86,6 +54,58 @@ def floored_distance(
 
 
 @wp.kernel
+def pairwise_mahalanobis(
+    a: wp.array2d[wp.float64],
+    b: wp.array2d[wp.float64],
+    floor: wp.vec3d,
+    min_sat: wp.float64,
+    out: wp.array2d[wp.float64],
+):
+    """Compute ``d^T floor(cov_a[i] + cov_b[j])^-1 d``, ``d = mean_a[i] - mean_b[j]``.
+
+    ``a`` and ``b`` are packed (N, 12) rows: the HSV mean (3) then the covariance,
+    row-major (9). The floor is applied in floor units (``floor`` > 0; model notes).
+    """
+    i, j = wp.tid()
+    mean_a = wp.vec3d(a[i, 0], a[i, 1], a[i, 2])
+    mean_b = wp.vec3d(b[j, 0], b[j, 1], b[j, 2])
+    out[i, j] = floored_distance(mean_a, unpack(a, i), mean_b, unpack(b, j), floor, min_sat)
+
+
+@wp.func
+def matches_a_model(
+    table: wp.array2d[wp.float64],
+    k: int,
+    models: wp.array2d[wp.float64],
+    n_models: int,
+    floor: wp.vec3d,
+    min_sat: wp.float64,
+    threshold: wp.float64,
+    extra: wp.array2d[wp.float64],
+) -> bool:
+    """Whether segment ``k`` of a statistics table satisfies eq. 4.3 for one of the models.
+
+    ``table`` is the (C, 18) table of :mod:`kernels.stats` (HSV mean in columns 4-6, the
+    covariance in 7-15); ``extra[k, m]`` is added to each distance when it has rows.
+    """
+    mean_a = wp.vec3d(table[k, 4], table[k, 5], table[k, 6])
+    cov_a = wp.mat33d(
+        table[k, 7], table[k, 8], table[k, 9],
+        table[k, 10], table[k, 11], table[k, 12],
+        table[k, 13], table[k, 14], table[k, 15],
+    )  # fmt: skip
+    use_extra = extra.shape[0] > 0
+    for m in range(n_models):
+        mean_b = wp.vec3d(models[m, 0], models[m, 1], models[m, 2])
+        d2 = floored_distance(mean_a, cov_a, mean_b, unpack(models, m), floor, min_sat)
+        if use_extra:
+            d2 = d2 + extra[k, m]
+        if d2 <= threshold:
+            return True
+    return False
+
+
+@wp.kernel
 def classify_table(
     table: wp.array2d[wp.float64],
     models: wp.array2d[wp.float64],
@@ -105,22 +125,9 @@ def classify_table(
     path, 0 otherwise, for the ``out.shape[0]`` segments launched.
     """
     k = wp.tid()
-    mean_a = wp.vec3d(table[k, 4], table[k, 5], table[k, 6])
-    cov_a = wp.mat33d(
-        table[k, 7], table[k, 8], table[k, 9],
-        table[k, 10], table[k, 11], table[k, 12],
-        table[k, 13], table[k, 14], table[k, 15],
-    )  # fmt: skip
     hit = forced[k] != wp.uint8(0)
-    use_extra = extra.shape[0] > 0
-    for m in range(models.shape[0]):
-        if not hit:
-            mean_b = wp.vec3d(models[m, 0], models[m, 1], models[m, 2])
-            d2 = floored_distance(mean_a, cov_a, mean_b, unpack(models, m), floor, min_sat)
-            if use_extra:
-                d2 = d2 + extra[k, m]
-            if d2 <= threshold:
-                hit = True
+    if not hit:
+        hit = matches_a_model(table, k, models, models.shape[0], floor, min_sat, threshold, extra)
     out[k] = wp.uint8(1) if hit else wp.uint8(0)
 
 
@@ -132,30 +139,20 @@ def classify_counted(
     n_labels: wp.array[wp.int32],
     n_models: wp.array[wp.int32],
     forced: wp.array[wp.uint8],
+    no_extra: wp.array2d[wp.float64],
     out: wp.array[wp.uint8],
 ):
     """:func:`classify_table` with every per-frame value read from device memory.
 
     For a recorded CUDA graph: ``params`` = (floor H, S, V, min_sat, threshold),
-    ``n_labels[0]`` = K (threads ``>= K`` do nothing), ``n_models[0]`` = M; no texture.
+    ``n_labels[0]`` = K (threads ``>= K`` do nothing), ``n_models[0]`` = M; no texture
+    (``no_extra`` has no rows).
     """
     k = wp.tid()
     if k >= n_labels[0]:
         return
     floor = wp.vec3d(params[0], params[1], params[2])
-    min_sat = params[3]
-    threshold = params[4]
-    mean_a = wp.vec3d(table[k, 4], table[k, 5], table[k, 6])
-    cov_a = wp.mat33d(
-        table[k, 7], table[k, 8], table[k, 9],
-        table[k, 10], table[k, 11], table[k, 12],
-        table[k, 13], table[k, 14], table[k, 15],
-    )  # fmt: skip
     hit = forced[k] != wp.uint8(0)
-    for m in range(n_models[0]):
-        if not hit:
-            mean_b = wp.vec3d(models[m, 0], models[m, 1], models[m, 2])
-            d2 = floored_distance(mean_a, cov_a, mean_b, unpack(models, m), floor, min_sat)
-            if d2 <= threshold:
-                hit = True
+    if not hit:
+        hit = matches_a_model(table, k, models, n_models[0], floor, params[3], params[4], no_extra)
     out[k] = wp.uint8(1) if hit else wp.uint8(0)

@@ -601,7 +601,7 @@ class FusedFrames:
             wp.copy(size.values_dev, size.values_host, count=prefix)
             wp.launch(_mk.classify_counted, dim=prefix,
                       inputs=[size.stats_buffers.table, self._models_dev, self._params_dev,
-                              entry.n_labels, self._m_dev, size.values_dev],
+                              entry.n_labels, self._m_dev, size.values_dev, self._no_extra],
                       outputs=[size.decided_dev], device=self.device)  # fmt: skip
             stats.lookup_labels_launch(entry.labels, size.decided_dev, out=entry.mask)
             wp.copy(size.mask_host, entry.mask.flatten(), count=hc * w)
