@@ -73,6 +73,22 @@ def pairwise_mahalanobis(
 
 
 @wp.func
+def table_mean(table: wp.array2d[wp.float64], k: int) -> wp.vec3d:
+    """HSV mean of row ``k`` of the (C, 18) statistics table of :mod:`kernels.stats`."""
+    return wp.vec3d(table[k, 4], table[k, 5], table[k, 6])
+
+
+@wp.func
+def table_cov(table: wp.array2d[wp.float64], k: int) -> wp.mat33d:
+    """HSV covariance of row ``k`` of the statistics table (columns 7-15, row-major)."""
+    return wp.mat33d(
+        table[k, 7], table[k, 8], table[k, 9],
+        table[k, 10], table[k, 11], table[k, 12],
+        table[k, 13], table[k, 14], table[k, 15],
+    )  # fmt: skip
+
+
+@wp.func
 def matches_a_model(
     table: wp.array2d[wp.float64],
     k: int,
@@ -88,12 +104,8 @@ def matches_a_model(
     ``table`` is the (C, 18) table of :mod:`kernels.stats` (HSV mean in columns 4-6, the
     covariance in 7-15); ``extra[k, m]`` is added to each distance when it has rows.
     """
-    mean_a = wp.vec3d(table[k, 4], table[k, 5], table[k, 6])
-    cov_a = wp.mat33d(
-        table[k, 7], table[k, 8], table[k, 9],
-        table[k, 10], table[k, 11], table[k, 12],
-        table[k, 13], table[k, 14], table[k, 15],
-    )  # fmt: skip
+    mean_a = table_mean(table, k)
+    cov_a = table_cov(table, k)
     use_extra = extra.shape[0] > 0
     for m in range(n_models):
         mean_b = wp.vec3d(models[m, 0], models[m, 1], models[m, 2])

@@ -20,7 +20,12 @@ launches and the paint record into one CUDA graph per crop.
 
 import warp as wp
 
-from pipeline.path_following._mahalanobis_kernels import floored_distance, unpack
+from pipeline.path_following._mahalanobis_kernels import (
+    floored_distance,
+    table_cov,
+    table_mean,
+    unpack,
+)
 
 wp.set_module_options({"enable_backward": False})
 
@@ -142,12 +147,8 @@ def pair_flags(
     threshold = params[P_THRESHOLD]
     tolerance = params[P_TOLERANCE]
     veto_shift = params[P_VETO_SHIFT]
-    mean_a = wp.vec3d(table[k, 4], table[k, 5], table[k, 6])
-    cov_a = wp.mat33d(
-        table[k, 7], table[k, 8], table[k, 9],
-        table[k, 10], table[k, 11], table[k, 12],
-        table[k, 13], table[k, 14], table[k, 15],
-    )  # fmt: skip
+    mean_a = table_mean(table, k)
+    cov_a = table_cov(table, k)
     rgb_a = wp.vec3d(table[k, 1], table[k, 2], table[k, 3])
     for m in range(n_models[0]):
         bits = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
