@@ -16,9 +16,15 @@ the Quick shift segmenter as three recorded CUDA graphs per frame:
    floors and the K forced flags (segments the host already decided, e.g. shadow
    matches) go up from staging buffers, one kernel classifies every segment against the
    models (eq. 4.3) straight from the statistics table on the device, one kernel turns
-   the decisions into the crop's mask, and the uint8 mask comes back. One wait. Methods
-   that need every segment-model match on the host (the robust veto and blanket test)
-   send no models: the kernel then paints exactly the host's decision.
+   the decisions into the crop's mask, and the uint8 mask comes back. One wait. The
+   robust method (issue 6) has its own graph in place of this one
+   (:meth:`FusedFrames.classify_robust`): the models and their mean colours go up, four
+   kernels of :mod:`._robust_kernels` flag every segment-model pair (equation 4.3, the
+   shadow veto, the shadow match), count each model's matches per crop row, drop the
+   blanket models and decide every segment, the paint follows, and the mask and the
+   dropped models come back. One wait. When a frame does not fit it (more segments than
+   the table prefix, more than :data:`MODEL_CAPACITY` models, texture or the previous
+   frame's models) the host decides and the kernel paints exactly that decision.
 
 So only the small per-segment tables and the mask cross the bus; the host runs the ROI
 model merging, the contour and the control law. On the CPU the
