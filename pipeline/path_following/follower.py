@@ -27,6 +27,7 @@ horizon row, the per-segment tables and the labels of the crop come back to the 
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from collections.abc import Callable
@@ -315,12 +316,19 @@ def centre_weighted_roi_count(
     sub = np.asarray(labels)[r0:r1, c0:c1]
     if sub.size == 0:
         raise ValueError(f"roi={roi} selects no pixels of labels {np.shape(labels)}")
-    width = sub.shape[1]
+    weights = _centre_weights(*sub.shape)
+    return np.bincount(sub.reshape(-1), weights=weights, minlength=n_labels)[:n_labels]
+
+
+@functools.lru_cache(maxsize=16)
+def _centre_weights(rows: int, width: int) -> np.ndarray:
+    """Return the triangle weights of :func:`centre_weighted_roi_count`, flattened, read-only."""
     x = np.arange(width) + 0.5 - width / 2.0
     wx = np.maximum(1.0 - np.abs(x) / (width / 2.0), 0.0)
     wx = wx / wx.mean()
-    weights = np.broadcast_to(wx[None, :], sub.shape).reshape(-1)
-    return np.bincount(sub.reshape(-1), weights=weights, minlength=n_labels)[:n_labels]
+    weights = np.ascontiguousarray(np.broadcast_to(wx[None, :], (rows, width)).reshape(-1))
+    weights.flags.writeable = False
+    return weights
 
 
 def _mixture_var(models: TextureStats) -> float:

@@ -641,13 +641,13 @@ def roi_spread(path: PathModel) -> np.ndarray:
     -------
     ndarray of shape (3,), float64
     """
-    kept = path.models
-    if len(kept) == 0:
+    if not path.kept.any():
         return np.zeros(3)
+    mean = path.merged.mean[path.kept]
     w = path.coverage[path.kept]
     w = w / w.sum()
-    ref = kept.mean[int(np.argmax(w))]
-    dev = hsv_difference(kept.mean, ref[None])  # around the dominant model, on the circle
+    ref = mean[int(np.argmax(w))]
+    dev = hsv_difference(mean, ref[None])  # around the dominant model, on the circle
     centre = (w[:, None] * dev).sum(axis=0)
-    diag = np.einsum("kcc->kc", kept.cov)
+    diag = np.einsum("kcc->kc", path.merged.cov[path.kept])
     return (w[:, None] * (diag + (dev - centre) ** 2)).sum(axis=0)

@@ -98,10 +98,12 @@ class ChromaModels:
         n = np.asarray(count, dtype=np.float64)
         out = np.zeros((len(groups), 3))
         for m, g in enumerate(groups):
-            g = np.asarray(g, dtype=np.int64)
-            total = n[g].sum()
+            if len(g) == 0:
+                continue
+            ng = n[g]
+            total = ng.sum()
             if total > 0:
-                out[m] = (n[g, None] * rgb[g]).sum(axis=0) / total
+                out[m] = (ng[:, None] * rgb[g]).sum(axis=0) / total
         return cls(out)
 
     def concat(self, other: ChromaModels) -> ChromaModels:
