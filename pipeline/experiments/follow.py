@@ -181,51 +181,37 @@ class Start:
     appearance: dict[str, Any] = field(default_factory=dict)
 
 
-#: Ground distance [m] from the robot's centre to the far side of the follower's ROI
-#: at 320x240: the ROI is the bottom 20 % of the crop below the horizon (rows 209-239
-#: with the horizon at row 84), which the 0.40 m high camera, tilted 8 degrees down
-#: with a 66 degree field, sees 0.67-0.81 m ahead of the robot's centre.
-ROI_AHEAD_M = 0.8
-
-
-def standard_starts(
-    half_width_m: float, margin_m: float = 0.1, roi_ahead_m: float = ROI_AHEAD_M
-) -> tuple[Start, ...]:
+def standard_starts(half_width_m: float, margin_m: float = 0.1) -> tuple[Start, ...]:
     """Return the starts of issue 8 for a path of half-width ``half_width_m`` [m].
 
-    The edge starts are turned 30 or 45 degrees away from the path (left at the left
-    edge, right at the right edge) and stand as far out as they can while the
-    follower's ROI, which it assumes to show the path (4.6.2), still lies on the path:
-    the ROI's far side, ``roi_ahead_m`` ahead, is ``margin_m`` inside the edge, i.e.
-    ``half_width_m - margin_m - roi_ahead_m * sin(angle)`` from the centre line (0.50 m
-    at 30 degrees and 0.33 m at 45 on the 2 m south path). Further out the ROI shows
-    grass, the follower models the grass as the path and follows it (docs/FOLLOW.md).
+    The edge starts stand literally at the path's edge, the robot's centre ``margin_m``
+    inside the edge line (``half_width_m - margin_m`` from the centre line: 0.9 m on the
+    2 m south path, the outer wheel on the edge line of the 0.19 m track), turned 30 or
+    45 degrees away from the path (left at the left edge, right at the right edge).
+    From there the camera does not see the path ahead: its bottom row meets the ground
+    0.59 m ahead, 0.20 m (30 degrees) or 0.32 m (45 degrees) beyond the edge, and its
+    ROI shows the verge. Every run therefore starts with the acquisition scan
+    (:class:`~pipeline.path_following.acquisition.PathAcquisition`, docs/FOLLOW.md).
 
     Raises
     ------
     ValueError
-        If ``margin_m`` or ``roi_ahead_m`` is negative or leaves no room on the path.
+        If ``margin_m`` is negative or not inside the path's half-width.
     """
-    if margin_m < 0 or roi_ahead_m < 0:
-        raise ValueError(f"margin_m={margin_m} and roi_ahead_m={roi_ahead_m} must be >= 0")
-
-    def edge(angle_deg: float) -> float:
-        out = half_width_m - margin_m - roi_ahead_m * math.sin(math.radians(angle_deg))
-        if out < 0:
-            raise ValueError(
-                f"margin_m={margin_m}, roi_ahead_m={roi_ahead_m}: no edge start at "
-                f"{angle_deg} degrees fits on a path of half-width {half_width_m} m"
-            )
-        return round(out, 3)
-
+    if not 0 <= margin_m < half_width_m:
+        raise ValueError(
+            f"margin_m={margin_m} must be in [0, half_width_m={half_width_m}) m: the edge "
+            f"starts stand margin_m inside the path's edge"
+        )
+    edge = round(half_width_m - margin_m, 3)
     return (
         Start("centre"),
         Start("left_0.5m", lateral_m=0.5),
         Start("right_0.5m", lateral_m=-0.5),
-        Start("edge_left_30deg", lateral_m=edge(30), heading_deg=30.0),
-        Start("edge_right_30deg", lateral_m=-edge(30), heading_deg=-30.0),
-        Start("edge_left_45deg", lateral_m=edge(45), heading_deg=45.0),
-        Start("edge_right_45deg", lateral_m=-edge(45), heading_deg=-45.0),
+        Start("edge_left_30deg", lateral_m=edge, heading_deg=30.0),
+        Start("edge_right_30deg", lateral_m=-edge, heading_deg=-30.0),
+        Start("edge_left_45deg", lateral_m=edge, heading_deg=45.0),
+        Start("edge_right_45deg", lateral_m=-edge, heading_deg=-45.0),
         Start("appearance_autumn_low_sun", appearance=dict(CHANGED_APPEARANCE)),
     )
 
@@ -268,8 +254,15 @@ class FollowSettings:
     sample_dt_s : float
         Ground-truth sampling period of the measures [s] (simulated time).
     edge_margin_m : float
-        The edge starts' ROI stays this far inside the path's edge [m]
+        The edge starts' centre stands this far inside the path's edge [m]
         (:func:`standard_starts`).
+    acquire : bool
+        Start every run with the path-acquisition scan
+        (:class:`~pipeline.path_following.acquisition.PathAcquisition`); False hands
+        the first frame to the follower (the runs before the scan existed).
+    acquisition : dict
+        Keyword options of :class:`PathAcquisition` (``scan_deg``, ``turn_rate_rad_s``,
+        ``window_deg``, ``tolerance_deg``, :func:`band_score`'s ``max_range_m``...).
     lookahead_rows : tuple of 2 int or None
         ``(top, bottom)``: steer by the middle points of these image rows only, given at
         320x240 and scaled to ``size`` (:class:`LookAheadFollower`); None uses every
@@ -305,6 +298,8 @@ class FollowSettings:
     method: str = "robust"
     follower: dict[str, Any] = field(default_factory=dict)
     robot: dict[str, Any] = field(default_factory=dict)
+    acquire: bool = True
+    acquisition: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         """Validate; errors name the field, its value and the fix."""
@@ -370,6 +365,22 @@ class FollowSettings:
         top, bottom = (round(r * k) for r in self.lookahead_rows)
         return LookAheadFollower(follower, (top, max(bottom, top + 1)),
                                  min_points=max(1, round(5 * k)))
+
+    def make_navigator(self, follower: Any) -> Any:
+        """Return what drives a run: ``follower`` behind the acquisition scan (``acquire``).
+
+        The scan's ground geometry is the simulated camera's mounting (height, tilt,
+        field of view): what a real robot knows of its own camera.
+        """
+        if not self.acquire:
+            return follower
+        from pipeline.path_following.acquisition import GroundCamera, PathAcquisition
+        from robot.sim import CameraConfig
+
+        cam = CameraConfig(width=self.size[0], height=self.size[1])
+        ground = GroundCamera(height_m=cam.height_m, tilt_deg=cam.tilt_deg,
+                              hfov_deg=cam.hfov_deg, forward_m=cam.forward_m)
+        return PathAcquisition(follower, ground, **self.acquisition)
 
 
 # ------------------------------------------------------------------ look-ahead
@@ -657,7 +668,8 @@ def run_start(
         Warp device of the renderer and of a follower built here.
     follower : PathFollower or LookAheadFollower, optional
         Reused across runs (its ``reset`` is called first, forgetting any temporal
-        state); built from ``settings`` when None.
+        state); built from ``settings`` when None. With ``settings.acquire`` it drives
+        behind a new acquisition scan (:meth:`FollowSettings.make_navigator`).
     world : robot.sim.World, optional
         A baked world whose spec to use (default: ``settings.world``); it is rendered
         with the start's appearance (the world's default when the start gives none).
@@ -676,6 +688,7 @@ def run_start(
     baked = build_world(world.spec if world is not None else settings.world, appearance)
     width, height = settings.size
     follower = follower or settings.make_follower(device)
+    navigator = settings.make_navigator(follower)
     line = path_line(baked, settings.path)
     end_s = min(settings.end_s_m, line.length_m)
     pose = line.pose_at(settings.start_s_m, start.lateral_m, math.radians(start.heading_deg))
@@ -684,8 +697,8 @@ def run_start(
     dt = 1.0 / settings.rate_hz
     frames_late = int(latency_s // dt)
     plant = DelayedPlant(sim, line, latency_s - frames_late * dt, settings.sample_dt_s)
-    if hasattr(follower, "reset"):  # a new run: forget any temporal state
-        follower.reset()
+    if hasattr(navigator, "reset"):  # a new run: forget any temporal state
+        navigator.reset()
     state = {"completed": False, "reason": "time", "best": plant.best_s_m, "since": 0.0}
     course = end_s - settings.start_s_m
     max_time = 4.0 * course / max(settings.max_v, 1e-3) + 60.0
@@ -707,7 +720,7 @@ def run_start(
 
     meta = {"world": baked.name, "path": settings.path, "start": start.name,
             "latency_s": latency_s, "seed": seed}
-    log = run(follower, plant, rate_hz=settings.rate_hz, latency_frames=frames_late,
+    log = run(navigator, plant, rate_hz=settings.rate_hz, latency_frames=frames_late,
               max_time_s=max_time, stop_when=stop_when, meta=meta)
     record = {"start": start.name,
               **_metrics(plant, settings, state["completed"], settings.start_s_m)}

@@ -1,0 +1,392 @@
+"""Path acquisition: turn on the spot, find where a path lies ahead, then follow it.
+
+The chapter-4 follower learns what the path looks like from its ROI, a patch of ground
+just ahead of the robot (4.6.2). When the robot is placed at the side of the road
+pointing away from it (4.9.2, figure 4.6), that patch shows the verge and the follower
+models and follows the verge. :class:`PathAcquisition` runs before the follower, on
+every start: it turns on the spot through a scan of headings measured by odometry
+(``scan_deg`` to the right of the initial heading, then to the left), scores each view
+with :func:`band_score`, turns back to the best heading and hands over to the follower.
+
+The cue is ground-plane geometry. Each view's path region is the follower's own mask
+(the region its ROI model classifies as path); :class:`GroundCamera` back-projects the
+mask's rows to metres on the ground with the known camera mounting. Facing along a
+path, the region is a band bounded on both sides, of a plausible and roughly constant
+ground width, seen along its length for metres; facing a lawn, it fills the image from
+side to side; facing across a path, it is bounded in depth, not in width. Views are
+compared with each other across the scan (argmax of a smoothed score), never with an
+absolute threshold, and the scan spans only ``+-scan_deg`` of the initial heading, so
+the robot keeps the direction of travel it was put down with (a path seen behind it
+is another way along the same path).
+
+Only what a real robot has is used: camera frames, the odometric heading and the
+camera's mounting.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pipeline.navigator import NavigatorOutput
+from robot.types import Command, Pose2D
+
+__all__ = ["GroundCamera", "PathAcquisition", "band_score", "best_heading"]
+
+_log = logging.getLogger(__name__)
+
+
+def _wrap(angle: float) -> float:
+    """``angle`` wrapped to (-pi, pi] [rad]."""
+    return math.atan2(math.sin(angle), math.cos(angle))
+
+
+@dataclass(frozen=True)
+class GroundCamera:
+    """A level-mounted pinhole camera pitched down, seen as a map from rows to ground.
+
+    Attributes
+    ----------
+    height_m : float
+        Optical centre above the ground [m] (ExaBot: 0.40).
+    tilt_deg : float
+        Downward pitch of the optical axis [deg] (8).
+    hfov_deg : float
+        Horizontal field of view [deg] (66: the 3.5 mm lens on a 1/3" sensor).
+    forward_m : float
+        Optical centre ahead of the robot's rotation centre [m] (0.05).
+
+    Notes
+    -----
+    Square pixels, principal point at the image centre, no distortion: the model of
+    :class:`robot.sim.CameraConfig` with ``k1 = k2 = 0``. Without roll, every image row
+    sees a ground line at one distance ahead, so :meth:`rows` gives per-row distances
+    and per-column lateral scales.
+    """
+
+    height_m: float = 0.40
+    tilt_deg: float = 8.0
+    hfov_deg: float = 66.0
+    forward_m: float = 0.05
+
+    def __post_init__(self) -> None:
+        """Validate; errors name the field, its value and the fix."""
+        if not self.height_m > 0:
+            raise ValueError(f"height_m={self.height_m} must be > 0 (camera above the ground)")
+        if not 0.0 < self.tilt_deg < 80.0:
+            raise ValueError(
+                f"tilt_deg={self.tilt_deg} must be in (0, 80) degrees down: a camera that "
+                f"does not look down sees no ground rows to measure"
+            )
+        if not 1.0 <= self.hfov_deg <= 170.0:
+            raise ValueError(f"hfov_deg={self.hfov_deg} must be in [1, 170] degrees")
+
+    def rows(self, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+        """Ground geometry of a ``width`` x ``height`` frame's rows.
+
+        Returns
+        -------
+        edges_m : ndarray of shape (height + 1,), float64
+            Distance ahead of the robot's centre [m] seen by each row's top edge
+            (``edges_m[r]``) and bottom edge (``edges_m[r + 1]``); ``inf`` at and above
+            the horizon.
+        lateral_m : ndarray of shape (height, width), float64
+            Ground distance to the left of the robot's axis [m] seen by each pixel's
+            centre; NaN at and above the horizon.
+        """
+        if width < 1 or height < 1:
+            raise ValueError(f"frame size {width}x{height} must be at least 1x1 px")
+        f = 0.5 * width / math.tan(math.radians(self.hfov_deg) / 2.0)
+        a = math.radians(self.tilt_deg)
+        # Camera ray (xn, yn, 1) in robot axes: (cos a - yn sin a, -xn, -(sin a + yn cos a)).
+        yn_edges = (np.arange(height + 1, dtype=np.float64) - height / 2.0) / f
+        down = math.sin(a) + yn_edges * math.cos(a)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(down > 1e-9, self.height_m / down, np.inf)
+            edges = np.where(
+                np.isfinite(t), self.forward_m + t * (math.cos(a) - yn_edges * math.sin(a)),
+                np.inf,
+            )
+        yn = (np.arange(height, dtype=np.float64) + 0.5 - height / 2.0) / f
+        xn = (np.arange(width, dtype=np.float64) + 0.5 - width / 2.0) / f
+        down_c = math.sin(a) + yn * math.cos(a)
+        t_c = np.where(down_c > 1e-9, self.height_m / np.maximum(down_c, 1e-9), np.nan)
+        lateral = -t_c[:, None] * xn[None, :]
+        return edges, lateral
+
+
+def band_score(
+    mask: np.ndarray,
+    camera: GroundCamera | None = None,
+    *,
+    max_range_m: float = 12.0,
+    min_width_m: float = 0.5,
+    max_width_m: float = 4.0,
+    width_ratio: float = 1.5,
+) -> float:
+    """Metres of ground ahead over which a view's path region is a band seen lengthwise.
+
+    A row of the mask counts when its region is bounded on both sides inside the image
+    (neither its first nor its last path pixel is on the image border) and spans
+    ``min_width_m`` to ``max_width_m`` on the ground, within ``width_ratio`` of the
+    median width of such rows (a path keeps its width). The score is the ground depth
+    [m] those rows see, up to ``max_range_m`` ahead.
+
+    Parameters
+    ----------
+    mask : ndarray of shape (H, W)
+        Path region of one view (non-zero = path), e.g. :attr:`PathResult.mask`.
+    camera : GroundCamera, optional
+        The camera's mounting (default: the ExaBot's).
+    max_range_m : float
+        Rows seeing the ground beyond this distance ahead do not count [m] (> 0).
+    min_width_m, max_width_m : float
+        Plausible ground width of a path [m], ``0 <= min < max``.
+    width_ratio : float
+        Rows wider or narrower than the median counted width by more than this factor
+        do not count (>= 1).
+
+    Returns
+    -------
+    float
+        >= 0 [m]; 0 for a region that fills the image's width, an empty mask, or a
+        region seen only across.
+
+    Notes
+    -----
+    A score is meant to be compared with the scores of other views from the same
+    place (:func:`best_heading`), not with a fixed threshold: how far a band is seen
+    depends on the path's bends and what stands beside it.
+    """
+    m = np.asarray(mask)
+    if m.ndim != 2 or min(m.shape) < 2:
+        raise ValueError(f"mask has shape {m.shape}; pass an (H, W) path mask, H, W >= 2")
+    if not max_range_m > 0:
+        raise ValueError(f"max_range_m={max_range_m} must be > 0")
+    if not 0 <= min_width_m < max_width_m:
+        raise ValueError(
+            f"min_width_m={min_width_m}, max_width_m={max_width_m}: need 0 <= min < max"
+        )
+    if not width_ratio >= 1:
+        raise ValueError(f"width_ratio={width_ratio} must be >= 1")
+    camera = camera or GroundCamera()
+    h, w = m.shape
+    edges, lateral = camera.rows(w, h)
+    on = m != 0
+    rows = np.flatnonzero(on.any(axis=1) & (edges[1:] <= max_range_m))
+    if rows.size == 0:
+        return 0.0
+    first = on[rows].argmax(axis=1)
+    last = w - 1 - on[rows, ::-1].argmax(axis=1)
+    width_m = np.abs(lateral[rows, first] - lateral[rows, last])
+    bounded = (first > 0) & (last < w - 1) & (width_m >= min_width_m) & (width_m <= max_width_m)
+    if not bounded.any():
+        return 0.0
+    median = float(np.median(width_m[bounded]))
+    bounded &= (width_m <= width_ratio * median) & (width_m * width_ratio >= median)
+    near, far = edges[rows + 1], np.minimum(edges[rows], max_range_m)
+    return float(np.sum((far - near)[bounded]))
+
+
+def best_heading(
+    headings_rad: np.ndarray, scores: np.ndarray, window_rad: float = math.radians(30.0)
+) -> tuple[float, float]:
+    """Choose the heading of a scan whose neighbourhood scores best.
+
+    Each view's score is averaged with those of the views within ``window_rad / 2`` of
+    its heading (the centre of a plateau of good views wins over its flank); the
+    highest average wins, ties to the heading nearest 0 (the least turning).
+
+    Parameters
+    ----------
+    headings_rad : ndarray of shape (N,)
+        Headings of the views relative to the scan's start [rad], unwrapped.
+    scores : ndarray of shape (N,)
+        The views' :func:`band_score`.
+    window_rad : float
+        Width of the averaging window [rad] (>= 0).
+
+    Returns
+    -------
+    (float, float)
+        The chosen heading [rad] and its averaged score.
+    """
+    h = np.asarray(headings_rad, np.float64).reshape(-1)
+    s = np.asarray(scores, np.float64).reshape(-1)
+    if h.size == 0 or h.shape != s.shape:
+        raise ValueError(
+            f"headings_rad {h.shape} and scores {s.shape} must be non-empty and alike"
+        )
+    if not window_rad >= 0:
+        raise ValueError(f"window_rad={window_rad} must be >= 0")
+    near = np.abs(h[:, None] - h[None, :]) <= window_rad / 2.0 + 1e-12
+    smooth = (near * s[None, :]).sum(axis=1) / near.sum(axis=1)
+    best = smooth.max()
+    ties = np.flatnonzero(smooth >= best - 1e-12)
+    k = int(ties[np.argmin(np.abs(h[ties]))])
+    return float(h[k]), float(smooth[k])
+
+
+class PathAcquisition:
+    """Find the path by a scan on the spot, then hand over to a follower (a Navigator).
+
+    Phases (``info["phase"]``, status ``"acquiring"`` until the hand-over):
+
+    ``scan_right``
+        Turn right at ``turn_rate_rad_s`` until ``scan_deg`` right of the initial
+        odometric heading; every frame is scored.
+    ``scan_left``
+        Turn left until ``scan_deg`` left of it; every frame is scored.
+    ``return``
+        Turn to the heading :func:`best_heading` chose (the initial one when no view
+        scored above 0), proportionally, within ``tolerance_deg``.
+    ``follow``
+        The follower's output, unchanged.
+
+    Parameters
+    ----------
+    navigator : Navigator
+        The follower (:class:`PathFollower` or a wrapper of it): its ``step`` result must
+        have a ``mask`` (the path region, :attr:`PathResult.mask`). Its ``reset`` (if
+        any) is called after every scored view and at the hand-over.
+    camera : GroundCamera, optional
+        The camera's mounting (default: the ExaBot's).
+    scan_deg : float
+        Half-width of the scan around the initial heading [deg], in (0, 180].
+    turn_rate_rad_s : float
+        Turn rate of the scan [rad/s] (> 0); at 4 Hz, 0.8 rad/s scores a view every
+        11.5 degrees.
+    tolerance_deg : float
+        The return ends within this of the chosen heading [deg] (> 0).
+    window_deg : float
+        Averaging window of :func:`best_heading` [deg] (>= 0).
+    **score
+        Keyword arguments of :func:`band_score`.
+    """
+
+    def __init__(
+        self,
+        navigator: Any,
+        camera: GroundCamera | None = None,
+        *,
+        scan_deg: float = 90.0,
+        turn_rate_rad_s: float = 0.8,
+        tolerance_deg: float = 3.0,
+        window_deg: float = 30.0,
+        **score: Any,
+    ) -> None:
+        if not 0 < scan_deg <= 180:
+            raise ValueError(f"scan_deg={scan_deg} must be in (0, 180] degrees")
+        if not turn_rate_rad_s > 0:
+            raise ValueError(f"turn_rate_rad_s={turn_rate_rad_s} must be > 0")
+        if not tolerance_deg > 0:
+            raise ValueError(f"tolerance_deg={tolerance_deg} must be > 0")
+        if not window_deg >= 0:
+            raise ValueError(f"window_deg={window_deg} must be >= 0")
+        bad = sorted(set(score) - {"max_range_m", "min_width_m", "max_width_m", "width_ratio"})
+        if bad:
+            raise ValueError(f"{bad} are not band_score options; use max_range_m, "
+                             f"min_width_m, max_width_m or width_ratio")
+        self.navigator = navigator
+        self.camera = camera or GroundCamera()
+        self.scan_rad = math.radians(scan_deg)
+        self.turn_rate = float(turn_rate_rad_s)
+        self.tolerance = math.radians(tolerance_deg)
+        self.window = math.radians(window_deg)
+        self.score_options = dict(score)
+        band_score(np.zeros((2, 2), np.uint8), self.camera, **self.score_options)  # validate
+        self.reset()
+
+    @property
+    def config(self) -> Any:
+        """The follower's configuration (gains, clips)."""
+        return self.navigator.config
+
+    def reset(self) -> None:
+        """Start afresh: the next frame begins a new scan (a new run)."""
+        self.phase = "start"
+        self.headings: list[float] = []
+        self.scores: list[float] = []
+        self.target_rad = 0.0
+        self.target_score = 0.0
+        self._theta0 = 0.0
+        self._heading = 0.0
+        self._last_theta = 0.0
+        if hasattr(self.navigator, "reset"):
+            self.navigator.reset()
+
+    def _track(self, odometry: Pose2D) -> float:
+        """Unwrapped odometric heading relative to the first frame's [rad]."""
+        if self.phase == "start":
+            self._theta0 = self._last_theta = odometry.theta
+            self._heading = 0.0
+        else:
+            self._heading += _wrap(odometry.theta - self._last_theta)
+            self._last_theta = odometry.theta
+        return self._heading
+
+    def step(self, frame: np.ndarray, odometry: Pose2D | None = None) -> NavigatorOutput:
+        """Scan, return or follow for one frame with the robot's odometric pose."""
+        if self.phase == "follow":
+            return self.navigator.step(frame, odometry)
+        if odometry is None:
+            raise ValueError("odometry is None; the acquisition scan turns by odometry")
+        heading = self._track(odometry)
+        if self.phase == "start":
+            self.phase = "scan_right"
+        if self.phase in ("scan_right", "scan_left"):
+            result = self.navigator.step(frame, odometry)
+            mask = getattr(result, "mask", None)
+            if mask is None:
+                raise ValueError(
+                    f"{type(self.navigator).__name__}.step returned no mask; wrap a follower "
+                    f"whose result has the path region (PathResult.mask)"
+                )
+            score = band_score(mask, self.camera, **self.score_options) if mask.size else 0.0
+            if hasattr(self.navigator, "reset"):
+                self.navigator.reset()  # each view is scored on its own
+            self.headings.append(heading)
+            self.scores.append(score)
+            if self.phase == "scan_right" and heading <= -self.scan_rad:
+                self.phase = "scan_left"
+            if self.phase == "scan_left" and heading >= self.scan_rad:
+                self._choose()
+            else:
+                w = -self.turn_rate if self.phase == "scan_right" else self.turn_rate
+                return self._output(Command(0.0, w), heading, score, result.timings_ms)
+        err = self.target_rad - heading
+        if abs(err) <= self.tolerance:
+            self.phase = "follow"
+            if hasattr(self.navigator, "reset"):
+                self.navigator.reset()
+            _log.info("acquisition: following from %.1f deg (score %.2f)",
+                      math.degrees(heading), self.target_score)
+            return self.navigator.step(frame, odometry)
+        w = math.copysign(min(self.turn_rate, max(0.15, 2.0 * abs(err))), err)
+        return self._output(Command(0.0, w), heading, None, {})
+
+    def _choose(self) -> None:
+        """End the scan: choose the heading to return to."""
+        target, score = best_heading(np.array(self.headings), np.array(self.scores),
+                                     self.window)
+        if score <= 0:
+            target = 0.0  # no band in any view: keep the heading the robot was put down with
+            _log.warning("acquisition: no view of the scan shows a path band; "
+                         "following from the initial heading")
+        self.target_rad, self.target_score = target, score
+        self.phase = "return"
+        _log.info("acquisition: %d views, best %.1f deg (score %.2f)", len(self.scores),
+                  math.degrees(target), score)
+
+    def _output(self, command: Command, heading: float, score: float | None,
+                timings_ms: dict[str, float]) -> NavigatorOutput:
+        info = {"phase": self.phase, "heading_deg": math.degrees(heading)}
+        if score is not None:
+            info["score_m"] = score
+        if self.phase == "return":
+            info["target_deg"] = math.degrees(self.target_rad)
+        return NavigatorOutput(command, "acquiring", dict(timings_ms), info)
