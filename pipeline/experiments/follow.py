@@ -328,6 +328,12 @@ class FollowSettings:
             )
         if self.settle_m < 0:
             raise ValueError(f"settle_m={self.settle_m} must be >= 0")
+        from pipeline.path_following.acquisition import OPTIONS
+
+        bad = sorted(set(self.acquisition) - set(OPTIONS))
+        if bad:
+            raise ValueError(f"acquisition={self.acquisition}: {bad} are not PathAcquisition "
+                             f"options; use {', '.join(OPTIONS)}")
         if self.lookahead_rows is not None:
             rows = tuple(self.lookahead_rows)
             if len(rows) != 2 or not 0 <= rows[0] < rows[1] <= REFERENCE_SIZE[1]:

@@ -35,9 +35,14 @@ import numpy as np
 from pipeline.navigator import NavigatorOutput
 from robot.types import Command, Pose2D
 
-__all__ = ["GroundCamera", "PathAcquisition", "band_score", "best_heading"]
+__all__ = ["OPTIONS", "GroundCamera", "PathAcquisition", "band_score", "best_heading"]
 
 _log = logging.getLogger(__name__)
+
+#: :func:`band_score`'s keyword options, which :class:`PathAcquisition` passes on.
+SCORE_OPTIONS = ("max_range_m", "min_width_m", "max_width_m", "width_ratio")
+#: Every keyword option of :class:`PathAcquisition` (after the navigator and camera).
+OPTIONS = ("scan_deg", "turn_rate_rad_s", "tolerance_deg", "window_deg", *SCORE_OPTIONS)
 
 
 def _wrap(angle: float) -> float:
@@ -287,10 +292,9 @@ class PathAcquisition:
             raise ValueError(f"tolerance_deg={tolerance_deg} must be > 0")
         if not window_deg >= 0:
             raise ValueError(f"window_deg={window_deg} must be >= 0")
-        bad = sorted(set(score) - {"max_range_m", "min_width_m", "max_width_m", "width_ratio"})
+        bad = sorted(set(score) - set(SCORE_OPTIONS))
         if bad:
-            raise ValueError(f"{bad} are not band_score options; use max_range_m, "
-                             f"min_width_m, max_width_m or width_ratio")
+            raise ValueError(f"{bad} are not band_score options; use {', '.join(SCORE_OPTIONS)}")
         self.navigator = navigator
         self.camera = camera or GroundCamera()
         self.scan_rad = math.radians(scan_deg)
