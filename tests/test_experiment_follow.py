@@ -1,9 +1,10 @@
 """Tests of the closed-loop path following experiment (issue 8).
 
 The pieces (centre line geometry, the latency plant, the latency measurement, the
-look-ahead control, settings) are tested against fakes; one short closed loop (10 m of
-the campus south path from 0.5 m right of the centre line, at 160x120) checks that the
-follower really drives the simulated robot along the path.
+look-ahead control, settings) are tested against fakes; short closed loops (10 m of
+the campus south path from 0.5 m right of the centre line, at 160x120, and others)
+check that the follower, behind its acquisition scan, really drives the simulated
+robot along the path. The scan itself is tested in tests/test_acquisition.py.
 """
 
 from __future__ import annotations
@@ -74,7 +75,7 @@ def test_centre_line_rejects_bad_input():
 
 
 def test_standard_starts_cover_issue_8():
-    starts = {s.name: s for s in standard_starts(1.0, 0.1, 0.8)}
+    starts = {s.name: s for s in standard_starts(1.0, 0.1)}
     assert starts["centre"].lateral_m == 0.0
     assert starts["left_0.5m"].lateral_m == 0.5
     assert starts["right_0.5m"].lateral_m == -0.5
@@ -82,17 +83,25 @@ def test_standard_starts_cover_issue_8():
         for angle in (30, 45):
             s = starts[f"edge_{side}_{angle}deg"]
             assert s.heading_deg == pytest.approx(sign * angle)  # turned away from the path
-            # the ROI's far side (0.8 m ahead) stays 0.1 m inside the edge
-            reach = abs(s.lateral_m) + 0.8 * math.sin(math.radians(angle))
-            assert reach == pytest.approx(0.9, abs=1e-3)
-            assert s.lateral_m * sign > 0
+            assert s.lateral_m == pytest.approx(sign * 0.9)  # literally at the edge
     changed = starts["appearance_autumn_low_sun"].appearance
     assert changed["season"] != "summer" and changed["sun_elevation_deg"] < 42
     assert changed["shadow_strength"] > 0.45
-    with pytest.raises(ValueError, match="no edge start at 45"):
-        standard_starts(1.0, 0.1, 1.5)
     with pytest.raises(ValueError, match="margin_m"):
         standard_starts(1.0, -0.1)
+    with pytest.raises(ValueError, match="margin_m"):
+        standard_starts(1.0, 1.0)
+
+
+def test_every_run_starts_with_the_acquisition_scan_unless_switched_off():
+    from pipeline.path_following.acquisition import PathAcquisition
+
+    follower = LookAheadFollower(FixedFollower(np.zeros((0, 2))), (120, 150))
+    nav = FollowSettings(acquisition={"scan_deg": 60}).make_navigator(follower)
+    assert isinstance(nav, PathAcquisition) and nav.navigator is follower
+    assert math.degrees(nav.scan_rad) == pytest.approx(60.0)
+    assert nav.camera.height_m == 0.40 and nav.camera.tilt_deg == 8.0
+    assert FollowSettings(acquire=False).make_navigator(follower) is follower
 
 
 # ---------------------------------------------------------------- delayed plant
@@ -285,6 +294,7 @@ def test_settings_scale_gains_with_frame_size():
         ({"settle_m": -1.0}, "settle_m"),
         ({"method": "magic"}, "method"),
         ({"robot": {"warp_drive": True}}, "warp_drive"),
+        ({"acquisition": {"scan_rate": 1.0}}, "scan_rate"),
     ],
 )
 def test_settings_reject_bad_values(kwargs, match):

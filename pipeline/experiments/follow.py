@@ -2,9 +2,12 @@
 
 The segmentation-based follower of chapter 4 (:class:`~pipeline.path_following.PathFollower`)
 alone drives the simulated ExaBot along a path of the ``campus`` world from a set of
-starts: on the centre line, 0.5 m left and right of it, near the path's edge pointing
+starts: on the centre line, 0.5 m left and right of it, at the path's edge pointing
 30 and 45 degrees away from it, and on the centre line under a changed appearance (a
-low autumn sun with hard shadows). Frames are 320x240 at 4 Hz of simulated time; each
+low autumn sun with hard shadows). Every run begins with the path-acquisition scan
+(:mod:`pipeline.path_following.acquisition`: turn on the spot, score each view for a
+path band ahead, turn back to the best view), then the follower drives; the scan's
+time counts in the run. Frames are 320x240 at 4 Hz of simulated time; each
 command reaches the wheels after the follower's step time measured on the chosen
 device (the latency), applied in simulated time: the previous command keeps driving
 the robot while the frame is being processed.

@@ -1,0 +1,291 @@
+"""Tests of the path-acquisition scan (issue 8): geometry, view score, state machine.
+
+The ground geometry is checked against the simulator's own camera projection; the view
+score on synthetic masks with known answers and on rendered campus views (facing along
+the path from its edge must beat facing the verge); the scan's state machine against a
+fake follower on a fake turntable; one short closed loop starts literally at the edge.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from pipeline.path_following.acquisition import (
+    GroundCamera,
+    PathAcquisition,
+    band_score,
+    best_heading,
+)
+from pipeline.path_following.follower import PathResult
+from robot.types import Command, Pose2D
+
+
+# ------------------------------------------------------------------- geometry
+def test_ground_rows_match_the_simulators_projection():
+    from robot.sim import CameraConfig
+
+    cfg = CameraConfig()
+    ground = GroundCamera(cfg.height_m, cfg.tilt_deg, cfg.hfov_deg, cfg.forward_m)
+    edges, lateral = ground.rows(cfg.width, cfg.height)
+    rot, origin = cfg.pose_matrices(Pose2D())
+    model = cfg.model()
+    rng = np.random.default_rng(0)
+    for ahead, left in zip(rng.uniform(0.7, 15.0, 20), rng.uniform(-0.4, 0.4, 20),
+                           strict=True):
+        left = left * ahead  # inside the 66 degree field
+        cam = (np.array([ahead, left, 0.0]) - origin) @ rot
+        row, col = model.project(cam[None])[0]
+        r, c = math.floor(row + 0.5), math.floor(col + 0.5)
+        assert edges[r + 1] <= ahead + 1e-9 <= edges[r] + 2e-9  # the row that sees it
+        assert lateral[r, c] == pytest.approx(left, abs=0.02 * ahead)
+    # documented numbers: the bottom row meets the ground 0.59 m ahead, the optical
+    # axis 0.40 / tan(8 deg) + 0.05 = 2.90 m ahead, the horizon is never reached
+    assert edges[-1] == pytest.approx(0.59, abs=0.01)
+    assert np.interp(cfg.height / 2, np.arange(cfg.height + 1), edges) == pytest.approx(
+        0.40 / math.tan(math.radians(8.0)) + 0.05, rel=1e-6)
+    assert np.isinf(edges[0]) and np.isnan(lateral[0]).all()
+    assert np.all(np.diff(edges[np.isfinite(edges)]) < 0)  # further up, further away
+
+
+def test_ground_camera_rejects_bad_mountings():
+    with pytest.raises(ValueError, match="height_m"):
+        GroundCamera(height_m=0.0)
+    with pytest.raises(ValueError, match="tilt_deg"):
+        GroundCamera(tilt_deg=0.0)
+    with pytest.raises(ValueError, match="hfov_deg"):
+        GroundCamera(hfov_deg=200.0)
+
+
+# ----------------------------------------------------------------- band score
+def _band_mask(width: int, height: int, centre_m: float, width_m: float,
+               ground: GroundCamera | None = None) -> np.ndarray:
+    """A mask of the ground strip ``|lateral - centre_m| <= width_m / 2`` (a straight path)."""
+    _, lateral = (ground or GroundCamera()).rows(width, height)
+    with np.errstate(invalid="ignore"):
+        return (np.abs(lateral - centre_m) <= width_m / 2).astype(np.uint8)
+
+
+def test_a_path_seen_along_scores_the_depth_over_which_both_edges_are_in_view():
+    ground = GroundCamera()
+    edges, _ = ground.rows(320, 240)
+    mask = _band_mask(320, 240, 0.0, 2.0)
+    # both edges (1 m to each side) are in view beyond 1 / tan(33 deg) ~ 1.5 m ahead
+    first = 1.0 / math.tan(math.radians(33.0))
+    got = band_score(mask, max_range_m=12.0)
+    assert got == pytest.approx(12.0 - first, abs=0.15)
+    # off centre, the far edge comes into view later: less of the band is seen
+    off = band_score(_band_mask(320, 240, -0.9, 2.0), max_range_m=12.0)
+    assert off == pytest.approx(12.0 - 1.9 / math.tan(math.radians(33.0)), abs=0.2)
+    assert off < got
+    # mirrored mask, same score; a larger range counts more
+    assert band_score(mask[:, ::-1]) == pytest.approx(got, rel=1e-9)
+    assert band_score(mask, max_range_m=20.0) > got
+    assert edges[-1] < first  # (the rows below 1.5 m see the band's middle only)
+
+
+def test_a_lawn_an_empty_view_and_a_path_seen_across_score_nothing():
+    h, w = 240, 320
+    lawn = np.zeros((h, w), np.uint8)
+    lawn[84:] = 1  # the region fills every row below the horizon from side to side
+    assert band_score(lawn) == 0.0
+    assert band_score(np.zeros((h, w), np.uint8)) == 0.0
+    # across a path: full-width rows from the bottom to 2.5 m ahead, nothing beyond
+    edges, _ = GroundCamera().rows(w, h)
+    across = np.zeros((h, w), np.uint8)
+    across[edges[1:] <= 2.5] = 1
+    assert band_score(across) == 0.0
+    # a strip too wide (6 m) or too narrow (0.2 m) for a path scores nothing either
+    assert band_score(_band_mask(w, h, 0.0, 6.0), max_range_m=20.0) == 0.0
+    assert band_score(_band_mask(w, h, 0.0, 0.2)) == 0.0
+
+
+def test_rows_of_another_width_than_the_bands_do_not_count():
+    h, w = 240, 320
+    mask = _band_mask(w, h, 0.0, 2.0)
+    base = band_score(mask)
+    edges, lateral = GroundCamera().rows(w, h)
+    wide = mask.copy()
+    far = (edges[1:] > 6.0) & (edges[1:] <= 8.0)  # 2 m of ground where the region widens
+    with np.errstate(invalid="ignore"):
+        wide[far] = (np.abs(lateral[far]) <= 1.8).astype(np.uint8)  # 3.6 m wide
+    got = band_score(wide)
+    assert got == pytest.approx(base - 2.0, abs=0.1)
+    assert band_score(wide, width_ratio=2.0) == pytest.approx(base, abs=0.1)
+
+
+def test_band_score_rejects_bad_arguments():
+    mask = np.zeros((240, 320), np.uint8)
+    with pytest.raises(ValueError, match="mask has shape"):
+        band_score(np.zeros((240, 320, 3), np.uint8))
+    with pytest.raises(ValueError, match="max_range_m"):
+        band_score(mask, max_range_m=0.0)
+    with pytest.raises(ValueError, match="min_width_m"):
+        band_score(mask, min_width_m=3.0, max_width_m=2.0)
+    with pytest.raises(ValueError, match="width_ratio"):
+        band_score(mask, width_ratio=0.5)
+
+
+# ------------------------------------------------------ rendered campus views
+@pytest.fixture(scope="module")
+def campus_views():
+    """Score views from literally at the south path's left edge (0.9 m from its centre)."""
+    from pipeline.experiments.follow import FollowSettings, path_line
+    from robot.sim import CameraConfig, Simulation
+    from robot.sim.world import build_world
+
+    world = build_world("campus")
+    line = path_line(world, "south path")
+    sim = Simulation(world, seed=0, device="cpu", camera=CameraConfig())
+    follower = FollowSettings().make_follower("cpu")
+
+    def score(s_m: float, lateral_m: float, heading_deg: float) -> float:
+        rgb, _ = sim.render(line.pose_at(s_m, lateral_m, math.radians(heading_deg)))
+        return band_score(follower.step(rgb).mask)
+
+    return score
+
+
+@pytest.mark.parametrize("s_m", [1.5, 30.0])
+def test_rendered_views_along_the_path_beat_views_of_the_verge(campus_views, s_m):
+    along = [campus_views(s_m, 0.9, h) for h in (-15.0, 0.0)]  # facing along the path
+    verge = [campus_views(s_m, 0.9, h) for h in (30.0, 45.0, 60.0)]  # facing away
+    assert min(along) > 2.0 * max(verge), (along, verge)
+    right = [campus_views(s_m, -0.9, h) for h in (15.0, 0.0)]  # the right edge: mirrored
+    lawn = [campus_views(s_m, -0.9, h) for h in (-30.0, -45.0, -60.0)]
+    assert min(right) > 2.0 * max(lawn), (right, lawn)
+
+
+# ---------------------------------------------------------------- best heading
+def test_best_heading_takes_the_middle_of_the_best_plateau():
+    h = np.radians(np.arange(-90.0, 91.0, 10.0))
+    s = np.zeros_like(h)
+    s[np.isclose(h, np.radians(-40))] = 9.0  # one spike
+    s[(h >= np.radians(20)) & (h <= np.radians(50))] = 6.0  # a plateau 20..50
+    got, score = best_heading(h, s, window_rad=math.radians(30))
+    assert math.degrees(got) == pytest.approx(35.0, abs=5.1) and score == pytest.approx(6.0)
+    spike, _ = best_heading(h, s, window_rad=0.0)  # no averaging: the spike
+    assert math.degrees(spike) == pytest.approx(-40.0)
+    tie, _ = best_heading(np.radians([-30.0, 20.0, 60.0]), np.array([1.0, 1.0, 1.0]), 0.0)
+    assert math.degrees(tie) == pytest.approx(20.0)  # ties: the least turning
+    with pytest.raises(ValueError, match="headings_rad"):
+        best_heading(np.zeros(0), np.zeros(0))
+    with pytest.raises(ValueError, match="window_rad"):
+        best_heading(np.zeros(2), np.zeros(2), window_rad=-1.0)
+
+
+# --------------------------------------------------------------- state machine
+@dataclass
+class _Cfg:
+    max_w: float = 1.5
+
+
+class HeadingFollower:
+    """A fake follower whose mask is a 2 m path band when facing near ``path_deg``."""
+
+    config = _Cfg()
+
+    def __init__(self, path_deg: float, heading: list[float]) -> None:
+        self.path_deg = path_deg
+        self.heading = heading  # shared with the turntable: the true heading [rad]
+        self.resets = 0
+        self.steps = 0
+
+    def reset(self) -> None:
+        self.resets += 1
+
+    def step(self, frame, odometry=None):
+        self.steps += 1
+        off = math.degrees(self.heading[0]) - self.path_deg
+        mask = np.zeros(frame.shape[:2], np.uint8)
+        if abs(off) < 25:
+            mask = _band_mask(frame.shape[1], frame.shape[0], 0.0, 2.0)
+        else:
+            mask[100:] = 1  # the lawn
+        return PathResult(command=Command(0.3, 0.01), status="ok", mask=mask)
+
+
+def _turntable(nav, heading, theta0: float, frames: int, dt: float = 0.25):
+    """Turn on the spot by the commanded w; odometry heading = true heading + theta0."""
+    frame = np.zeros((120, 160, 3), np.uint8)
+    outs = []
+    for _ in range(frames):
+        out = nav.step(frame, Pose2D(1.0, 2.0, math.atan2(math.sin(heading[0] + theta0),
+                                                          math.cos(heading[0] + theta0))))
+        outs.append(out)
+        assert out.command.v == 0.0 or out.status != "acquiring"
+        heading[0] += out.command.w * dt
+    return outs
+
+
+@pytest.mark.parametrize("path_deg", [-50.0, 40.0])
+def test_the_scan_turns_right_then_left_then_back_to_the_path_and_hands_over(path_deg):
+    heading = [0.0]
+    follower = HeadingFollower(path_deg, heading)
+    nav = PathAcquisition(follower, GroundCamera(), scan_deg=90, turn_rate_rad_s=0.8)
+    outs = _turntable(nav, heading, theta0=3.0, frames=60)  # odometry wraps past pi
+    phases = [o.info.get("phase", "follow") for o in outs]
+    first = {p: phases.index(p) for p in ("scan_right", "scan_left", "return", "follow")}
+    assert first["scan_right"] < first["scan_left"] < first["return"] < first["follow"]
+    assert all(o.command.w < 0 for o in outs[: first["scan_left"]])
+    assert math.degrees(min(nav.headings)) <= -90 and math.degrees(max(nav.headings)) >= 90
+    assert math.degrees(nav.target_rad) == pytest.approx(path_deg, abs=12.0)
+    assert math.degrees(heading[0]) == pytest.approx(math.degrees(nav.target_rad), abs=3.5)
+    follow = outs[first["follow"]:]
+    assert all(o.command == Command(0.3, 0.01) and o.status == "ok" for o in follow)
+    assert follower.resets >= len(nav.scores)  # every scored view forgotten
+    nav.reset()
+    assert nav.phase == "start" and nav.scores == []
+
+
+def test_with_no_band_in_view_the_scan_returns_to_the_initial_heading():
+    heading = [0.0]
+    follower = HeadingFollower(path_deg=1e9, heading=heading)  # always the lawn
+    nav = PathAcquisition(follower, GroundCamera(), scan_deg=60)
+    outs = _turntable(nav, heading, theta0=0.0, frames=40)
+    assert max(nav.scores) == 0.0 and nav.target_rad == 0.0
+    assert outs[-1].status == "ok" and abs(math.degrees(heading[0])) <= 3.5
+
+
+def test_acquisition_rejects_bad_options_and_maskless_followers():
+    heading = [0.0]
+    follower = HeadingFollower(0.0, heading)
+    for kwargs, match in [({"scan_deg": 0.0}, "scan_deg"),
+                          ({"turn_rate_rad_s": 0.0}, "turn_rate"),
+                          ({"tolerance_deg": 0.0}, "tolerance_deg"),
+                          ({"window_deg": -1.0}, "window_deg"),
+                          ({"no_such": 1.0}, "no_such"),
+                          ({"width_ratio": 0.5}, "width_ratio")]:
+        with pytest.raises(ValueError, match=match):
+            PathAcquisition(follower, **kwargs)
+
+    class NoMask:
+        def step(self, frame, odometry=None):
+            return Command.stop()
+
+    with pytest.raises(ValueError, match="no mask"):
+        PathAcquisition(NoMask()).step(np.zeros((120, 160, 3), np.uint8), Pose2D())
+    with pytest.raises(ValueError, match="odometry"):
+        PathAcquisition(follower).step(np.zeros((120, 160, 3), np.uint8), None)
+
+
+# ----------------------------------------------------------------- closed loop
+def test_short_closed_loop_from_literally_at_the_edge_pointing_45_degrees_away():
+    """From 0.9 m left of the centre (the outer wheel on the edge), 45 degrees away.
+
+    Without the scan the follower models the verge in its ROI and follows it off the
+    path; with it, the robot turns to the path and drives the first 5 m on it.
+    """
+    from pipeline.experiments.follow import run_follow
+
+    opts = dict(seed=0, device="cpu", starts=["edge_left_45deg"], start_s_m=1.5,
+                end_s_m=6.5, latency_s=0.04)
+    (run,) = run_follow(**opts)["runs"]
+    assert run["completed"] is True, run
+    assert run["time_off_path_s"] == 0.0
+    assert run["lateral_max_m"] <= 0.5
+    (blind,) = run_follow(**opts, acquire=False)["runs"]
+    assert blind["completed"] is False, blind
