@@ -40,7 +40,7 @@ __all__ = ["OPTIONS", "GroundCamera", "PathAcquisition", "band_score", "best_hea
 _log = logging.getLogger(__name__)
 
 #: :func:`band_score`'s keyword options, which :class:`PathAcquisition` passes on.
-SCORE_OPTIONS = ("max_range_m", "min_width_m", "max_width_m", "width_ratio")
+SCORE_OPTIONS = ("max_range_m", "min_width_m", "max_width_m", "width_ratio", "width_slope")
 #: Every keyword option of :class:`PathAcquisition` (after the navigator and camera).
 OPTIONS = ("scan_deg", "turn_rate_rad_s", "tolerance_deg", "window_deg", *SCORE_OPTIONS)
 
@@ -132,14 +132,22 @@ def band_score(
     min_width_m: float = 0.5,
     max_width_m: float = 4.0,
     width_ratio: float = 1.5,
+    width_slope: float | None = 0.2,
 ) -> float:
     """Metres of ground ahead over which a view's path region is a band seen lengthwise.
 
     A row of the mask counts when its region is bounded on both sides inside the image
     (neither its first nor its last path pixel is on the image border) and spans
     ``min_width_m`` to ``max_width_m`` on the ground, within ``width_ratio`` of the
-    median width of such rows (a path keeps its width). The score is the ground depth
-    [m] those rows see, up to ``max_range_m`` ahead.
+    median width of such rows. The score is the ground depth [m] those rows see, up to
+    ``max_range_m`` ahead, then
+
+    * times ``exp(-|slope| / width_slope)``, where ``slope`` is the least-squares change
+      of the counted rows' ground width per metre ahead: a path keeps its width, the
+      wedge of lawn between a path and a shadow or a wall does not;
+    * minus the depth of the rows where the region fills the image from side to side
+      although the image sees more ground there than the band's median width: a region
+      wider than the band is a lawn, whatever bounds it further away (floored at 0).
 
     Parameters
     ----------
@@ -154,6 +162,8 @@ def band_score(
     width_ratio : float
         Rows wider or narrower than the median counted width by more than this factor
         do not count (>= 1).
+    width_slope : float or None
+        Scale of the width-change penalty [m of width per m ahead] (> 0); None: off.
 
     Returns
     -------
@@ -178,6 +188,8 @@ def band_score(
         )
     if not width_ratio >= 1:
         raise ValueError(f"width_ratio={width_ratio} must be >= 1")
+    if width_slope is not None and not width_slope > 0:
+        raise ValueError(f"width_slope={width_slope} must be > 0 (None: no penalty)")
     camera = camera or GroundCamera()
     h, w = m.shape
     edges, lateral = camera.rows(w, h)
@@ -194,7 +206,18 @@ def band_score(
     median = float(np.median(width_m[bounded]))
     bounded &= (width_m <= width_ratio * median) & (width_m * width_ratio >= median)
     near, far = edges[rows + 1], np.minimum(edges[rows], max_range_m)
-    return float(np.sum((far - near)[bounded]))
+    depth = far - near
+    score = float(np.sum(depth[bounded]))
+    if width_slope is not None and bounded.sum() >= 2:
+        x, y, wt = near[bounded], width_m[bounded], depth[bounded]
+        dx = x - np.average(x, weights=wt)
+        var = float(np.average(dx * dx, weights=wt))
+        if var > 0:
+            slope = float(np.average(dx * (y - np.average(y, weights=wt)), weights=wt)) / var
+            score *= math.exp(-abs(slope) / width_slope)
+    footprint = np.abs(lateral[rows, 0] - lateral[rows, w - 1])
+    lawn = (first == 0) & (last == w - 1) & (footprint > median)
+    return max(score - float(np.sum(depth[lawn])), 0.0)
 
 
 def best_heading(
