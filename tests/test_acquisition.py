@@ -9,7 +9,6 @@ fake follower on a fake turntable; one short closed loop starts literally at the
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -209,15 +208,8 @@ def test_best_heading_takes_the_middle_of_the_best_plateau():
 
 
 # --------------------------------------------------------------- state machine
-@dataclass
-class _Cfg:
-    max_w: float = 1.5
-
-
 class HeadingFollower:
     """A fake follower whose mask is a 2 m path band when facing near ``path_deg``."""
-
-    config = _Cfg()
 
     def __init__(self, path_deg: float, heading: list[float]) -> None:
         self.path_deg = path_deg

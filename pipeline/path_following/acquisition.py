@@ -328,11 +328,6 @@ class PathAcquisition:
         band_score(np.zeros((2, 2), np.uint8), self.camera, **self.score_options)  # validate
         self.reset()
 
-    @property
-    def config(self) -> Any:
-        """The follower's configuration (gains, clips)."""
-        return self.navigator.config
-
     def reset(self) -> None:
         """Start afresh: the next frame begins a new scan (a new run)."""
         self.phase = "start"
