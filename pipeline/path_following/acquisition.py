@@ -335,7 +335,6 @@ class PathAcquisition:
         self.scores: list[float] = []
         self.target_rad = 0.0
         self.target_score = 0.0
-        self._theta0 = 0.0
         self._heading = 0.0
         self._last_theta = 0.0
         if hasattr(self.navigator, "reset"):
@@ -344,7 +343,7 @@ class PathAcquisition:
     def _track(self, odometry: Pose2D) -> float:
         """Unwrapped odometric heading relative to the first frame's [rad]."""
         if self.phase == "start":
-            self._theta0 = self._last_theta = odometry.theta
+            self._last_theta = odometry.theta
             self._heading = 0.0
         else:
             self._heading += _wrap(odometry.theta - self._last_theta)
