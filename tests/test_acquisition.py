@@ -211,9 +211,11 @@ def test_best_heading_takes_the_middle_of_the_best_plateau():
 class HeadingFollower:
     """A fake follower whose mask is a 2 m path band when facing near ``path_deg``."""
 
-    def __init__(self, path_deg: float, heading: list[float]) -> None:
+    def __init__(self, path_deg: float, heading: list[float], delay: int = 0) -> None:
         self.path_deg = path_deg
         self.heading = heading  # shared with the turntable: the true heading [rad]
+        self.delay = delay  # frames: the view is the one taken this many steps ago
+        self.seen: list[float] = []
         self.resets = 0
         self.steps = 0
 
@@ -222,7 +224,8 @@ class HeadingFollower:
 
     def step(self, frame, odometry=None):
         self.steps += 1
-        off = math.degrees(self.heading[0]) - self.path_deg
+        self.seen.append(self.heading[0])
+        off = math.degrees(self.seen[max(0, len(self.seen) - 1 - self.delay)]) - self.path_deg
         mask = np.zeros(frame.shape[:2], np.uint8)
         if abs(off) < 25:
             mask = _band_mask(frame.shape[1], frame.shape[0], 0.0, 2.0)
@@ -262,6 +265,19 @@ def test_the_scan_turns_right_then_left_then_back_to_the_path_and_hands_over(pat
     assert follower.resets >= len(nav.scores)  # every scored view forgotten
     nav.reset()
     assert nav.phase == "start" and nav.scores == []
+
+
+def test_views_older_than_their_odometry_are_scored_where_they_were_taken():
+    heading = [0.0]
+    follower = HeadingFollower(-50.0, heading, delay=2)  # the runner's latency_frames=2
+    nav = PathAcquisition(follower, GroundCamera(), frame_delay=2)
+    _turntable(nav, heading, theta0=0.0, frames=60)
+    n = len(nav.scores)
+    np.testing.assert_allclose(nav.headings, [follower.seen[max(0, k - 2)] for k in range(n)],
+                               atol=1e-9)
+    assert math.degrees(nav.target_rad) == pytest.approx(-50.0, abs=12.0)
+    with pytest.raises(ValueError, match="frame_delay"):
+        PathAcquisition(follower, frame_delay=-1)
 
 
 def test_with_no_band_in_view_the_scan_returns_to_the_initial_heading():

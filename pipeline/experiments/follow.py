@@ -375,11 +375,12 @@ class FollowSettings:
         return LookAheadFollower(follower, (top, max(bottom, top + 1)),
                                  min_points=max(1, round(5 * k)))
 
-    def make_navigator(self, follower: Any) -> Any:
+    def make_navigator(self, follower: Any, frame_delay: int = 0) -> Any:
         """Return what drives a run: ``follower`` behind the acquisition scan (``acquire``).
 
         The scan's ground geometry is the simulated camera's mounting (height, tilt,
-        field of view): what a real robot knows of its own camera.
+        field of view): what a real robot knows of its own camera. ``frame_delay`` is the
+        runner's ``latency_frames`` (frames older than the odometry that comes with them).
         """
         if not self.acquire:
             return follower
@@ -389,7 +390,7 @@ class FollowSettings:
         cam = CameraConfig(width=self.size[0], height=self.size[1])
         ground = GroundCamera(height_m=cam.height_m, tilt_deg=cam.tilt_deg,
                               hfov_deg=cam.hfov_deg, forward_m=cam.forward_m)
-        return PathAcquisition(follower, ground, **self.acquisition)
+        return PathAcquisition(follower, ground, frame_delay=frame_delay, **self.acquisition)
 
 
 # ------------------------------------------------------------------ look-ahead
@@ -697,7 +698,6 @@ def run_start(
     baked = build_world(world.spec if world is not None else settings.world, appearance)
     width, height = settings.size
     follower = follower or settings.make_follower(device)
-    navigator = settings.make_navigator(follower)
     line = path_line(baked, settings.path)
     end_s = min(settings.end_s_m, line.length_m)
     pose = line.pose_at(settings.start_s_m, start.lateral_m, math.radians(start.heading_deg))
@@ -705,6 +705,7 @@ def run_start(
                      camera=CameraConfig(width=width, height=height))
     dt = 1.0 / settings.rate_hz
     frames_late = int(latency_s // dt)
+    navigator = settings.make_navigator(follower, frame_delay=frames_late)
     plant = DelayedPlant(sim, line, latency_s - frames_late * dt, settings.sample_dt_s)
     if hasattr(navigator, "reset"):  # a new run: forget any temporal state
         navigator.reset()

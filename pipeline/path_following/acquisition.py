@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -41,7 +42,8 @@ _log = logging.getLogger(__name__)
 
 #: :func:`band_score`'s keyword options, which :class:`PathAcquisition` passes on.
 SCORE_OPTIONS = ("max_range_m", "min_width_m", "max_width_m", "width_ratio", "width_slope")
-#: Every keyword option of :class:`PathAcquisition` (after the navigator and camera).
+#: The keyword options of :class:`PathAcquisition` a user sets (``frame_delay`` follows
+#: from the runner's latency instead).
 OPTIONS = ("scan_deg", "turn_rate_rad_s", "tolerance_deg", "window_deg", *SCORE_OPTIONS)
 
 
@@ -292,6 +294,9 @@ class PathAcquisition:
         The return ends within this of the chosen heading [deg] (> 0).
     window_deg : float
         Averaging window of :func:`best_heading` [deg] (>= 0).
+    frame_delay : int
+        Frames by which each frame is older than the odometry that comes with it (the
+        runner's ``latency_frames``, >= 0): a view is scored at the heading it was taken.
     **score
         Keyword arguments of :func:`band_score`.
     """
@@ -305,6 +310,7 @@ class PathAcquisition:
         turn_rate_rad_s: float = 0.8,
         tolerance_deg: float = 3.0,
         window_deg: float = 30.0,
+        frame_delay: int = 0,
         **score: Any,
     ) -> None:
         if not 0 < scan_deg <= 180:
@@ -315,6 +321,8 @@ class PathAcquisition:
             raise ValueError(f"tolerance_deg={tolerance_deg} must be > 0")
         if not window_deg >= 0:
             raise ValueError(f"window_deg={window_deg} must be >= 0")
+        if int(frame_delay) != frame_delay or frame_delay < 0:
+            raise ValueError(f"frame_delay={frame_delay!r} must be an integer >= 0 (frames)")
         bad = sorted(set(score) - set(SCORE_OPTIONS))
         if bad:
             raise ValueError(f"{bad} are not band_score options; use {', '.join(SCORE_OPTIONS)}")
@@ -324,6 +332,7 @@ class PathAcquisition:
         self.turn_rate = float(turn_rate_rad_s)
         self.tolerance = math.radians(tolerance_deg)
         self.window = math.radians(window_deg)
+        self.frame_delay = int(frame_delay)
         self.score_options = dict(score)
         band_score(np.zeros((2, 2), np.uint8), self.camera, **self.score_options)  # validate
         self.reset()
@@ -337,6 +346,7 @@ class PathAcquisition:
         self.target_score = 0.0
         self._heading = 0.0
         self._last_theta = 0.0
+        self._recent: deque[float] = deque(maxlen=self.frame_delay + 1)
         if hasattr(self.navigator, "reset"):
             self.navigator.reset()
 
@@ -370,7 +380,8 @@ class PathAcquisition:
             score = band_score(mask, self.camera, **self.score_options) if mask.size else 0.0
             if hasattr(self.navigator, "reset"):
                 self.navigator.reset()  # each view is scored on its own
-            self.headings.append(heading)
+            self._recent.append(heading)
+            self.headings.append(self._recent[0])  # where this (possibly older) frame was taken
             self.scores.append(score)
             if self.phase == "scan_right" and heading <= -self.scan_rad:
                 self.phase = "scan_left"
