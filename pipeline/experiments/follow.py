@@ -192,9 +192,10 @@ def standard_starts(half_width_m: float, margin_m: float = 0.1) -> tuple[Start, 
     2 m south path, the outer wheel on the edge line of the 0.19 m track), turned 30 or
     45 degrees away from the path (left at the left edge, right at the right edge).
     From there the camera does not see the path ahead: its bottom row meets the ground
-    0.59 m ahead, 0.20 m (30 degrees) or 0.32 m (45 degrees) beyond the edge, and its
-    ROI shows the verge. Every run therefore starts with the acquisition scan
-    (:class:`~pipeline.path_following.acquisition.PathAcquisition`, docs/FOLLOW.md).
+    0.64 m ahead of the robot's centre, 0.22 m (30 degrees) or 0.36 m (45 degrees)
+    beyond the edge, and its ROI shows the verge. Every run therefore starts with the
+    acquisition scan (:class:`~pipeline.path_following.acquisition.PathAcquisition`,
+    docs/FOLLOW.md).
 
     Raises
     ------
