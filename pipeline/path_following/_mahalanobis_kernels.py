@@ -22,13 +22,19 @@ def hue_scaled_difference(a: wp.vec3d, b: wp.vec3d, min_sat: wp.float64) -> wp.v
 
 
 @wp.func
+def matrix_at(rows: wp.array2d[wp.float64], i: int, c: int) -> wp.mat33d:
+    """Return the 3x3 matrix stored row-major in columns ``c .. c + 8`` of row ``i``."""
+    return wp.mat33d(
+        rows[i, c], rows[i, c + 1], rows[i, c + 2],
+        rows[i, c + 3], rows[i, c + 4], rows[i, c + 5],
+        rows[i, c + 6], rows[i, c + 7], rows[i, c + 8],
+    )  # fmt: skip
+
+
+@wp.func
 def unpack(rows: wp.array2d[wp.float64], i: int) -> wp.mat33d:
     """Return the covariance stored in columns 3..11 of packed row ``i``."""
-    return wp.mat33d(
-        rows[i, 3], rows[i, 4], rows[i, 5],
-        rows[i, 6], rows[i, 7], rows[i, 8],
-        rows[i, 9], rows[i, 10], rows[i, 11],
-    )  # fmt: skip
+    return matrix_at(rows, i, 3)
 
 
 @wp.func
@@ -81,11 +87,7 @@ def table_mean(table: wp.array2d[wp.float64], k: int) -> wp.vec3d:
 @wp.func
 def table_cov(table: wp.array2d[wp.float64], k: int) -> wp.mat33d:
     """HSV covariance of row ``k`` of the statistics table (columns 7-15, row-major)."""
-    return wp.mat33d(
-        table[k, 7], table[k, 8], table[k, 9],
-        table[k, 10], table[k, 11], table[k, 12],
-        table[k, 13], table[k, 14], table[k, 15],
-    )  # fmt: skip
+    return matrix_at(table, k, 7)
 
 
 @wp.func
