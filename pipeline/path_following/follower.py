@@ -681,6 +681,7 @@ class PathFollower:
 
         if robust_on_device:
             assert self._fused is not None
+            # Without the shadow options (no colours) the kernels read no colour.
             rgb = np.zeros((len(models), 3)) if own_chroma is None else own_chroma.rgb_mean
             crop_mask, drop = self._fused.classify_robust(
                 models.mean,
@@ -689,12 +690,12 @@ class PathFollower:
                 floor=tuple(floor),
                 threshold=cfg.mahalanobis_threshold,
                 min_saturation_for_hue=cfg.min_saturation_for_hue,
-                shadow_tolerance=cfg.shadow_tolerance if own_chroma is not None else 0.0,
+                shadow_tolerance=cfg.shadow_tolerance,
                 shadow_max_ratio=cfg.shadow_max_ratio,
                 shadow_min_ratio=cfg.shadow_min_ratio,
                 shadow_min_sum=cfg.shadow_min_sum,
                 shadow_min_blue_shift=cfg.shadow_min_blue_shift,
-                veto_shift=cfg.shadow_veto_shift if own_chroma is not None else None,
+                veto_shift=cfg.shadow_veto_shift,
                 blanket_rows=cfg.blanket_rows,
             )
         elif self._fused is None:
