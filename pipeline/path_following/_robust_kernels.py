@@ -123,6 +123,24 @@ def shadow_pair(
     return ok
 
 
+@wp.func
+def same_surface_pair(rgb_a: wp.vec3d, rgb_b: wp.vec3d, params: wp.array[wp.float64]) -> bool:
+    """:func:`.shadow.same_surface` of one pair, with its options from ``params``."""
+    sum_a = rgb_a[0] + rgb_a[1] + rgb_a[2]
+    sum_b = rgb_b[0] + rgb_b[1] + rgb_b[2]
+    close = chroma_distance(chroma(rgb_a), chroma(rgb_b)) <= params[P_TOLERANCE]
+    ratio = brightness_ratio(sum_a, sum_b)
+    other = contradicts_shadow(rgb_a, rgb_b, wp.float64(1.0), params[P_MIN_SUM],
+                               params[P_VETO_SHIFT])  # fmt: skip
+    return close and ratio <= params[P_MAX_RATIO] and not other
+
+
+@wp.func
+def rgb_row(rows: wp.array2d[wp.float64], i: int, c: int) -> wp.vec3d:
+    """Return columns ``c .. c + 2`` of row ``i`` (a mean colour)."""
+    return wp.vec3d(rows[i, c], rows[i, c + 1], rows[i, c + 2])
+
+
 @wp.kernel
 def pair_flags(
     table: wp.array2d[wp.float64],
@@ -149,14 +167,14 @@ def pair_flags(
     veto_shift = params[P_VETO_SHIFT]
     mean_a = table_mean(table, k)
     cov_a = table_cov(table, k)
-    rgb_a = wp.vec3d(table[k, 1], table[k, 2], table[k, 3])
+    rgb_a = rgb_row(table, k, 1)
     for m in range(n_models[0]):
         bits = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
         mean_b = wp.vec3d(models[m, 0], models[m, 1], models[m, 2])
         d2 = floored_distance(mean_a, cov_a, mean_b, unpack(models, m), floor, min_sat)
         if d2 <= threshold:
             bits = bits | MATCH
-        rgb_b = wp.vec3d(models_rgb[m, 0], models_rgb[m, 1], models_rgb[m, 2])
+        rgb_b = rgb_row(models_rgb, m, 0)
         if veto_shift >= wp.float64(0.0):
             if contradicts_shadow(rgb_a, rgb_b, params[P_MIN_RATIO], params[P_MIN_SUM],
                                   veto_shift):  # fmt: skip
@@ -230,25 +248,14 @@ def drop_blankets(
     if n_blanket == 0 or n_blanket == n:
         return
     same_on = params[P_SAME_SURFACE] > wp.float64(0.0)
-    tolerance = params[P_TOLERANCE]
-    max_ratio = params[P_MAX_RATIO]
-    min_sum = params[P_MIN_SUM]
-    veto_shift = params[P_VETO_SHIFT]
     for b in range(n):
         if blanket[b] != wp.uint8(0):
             keep = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
             if same_on:
-                rgb_b = wp.vec3d(models_rgb[b, 0], models_rgb[b, 1], models_rgb[b, 2])
                 for o in range(n):
                     if blanket[o] == wp.uint8(0) and keep == 0:
-                        rgb_o = wp.vec3d(models_rgb[o, 0], models_rgb[o, 1], models_rgb[o, 2])
-                        sum_b = rgb_b[0] + rgb_b[1] + rgb_b[2]
-                        sum_o = rgb_o[0] + rgb_o[1] + rgb_o[2]
-                        close = chroma_distance(chroma(rgb_b), chroma(rgb_o)) <= tolerance
-                        ratio = brightness_ratio(sum_b, sum_o)
-                        other = contradicts_shadow(rgb_b, rgb_o, wp.float64(1.0), min_sum,
-                                                   veto_shift)  # fmt: skip
-                        if close and ratio <= max_ratio and not other:
+                        if same_surface_pair(rgb_row(models_rgb, b, 0), rgb_row(models_rgb, o, 0),
+                                             params):  # fmt: skip
                             keep = 1
             if keep == 0:
                 drop[b] = wp.uint8(1)
