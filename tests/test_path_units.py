@@ -199,6 +199,35 @@ def test_middle_points_are_row_centres():
     assert middle_points(np.zeros((5, 5))).shape == (0, 2)
 
 
+@pytest.mark.parametrize("kind", ["01", "bool", "255", "float"])
+def test_row_scans_agree_with_a_per_row_reference_for_every_mask_type(kind):
+    # middle_points and cut_where_widening read 0/1 uint8 regions on a faster path:
+    # every mask type must give what a plain per-row loop gives.
+    from pipeline.path_following.contour import cut_where_widening
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        m = (rng.random((30, 25)) < rng.uniform(0.05, 0.6)) & (rng.random((30, 1)) < 0.8)
+        region = {"01": m.astype(np.uint8), "bool": m, "255": 255 * m.astype(np.uint8),
+                  "float": 0.5 * m}[kind]  # fmt: skip
+        ref = [(r, 0.5 * (np.flatnonzero(row)[0] + np.flatnonzero(row)[-1]))
+               for r, row in enumerate(m) if row.any()]  # fmt: skip
+        np.testing.assert_array_equal(middle_points(region), np.reshape(ref, (-1, 2)))
+        # cut_where_widening: the first kept row from a direct scan up from the bottom.
+        up = m.sum(axis=1)[::-1]
+        expect, seen, narrowest = 0, 0, np.inf
+        for i, width in enumerate(up):
+            if width == 0:
+                if seen:
+                    break
+                continue
+            if seen >= 3 and width > 3.0 * narrowest:
+                expect = len(up) - i
+                break
+            seen, narrowest = seen + 1, min(narrowest, width)
+        assert cut_where_widening(region, 3.0) == expect
+
+
 # -- control -----------------------------------------------------------------------------
 KW = {"alpha": 0.01, "beta": 0.1, "max_v": 10.0, "max_w": 10.0}
 

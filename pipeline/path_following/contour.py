@@ -169,7 +169,12 @@ def cut_where_widening(region: np.ndarray, widen: float, *, min_rows: int = 3) -
         raise ValueError(f"widen={widen} must be > 1 (a factor on the narrowest row below)")
     if min_rows < 1:
         raise ValueError(f"min_rows={min_rows} must be >= 1")
-    up = np.count_nonzero(np.asarray(region), axis=1)[::-1].astype(np.float64)  # bottom first
+    r = np.asarray(region)
+    if r.dtype == np.uint8 and r.ndim == 2 and r.max() <= 1:
+        widths = cv2.reduce(r, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()  # 0/1: the sum
+    else:
+        widths = np.count_nonzero(r, axis=1)
+    up = widths[::-1].astype(np.float64)  # bottom first
     n = up.shape[0]
     filled = np.flatnonzero(up > 0)
     if filled.size == 0:
@@ -201,13 +206,18 @@ def middle_points(region: np.ndarray) -> np.ndarray:
         ``(row, x)`` for each row holding path pixels, top to bottom, where
         ``x = (leftmost + rightmost) / 2`` in column units (pixel centres).
     """
-    r = np.asarray(region) != 0
+    r = np.asarray(region)
     if r.ndim != 2:
         raise ValueError(f"region has shape {r.shape}; pass one (H, W) mask")
+    # A 0/1 uint8 region (what extract_path_contour gives) is read as bool without a copy.
+    r = r.view(np.bool_) if r.dtype == np.uint8 and r.max() <= 1 else r != 0
     rows = np.flatnonzero(r.any(axis=1))
     if rows.size == 0:
         return np.zeros((0, 2), dtype=np.float64)
     sub = r[rows]
     left = np.argmax(sub, axis=1)
-    right = sub.shape[1] - 1 - np.argmax(sub[:, ::-1], axis=1)
+    # The rightmost pixel is the first of the mirrored rows (a contiguous flip is cheaper
+    # for argmax than a reversed view).
+    mirrored = cv2.flip(sub.view(np.uint8), 1).view(np.bool_)
+    right = sub.shape[1] - 1 - np.argmax(mirrored, axis=1)
     return np.column_stack([rows.astype(np.float64), 0.5 * (left + right)])
