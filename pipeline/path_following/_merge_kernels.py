@@ -102,10 +102,7 @@ def merge_roi_models(
     packed: wp.array2d[wp.float64],
     count: wp.array[wp.float64],
     roi: wp.array[wp.float64],
-    n_in: int,
-    floor: wp.vec3d,
-    min_sat: wp.float64,
-    threshold: wp.float64,
+    params: wp.array[wp.float64],
     dist: wp.array2d[wp.float64],
     order: wp.array[wp.int32],
     order_tmp: wp.array[wp.int32],
@@ -119,13 +116,19 @@ def merge_roi_models(
 ):
     """Merge similar models pairwise, each with its nearest neighbour, until none merge.
 
-    One thread. Slots ``0 .. n_in-1`` of ``packed`` (mean, then covariance row-major),
+    One thread. ``params`` holds ``n_in``, the floor's three entries, the hue's
+    saturation limit and the threshold (an array, so that one recorded launch serves
+    every call). Slots ``0 .. n_in-1`` of ``packed`` (mean, then covariance row-major),
     ``count`` and ``roi`` hold the ROI segments; every merge writes a new slot (so up to
     ``2 n_in - 1`` are used) and records its two parents in ``left``/``right``. On
     return ``order[:n_out[0]]`` lists the final models' slots in the order of
     :func:`~pipeline.path_following.model.merge_roi_segments`; ``n_out[1]`` is the
     number of slots used. Every buffer has at least ``2 n_in`` entries per dimension.
     """
+    n_in = int(params[0])
+    floor = wp.vec3d(params[1], params[2], params[3])
+    min_sat = params[4]
+    threshold = params[5]
     n = n_in
     nslots = n_in
     for p in range(n):

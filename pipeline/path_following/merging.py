@@ -26,6 +26,10 @@ from pipeline.path_following.model import SegmentModels, check_floor
 __all__ = ["merge_roi_segments_native"]
 
 
+#: Entries of the kernel's ``params`` array: n_in, floor (3), min_sat, threshold.
+N_PARAMS = 6
+
+
 class _Scratch:
     """Host buffers of the kernel for up to ``capacity`` input models."""
 
@@ -50,6 +54,18 @@ class _Scratch:
         self.left, self.left_np = arr((s,), wp.int32)
         self.right, self.right_np = arr((s,), wp.int32)
         self.n_out, self.n_out_np = arr((2,), wp.int32)
+        self.params, self.params_np = arr((N_PARAMS,), wp.float64)
+        # Every argument is an array: one recorded launch replays without packing its
+        # seventeen arguments again (about half the launch's host cost).
+        self.launch = wp.launch(
+            _k.merge_roi_models,
+            dim=1,
+            inputs=[self.packed, self.count, self.roi, self.params, self.dist, self.order,
+                    self.order_tmp, self.cand_best, self.cand_lo, self.cand_hi, self.used,
+                    self.left, self.right, self.n_out],
+            device="cpu",
+            record_cmd=True,
+        )  # fmt: skip
 
 
 _lock = threading.Lock()
@@ -98,15 +114,8 @@ def merge_roi_segments_native(
         s.packed_np[:k, 3:] = np.reshape(models.cov, (k, 9))
         s.count_np[:k] = models.count
         s.roi_np[:k] = models.roi_count
-        wp.launch(
-            _k.merge_roi_models,
-            dim=1,
-            inputs=[s.packed, s.count, s.roi, k, wp.vec3d(*(float(v) for v in t)),
-                    wp.float64(min_saturation_for_hue), wp.float64(threshold), s.dist,
-                    s.order, s.order_tmp, s.cand_best, s.cand_lo, s.cand_hi, s.used,
-                    s.left, s.right, s.n_out],
-            device="cpu",
-        )  # fmt: skip
+        s.params_np[:] = (k, *t, min_saturation_for_hue, threshold)
+        s.launch.launch()
         n = int(s.n_out_np[0])
         slots = s.order_np[:n].copy()
         left, right = s.left_np.copy(), s.right_np.copy()
