@@ -197,6 +197,7 @@ def test_middle_points_are_row_centres():
     mids = middle_points(region)
     np.testing.assert_allclose(mids, [[2, 7.0], [3, 7.0], [4, 7.0], [7, 15.0]])
     assert middle_points(np.zeros((5, 5))).shape == (0, 2)
+    assert middle_points(np.zeros((0, 5), np.uint8)).shape == (0, 2)
 
 
 @pytest.mark.parametrize("kind", ["01", "bool", "255", "float"])

@@ -56,7 +56,7 @@ class _Scratch:
         self.n_out, self.n_out_np = arr((2,), wp.int32)
         self.params, self.params_np = arr((N_PARAMS,), wp.float64)
         # Every argument is an array: one recorded launch replays without packing its
-        # seventeen arguments again (about half the launch's host cost).
+        # arguments again (about half the launch's host cost).
         self.launch = wp.launch(
             _k.merge_roi_models,
             dim=1,
