@@ -24,6 +24,7 @@ fi
 python3 -m pytest -q -p no:cacheprovider --device all "${select[@]}" $kernel_tests 2>&1 \
   | tee -a "$out/cuda_tests.log" | tail -25
 python3 bench/profile_follower.py --device cuda:0 --frames 200 2>&1 | tee "$out/profile.log"
+python3 bench/profile_horizon.py --device cuda:0 2>&1 | tee "$out/horizon.log"
 [ "$mode" = quick ] && exit 0
 benches="bench/test_bench_quickshift.py bench/test_bench_kernels.py bench/test_bench_follow.py"
 [ -f bench/test_bench_render.py ] && benches="$benches bench/test_bench_render.py"
