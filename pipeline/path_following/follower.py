@@ -676,9 +676,6 @@ class PathFollower:
             is_path, drop = self._classify_host(
                 segments, seg_stats, classifier, floor, extra, chroma, on_device, crop_labels
             )
-        t7 = clock()
-        t["classify"] = t7 - t6
-
         if robust_on_device:
             assert self._fused is not None
             # Without the shadow options (no colours) the kernels read no colour.
@@ -715,6 +712,10 @@ class PathFollower:
                 forced=is_path,
                 extra_d2=extra if on_device else None,
             )
+        # The classification's time includes the device's (and its mask's readback).
+        t7 = clock()
+        t["classify"] = t7 - t6
+
         if drop.any():
             # Blankets leave the path model (its kept flags, the memory and the status).
             own = drop[: len(models)]
