@@ -10,6 +10,9 @@ mkdir -p "$out"
 export PYTHONUNBUFFERED=1 WARP_CACHE_PATH=${WARP_CACHE_PATH:-/tmp/exanav-warp-cache}
 nvidia-smi -L | tee "$out/device.txt"
 python3 -c "import warp as wp; wp.init(); print('warp', wp.__version__, [d.alias for d in wp.get_cuda_devices()])" | tee -a "$out/device.txt"
+# The profiles first: they are short, and a run cut off by the time limit keeps them.
+python3 bench/profile_follower.py --device cuda:0 --frames 200 2>&1 | tee "$out/profile.log"
+python3 bench/profile_horizon.py --device cuda:0 2>&1 | tee "$out/horizon.log"
 # Kernel tests on CPU and CUDA (parity tests compare the two).
 kernel_tests="tests/test_color.py tests/test_filters.py tests/test_horizon.py tests/test_stats.py \
   tests/test_quickshift.py tests/test_hamming.py tests/test_render.py tests/test_path_follower.py \
@@ -23,8 +26,6 @@ if ! python3 -c "import cv2; cv2.ximgproc" 2>/dev/null; then
 fi
 python3 -m pytest -q -p no:cacheprovider --device all "${select[@]}" $kernel_tests 2>&1 \
   | tee -a "$out/cuda_tests.log" | tail -25
-python3 bench/profile_follower.py --device cuda:0 --frames 200 2>&1 | tee "$out/profile.log"
-python3 bench/profile_horizon.py --device cuda:0 2>&1 | tee "$out/horizon.log"
 [ "$mode" = quick ] && exit 0
 benches="bench/test_bench_quickshift.py bench/test_bench_kernels.py bench/test_bench_follow.py"
 [ -f bench/test_bench_render.py ] && benches="$benches bench/test_bench_render.py"
