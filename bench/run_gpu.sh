@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # CUDA tests and GPU benchmarks in one go, for the GPU machine (see README "GPU").
 # Usage: bench/run_gpu.sh OUTDIR [quick]
+# TEST_DEVICES=cuda runs the kernel tests on the GPU only (the parity tests still compare
+# with the CPU): about half the device time of the default, all (CPU and GPU).
 # Needs warp-lang importable (PYTHONPATH) and a CUDA device. Writes logs, pytest-benchmark
 # JSON and the updated bench/RESULTS.md sections into OUTDIR.
 set -uo pipefail
@@ -24,7 +26,7 @@ if ! python3 -c "import cv2; cv2.ximgproc" 2>/dev/null; then
   echo "cv2.ximgproc missing: graph-segmenter cases deselected" | tee "$out/cuda_tests.log"
   select=(-k "not graph and not opencv")
 fi
-python3 -m pytest -q -p no:cacheprovider --device all "${select[@]}" $kernel_tests 2>&1 \
+python3 -m pytest -q -p no:cacheprovider --device "${TEST_DEVICES:-all}" "${select[@]}" $kernel_tests 2>&1 \
   | tee -a "$out/cuda_tests.log" | tail -25
 [ "$mode" = quick ] && exit 0
 benches="bench/test_bench_quickshift.py bench/test_bench_kernels.py bench/test_bench_follow.py"
