@@ -15,7 +15,7 @@ python3 -c "import warp as wp; wp.init(); print('warp', wp.__version__, [d.alias
 # The profiles first: they are short, and a run cut off by the time limit keeps them.
 python3 bench/profile_follower.py --device cuda:0 --frames 200 2>&1 | tee "$out/profile.log"
 python3 bench/profile_horizon.py --device cuda:0 2>&1 | tee "$out/horizon.log"
-# Kernel tests on CPU and CUDA (parity tests compare the two).
+# Kernel tests on CPU and CUDA, or CUDA only with TEST_DEVICES=cuda (parity tests compare the two).
 kernel_tests="tests/test_color.py tests/test_filters.py tests/test_horizon.py tests/test_stats.py \
   tests/test_quickshift.py tests/test_hamming.py tests/test_render.py tests/test_path_follower.py \
   tests/test_path_units.py tests/test_path_fused.py"

@@ -75,6 +75,11 @@ def _largest_contour(
     return contours[int(np.argmax(perimeters))]
 
 
+def _is_01_uint8(r: np.ndarray) -> bool:
+    """Return True for a non-empty uint8 array of only 0 and 1 (what the fills give)."""
+    return r.dtype == np.uint8 and r.size > 0 and int(r.max()) <= 1
+
+
 def _fill(shape: tuple[int, int], contour: np.ndarray) -> np.ndarray:
     out = np.zeros(shape, dtype=np.uint8)
     cv2.drawContours(out, [contour], -1, 1, thickness=cv2.FILLED)
@@ -170,7 +175,7 @@ def cut_where_widening(region: np.ndarray, widen: float, *, min_rows: int = 3) -
     if min_rows < 1:
         raise ValueError(f"min_rows={min_rows} must be >= 1")
     r = np.asarray(region)
-    if r.dtype == np.uint8 and r.ndim == 2 and r.size and r.max() <= 1:
+    if r.ndim == 2 and _is_01_uint8(r):
         widths = cv2.reduce(r, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()  # 0/1: the sum
     else:
         widths = np.count_nonzero(r, axis=1)
@@ -210,7 +215,7 @@ def middle_points(region: np.ndarray) -> np.ndarray:
     if r.ndim != 2:
         raise ValueError(f"region has shape {r.shape}; pass one (H, W) mask")
     # A 0/1 uint8 region (what extract_path_contour gives) is read as bool without a copy.
-    r = r.view(np.bool_) if r.dtype == np.uint8 and r.size and r.max() <= 1 else r != 0
+    r = r.view(np.bool_) if _is_01_uint8(r) else r != 0
     rows = np.flatnonzero(r.any(axis=1))
     if rows.size == 0:
         return np.zeros((0, 2), dtype=np.float64)
