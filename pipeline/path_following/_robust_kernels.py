@@ -7,9 +7,10 @@ which the tests hold it to, in float64 and in the same order of operations:
 - :func:`pair_flags`: per segment and kept model, equation 4.3
   (:func:`.model.match_segments`), the shadow veto (:func:`.shadow.not_a_shadow`) and the
   shadow match (:func:`.shadow.shadow_match` before its ``any``);
-- :func:`row_match_counts`: the per-row coverage of each model's matches
-  (:func:`kernels.stats.row_flag_counts_launch` on the match bit);
-- :func:`drop_blankets`: :func:`.model.blankets_from_coverage` and the same-surface
+- :func:`full_row_counts`: per model, the crop rows its matches cover to the blanket width
+  (:func:`kernels.stats.row_flag_counts_launch` on the match bit, then the row test of
+  :func:`.model.blankets_from_coverage`), one thread per row and model;
+- :func:`drop_blankets`: the rest of :func:`.model.blankets_from_coverage` and the same-surface
   exception of :meth:`.follower.PathFollower._blankets` (:func:`.shadow.same_surface`);
 - :func:`decide`: a segment is path when an undropped model matches it and does not veto
   it, or shadow-matches it.
@@ -188,14 +189,21 @@ def pair_flags(
 
 
 @wp.kernel
-def row_match_counts(
+def full_row_counts(
     labels: wp.array2d[wp.int32],
     flags: wp.array2d[wp.uint8],
     n_labels: wp.array[wp.int32],
     n_models: wp.array[wp.int32],
-    out: wp.array2d[wp.int32],
+    params: wp.array[wp.float64],
+    full: wp.array[wp.int32],
 ):
-    """``out[i, m]``: pixels of crop row ``i`` whose segment matches model ``m`` (eq. 4.3)."""
+    """``full[m]`` += 1 for each crop row whose matches of model ``m`` cover the blanket width.
+
+    Thread ``(i, m)`` counts the pixels of crop row ``i`` whose segment matches model ``m``
+    (eq. 4.3; :func:`kernels.stats.row_flag_counts_launch` on the match bit) and adds the row
+    to ``full[m]`` (zeroed before the launch) when they reach ``width_frac * W``: an integer
+    atomic, so the count is the same in every order.
+    """
     i, m = wp.tid()
     if m >= n_models[0]:
         return
@@ -206,12 +214,14 @@ def row_match_counts(
         if lab >= 0 and lab < k:
             if (int(flags[lab, m]) & MATCH) != 0:
                 n += 1
-    out[i, m] = n
+    if wp.float64(n) >= params[P_WIDTH_FRAC] * params[P_WIDTH]:
+        wp.atomic_add(full, m, 1)
 
 
 @wp.kernel
 def drop_blankets(
-    counts: wp.array2d[wp.int32],
+    full: wp.array[wp.int32],
+    crop_rows: int,
     models_rgb: wp.array2d[wp.float64],
     params: wp.array[wp.float64],
     n_models: wp.array[wp.int32],
@@ -221,28 +231,20 @@ def drop_blankets(
     """``drop[m]`` = 1 for a blanket model to drop (one thread; ``blanket`` is scratch).
 
     A model is a blanket when its matches cover ``>= width_frac * W`` of more than
-    ``blanket_rows`` of the ``counts.shape[0]`` crop rows; nothing drops unless some model
-    is not a blanket, and with the same-surface test on, a blanket that can be one surface
-    with a non-blanket model stays.
+    ``blanket_rows`` of the ``crop_rows`` rows (``full`` from :func:`full_row_counts`);
+    nothing drops unless some model is not a blanket, and with the same-surface test on, a
+    blanket that can be one surface with a non-blanket model stays.
     """
     n = n_models[0]
     for m in range(n):
         drop[m] = wp.uint8(0)
         blanket[m] = wp.uint8(0)
     max_rows = params[P_BLANKET_ROWS]
-    if max_rows < wp.float64(0.0) or n < 2:
+    if max_rows < wp.float64(0.0) or n < 2 or crop_rows == 0:
         return
-    h = counts.shape[0]
-    if h == 0:
-        return
-    need = params[P_WIDTH_FRAC] * params[P_WIDTH]
     n_blanket = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
     for m in range(n):
-        full = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
-        for i in range(h):
-            if wp.float64(counts[i, m]) >= need:
-                full += 1
-        if wp.float64(full) / wp.float64(h) > max_rows:
+        if wp.float64(full[m]) / wp.float64(crop_rows) > max_rows:
             blanket[m] = wp.uint8(1)
             n_blanket += 1
     if n_blanket == 0 or n_blanket == n:

@@ -126,7 +126,6 @@ class _Size:
     horizon_captured: bool = False
     rows: OrderedDict = None  # type: ignore[assignment]
     flags_dev: wp.array | None = None
-    counts_m_dev: wp.array | None = None
 
 
 class FusedFrames:
@@ -446,8 +445,9 @@ class FusedFrames:
             self._drop_host, self._drop_view = self._host((cap,), wp.uint8)
             self._drop_dev = wp.zeros(cap, dtype=wp.uint8, device=dev)
             self._blanket_dev = wp.zeros(cap, dtype=wp.uint8, device=dev)
+            self._full_dev = wp.zeros(cap, dtype=wp.int32, device=dev)
             for size in self._sizes.values():  # their per-model buffers have the old width
-                size.flags_dev = size.counts_m_dev = None
+                size.flags_dev = None
                 for entry in size.rows.values():
                     entry.robust_graph, entry.robust_captured = None, False
                     entry.paint_graph, entry.paint_captured = None, False
@@ -525,9 +525,7 @@ class FusedFrames:
         prefix = min(TABLE_PREFIX_ROWS, size.stats_buffers.capacity)
         cap = self._models_view.shape[0]
         if size.flags_dev is None:
-            h = size.frame_dev.shape[0]
             size.flags_dev = wp.zeros((prefix, cap), dtype=wp.uint8, device=self.device)
-            size.counts_m_dev = wp.zeros((h, cap), dtype=wp.int32, device=self.device)
         if entry.mask is None:
             entry.mask = wp.zeros((hc, w), dtype=wp.uint8, device=self.device)
         self._rgb_view[:m] = models_rgb
@@ -547,7 +545,7 @@ class FusedFrames:
         p[_rk.P_SAME_SURFACE] = float(shadow_tolerance > 0 and veto_shift is not None)
         p[_rk.P_WIDTH] = w
         self._m_view[0] = m
-        flags, counts = size.flags_dev, size.counts_m_dev[:hc]
+        flags = size.flags_dev
 
         def record() -> None:
             wp.copy(self._models_dev, self._models_host)
@@ -559,11 +557,13 @@ class FusedFrames:
                       inputs=[size.stats_buffers.table, self._models_dev, self._rgb_dev,
                               self._robust_dev, entry.n_labels, self._m_dev],
                       outputs=[flags], device=dev)  # fmt: skip
-            wp.launch(_rk.row_match_counts, dim=(hc, cap),
-                      inputs=[entry.labels, flags, entry.n_labels, self._m_dev],
-                      outputs=[counts], device=dev)  # fmt: skip
+            self._full_dev.zero_()
+            wp.launch(_rk.full_row_counts, dim=(hc, cap),
+                      inputs=[entry.labels, flags, entry.n_labels, self._m_dev,
+                              self._robust_dev],
+                      outputs=[self._full_dev], device=dev)  # fmt: skip
             wp.launch(_rk.drop_blankets, dim=1,
-                      inputs=[counts, self._rgb_dev, self._robust_dev, self._m_dev,
+                      inputs=[self._full_dev, hc, self._rgb_dev, self._robust_dev, self._m_dev,
                               self._blanket_dev],
                       outputs=[self._drop_dev], device=dev)  # fmt: skip
             wp.launch(_rk.decide, dim=prefix,
