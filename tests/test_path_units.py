@@ -183,6 +183,56 @@ def test_opening_cuts_off_a_thin_peninsula():
     assert res.mask[35:60, 20:60].all()
 
 
+def _roi_choice_reference(mask, roi):
+    """The ROI-overlap choice as a plain loop: every contour whose box meets the ROI drawn."""
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    r0, c0, r1, c1 = roi
+    overlaps = []
+    for c in contours:
+        x, y, bw, bh = cv2.boundingRect(c)
+        canvas = np.zeros((max(r1 - r0, 0), max(c1 - c0, 0)), np.uint8)
+        if canvas.size and x < c1 and y < r1 and x + bw > c0 and y + bh > r0:
+            cv2.drawContours(canvas, [c], -1, 1, thickness=cv2.FILLED, offset=(-c0, -r0))
+        overlaps.append(int(canvas.sum()))
+    best = max(overlaps)
+    pool = [i for i, o in enumerate(overlaps) if o == best] if best > 0 else range(len(contours))
+    perimeters = [cv2.arcLength(contours[i], True) for i in pool]
+    return contours[list(pool)[int(np.argmax(perimeters))]]
+
+
+def test_roi_overlap_choice_matches_the_plain_loop():
+    """The one-candidate shortcut (no fill drawn) chooses as drawing every candidate does."""
+    from pipeline.path_following.contour import _largest_contour
+
+    rng = np.random.default_rng(5)
+    kinds = {"one box meets the ROI": 0, "several": 0, "ROI in a hole": 0}
+    for _ in range(600):
+        h, w = (int(v) for v in rng.integers(6, 50, 2))
+        mask = (rng.random((h, w)) < rng.uniform(0.05, 0.6)).astype(np.uint8)
+        if rng.random() < 0.5:
+            mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+        r0, c0 = int(rng.integers(-2, h)), int(rng.integers(-2, w))
+        roi = (r0, c0, int(rng.integers(r0, h + 3)), int(rng.integers(c0, w + 3)))
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        if len(contours) < 2:
+            continue
+        boxes = [cv2.boundingRect(c) for c in contours]
+        n_meet = sum(x < roi[3] and y < roi[2] and x + bw > roi[1] and y + bh > roi[0]
+                     for x, y, bw, bh in boxes)  # fmt: skip
+        kinds["one box meets the ROI" if n_meet == 1 else "several"] += n_meet > 0
+        np.testing.assert_array_equal(_largest_contour(mask, roi), _roi_choice_reference(mask, roi))
+    # A ring around the ROI: no foreground inside the ROI, but the filled ring covers it.
+    ring = np.zeros((40, 40), np.uint8)
+    ring[5:35, 5:35] = 1
+    ring[10:30, 10:30] = 0
+    ring[0:2, 38:40] = 1  # a second, far contour
+    roi = (15, 15, 25, 25)
+    kinds["ROI in a hole"] += 1
+    np.testing.assert_array_equal(_largest_contour(ring, roi), _roi_choice_reference(ring, roi))
+    assert cv2.contourArea(_largest_contour(ring, roi)) > 500
+    assert all(n > 0 for n in kinds.values()), kinds
+
+
 def test_empty_mask_gives_no_contour():
     res = extract_path_contour(np.zeros((40, 40), np.uint8))
     assert not res.found and res.mask.sum() == 0 and res.contour.shape == (0, 2)

@@ -53,19 +53,26 @@ def _largest_contour(
         return None
     if roi is not None and len(contours) > 1:
         r0, c0, r1, c1 = roi
-        overlaps = []
+        meets = []
+        if r1 > r0 and c1 > c0:
+            for i, c in enumerate(contours):
+                x, y, bw, bh = cv2.boundingRect(c)
+                if x < c1 and y < r1 and x + bw > c0 and y + bh > r0:
+                    meets.append(i)
+        if len(meets) == 1 and mask[max(r0, 0) : r1, max(c0, 0) : c1].any():
+            # A foreground pixel in the ROI lies in the fill of an external contour whose
+            # box meets the ROI: with only one such contour, it overlaps most (no tie).
+            return contours[meets[0]]
+        overlaps = [0] * len(contours)
         # Each filled contour is drawn only into an ROI-sized canvas (OpenCV clips the
-        # fill; the pixels inside are those of the full-size fill), and only when its
-        # bounding box meets the ROI: far cheaper than a full frame per contour.
+        # fill, which at the canvas edge can differ from the full-size fill by a pixel),
+        # and only when its bounding box meets the ROI: far cheaper than a full frame.
         canvas = np.zeros((max(r1 - r0, 0), max(c1 - c0, 0)), dtype=np.uint8)
-        for c in contours:
-            x, y, bw, bh = cv2.boundingRect(c)
-            if x >= c1 or y >= r1 or x + bw <= c0 or y + bh <= r0 or canvas.size == 0:
-                overlaps.append(0)
-                continue
+        for i in meets:
+            c = contours[i]
             canvas[:] = 0
             cv2.drawContours(canvas, [c], -1, 1, thickness=cv2.FILLED, offset=(-c0, -r0))
-            overlaps.append(int(np.count_nonzero(canvas)))
+            overlaps[i] = int(np.count_nonzero(canvas))
         if max(overlaps) > 0:
             best = max(overlaps)
             tied = [i for i, o in enumerate(overlaps) if o == best]
