@@ -32,6 +32,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -130,9 +131,9 @@ class PathModel:
     kept: np.ndarray
     groups: list[np.ndarray]
 
-    @property
+    @cached_property
     def models(self) -> SegmentModels:
-        """The kept models."""
+        """The kept models (taken once per path model: the follower reads them often)."""
         return self.merged.take(self.kept)
 
     @property
