@@ -3,7 +3,8 @@
 Run: ``python bench/profile_horizon.py [--device cuda:0]``. For several row chunks it
 prints the time per launch [us] of each of the three horizon kernels
 (:mod:`kernels._horizon_kernels`: Sobel + histogram, Otsu, erosion + row counts) on the
-bundled photo at 320x240, then the whole eager launch. CUDA times come from events around
+bundled photo at 320x240, Otsu also as it ran before 2026-12-20 (one bin per load, the
+baseline of the eight-bin reads), then the whole eager launch. CUDA times come from events around
 500 launches; CPU times from the wall clock. Writes nothing.
 """
 
@@ -19,6 +20,30 @@ from profile_follower import _frame
 from kernels import _horizon_kernels as _k
 from kernels import horizon
 from kernels.device import resolve_device
+
+
+@wp.kernel
+def _otsu_one_bin_per_load(hist: wp.array[wp.int32], threshold: wp.array[wp.int32]):
+    """Otsu's threshold as it ran before 2026-12-20 (one bin per load): the baseline."""
+    n = wp.float64(0.0)
+    total = wp.float64(0.0)
+    for b in range(256):
+        n += wp.float64(hist[b])
+        total += wp.float64(b) * wp.float64(hist[b])
+    c1 = wp.float64(0.0)
+    m1 = wp.float64(0.0)
+    best = wp.float64(0.0)
+    t = wp.int32(0)
+    for b in range(256):
+        c1 += wp.float64(hist[b])
+        m1 += wp.float64(b) * wp.float64(hist[b])
+        if c1 > wp.float64(0.0) and c1 < n:
+            d = n * m1 - total * c1
+            sigma = d * d / (c1 * (n - c1))
+            if sigma > best:
+                best = sigma
+                t = b
+    threshold[0] = t
 
 
 def per_launch_us(fn: Callable[[], object], n: int = 500) -> float:
@@ -67,12 +92,18 @@ def main() -> None:
                     _k.otsu_threshold, dim=1, inputs=[hist], outputs=[thr]
                 )
             )
+            t_otsu_old = per_launch_us(
+                lambda hist=hist, thr=thr: wp.launch(
+                    _otsu_one_bin_per_load, dim=1, inputs=[hist], outputs=[thr]
+                )
+            )
             t_count = per_launch_us(
                 lambda dim=dim, absdy=absdy, thr=thr, chunk=chunk: wp.launch(
                     _k.count_eroded_rows, dim=dim, inputs=[absdy, thr, chunk], outputs=[counts]
                 )
             )
-            print(f"chunk {chunk:2d}: sobel+hist {t_sobel:6.1f} us, otsu {t_otsu:6.1f} us, "
+            print(f"chunk {chunk:2d}: sobel+hist {t_sobel:6.1f} us, otsu {t_otsu:6.1f} us "
+                  f"(one bin per load: {t_otsu_old:6.1f} us), "
                   f"erode+count {t_count:6.1f} us")  # fmt: skip
         t = per_launch_us(lambda: horizon.horizon_row_counts_launch(image, out=counts), n=200)
         print(f"horizon_row_counts_launch (eager, with its allocations): {t:6.1f} us")

@@ -9,7 +9,7 @@ import warp as wp
 
 wp.set_module_options({"enable_backward": False})
 
-OTSU_BINS = wp.constant(256)
+OTSU_GROUPS = wp.constant(32)  # the 256 bins of Otsu's histogram, read 8 at a time
 
 
 @wp.func
@@ -456,6 +456,24 @@ def histogram_u8(values: wp.array2d[wp.uint8], chunk: int, hist: wp.array[wp.int
 
 
 @wp.func
+def otsu_step(
+    state: wp.vec4d, count: wp.float64, b: int, n: wp.float64, total: wp.float64
+) -> wp.vec4d:
+    """Add bin ``b`` (``count`` values) to ``state = (c1, m1, best, t)`` (Otsu, in order)."""
+    c1 = state[0] + count
+    m1 = state[1] + wp.float64(b) * count
+    best = state[2]
+    t = state[3]
+    if c1 > wp.float64(0.0) and c1 < n:
+        d = n * m1 - total * c1
+        sigma = d * d / (c1 * (n - c1))
+        if sigma > best:
+            best = sigma
+            t = wp.float64(b)
+    return wp.vec4d(c1, m1, best, t)
+
+
+@wp.func
 def otsu_from_histogram(hist: wp.array[wp.int32]) -> int:
     """Otsu's threshold t of a 256-bin histogram: foreground is ``value > t``.
 
@@ -465,26 +483,47 @@ def otsu_from_histogram(hist: wp.array[wp.int32]) -> int:
     below 2**53 in float64), so the result does not depend on the device's rounding.
     Thresholds that leave a class empty are skipped, as in OpenCV; the first maximum
     wins; a histogram with one occupied bin gives 0.
+
+    One thread runs it, so both passes read the bins eight at a time: the eight loads
+    are in flight together instead of one memory latency per bin (same sums, same order).
     """
     n = wp.float64(0.0)
     total = wp.float64(0.0)
-    for b in range(OTSU_BINS):
-        n += wp.float64(hist[b])
-        total += wp.float64(b) * wp.float64(hist[b])
-    c1 = wp.float64(0.0)
-    m1 = wp.float64(0.0)
-    best = wp.float64(0.0)
-    t = wp.int32(0)
-    for b in range(OTSU_BINS):
-        c1 += wp.float64(hist[b])
-        m1 += wp.float64(b) * wp.float64(hist[b])
-        if c1 > wp.float64(0.0) and c1 < n:
-            d = n * m1 - total * c1
-            sigma = d * d / (c1 * (n - c1))
-            if sigma > best:
-                best = sigma
-                t = b
-    return t
+    for g in range(OTSU_GROUPS):
+        b = g * 8
+        h0 = wp.float64(hist[b])
+        h1 = wp.float64(hist[b + 1])
+        h2 = wp.float64(hist[b + 2])
+        h3 = wp.float64(hist[b + 3])
+        h4 = wp.float64(hist[b + 4])
+        h5 = wp.float64(hist[b + 5])
+        h6 = wp.float64(hist[b + 6])
+        h7 = wp.float64(hist[b + 7])
+        n = n + h0 + h1 + h2 + h3 + h4 + h5 + h6 + h7
+        total = total + wp.float64(b) * h0 + wp.float64(b + 1) * h1
+        total = total + wp.float64(b + 2) * h2 + wp.float64(b + 3) * h3
+        total = total + wp.float64(b + 4) * h4 + wp.float64(b + 5) * h5
+        total = total + wp.float64(b + 6) * h6 + wp.float64(b + 7) * h7
+    state = wp.vec4d(0.0, 0.0, 0.0, 0.0)  # c1, m1, best, t
+    for g in range(OTSU_GROUPS):
+        b = g * 8
+        h0 = wp.float64(hist[b])
+        h1 = wp.float64(hist[b + 1])
+        h2 = wp.float64(hist[b + 2])
+        h3 = wp.float64(hist[b + 3])
+        h4 = wp.float64(hist[b + 4])
+        h5 = wp.float64(hist[b + 5])
+        h6 = wp.float64(hist[b + 6])
+        h7 = wp.float64(hist[b + 7])
+        state = otsu_step(state, h0, b, n, total)
+        state = otsu_step(state, h1, b + 1, n, total)
+        state = otsu_step(state, h2, b + 2, n, total)
+        state = otsu_step(state, h3, b + 3, n, total)
+        state = otsu_step(state, h4, b + 4, n, total)
+        state = otsu_step(state, h5, b + 5, n, total)
+        state = otsu_step(state, h6, b + 6, n, total)
+        state = otsu_step(state, h7, b + 7, n, total)
+    return int(state[3])
 
 
 @wp.kernel
