@@ -28,8 +28,7 @@ def abs_sobel_y_histogram(
     differs only where its rounding error crosses a half (a few pixels in 10^5 on
     photographs; the stripe counts agree in the tests). Reflect-101 border. Thread (i, k)
     walks columns ``k * chunk`` to ``(k + 1) * chunk - 1`` of row i and keeps the grey
-    levels of the last three columns, so each costs two conversions; it adds each run of
-    equal values to the histogram with one integer atomic (the same counts in any order).
+    levels of the last three columns, so each costs two conversions.
     """
     i, k = wp.tid()
     h = image.shape[0]
@@ -43,8 +42,6 @@ def abs_sobel_y_histogram(
     down_l = grey_milli_at(image, down, left)
     up_c = grey_milli_at(image, up, start)
     down_c = grey_milli_at(image, down, start)
-    run_v = int(-1)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
-    run_n = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
     for j in range(start, stop):
         right = reflect101_index(j + 1, w)
         up_r = grey_milli_at(image, up, right)
@@ -52,19 +49,11 @@ def abs_sobel_y_histogram(
         dy = down_l + 2 * down_c + down_r - up_l - 2 * up_c - up_r
         v = wp.min((wp.abs(dy) + 500) // 1000, 255)
         absdy[i, j] = wp.uint8(v)
-        # Runs of one value (sky, flat ground) go to the histogram in one atomic.
-        if v != run_v:
-            if run_n > 0:
-                wp.atomic_add(hist, run_v, run_n)
-            run_v = v
-            run_n = 0
-        run_n += 1
+        wp.atomic_add(hist, v, 1)
         up_l = up_c
         up_c = up_r
         down_l = down_c
         down_c = down_r
-    if run_n > 0:
-        wp.atomic_add(hist, run_v, run_n)
 
 
 @wp.kernel
