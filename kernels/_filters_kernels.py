@@ -455,6 +455,19 @@ def histogram_u8(values: wp.array2d[wp.uint8], chunk: int, hist: wp.array[wp.int
         wp.atomic_add(hist, int(values[i, j]), 1)
 
 
+vec8d = wp.types.vector(length=8, dtype=wp.float64)
+
+
+@wp.func
+def eight_bins(hist: wp.array[wp.int32], b: int) -> vec8d:
+    """Bins ``b .. b + 7`` of ``hist`` as float64, loaded together."""
+    return vec8d(
+        wp.float64(hist[b]), wp.float64(hist[b + 1]), wp.float64(hist[b + 2]),
+        wp.float64(hist[b + 3]), wp.float64(hist[b + 4]), wp.float64(hist[b + 5]),
+        wp.float64(hist[b + 6]), wp.float64(hist[b + 7]),
+    )  # fmt: skip
+
+
 @wp.func
 def otsu_step(
     state: wp.vec4d, count: wp.float64, b: int, n: wp.float64, total: wp.float64
@@ -491,38 +504,16 @@ def otsu_from_histogram(hist: wp.array[wp.int32]) -> int:
     total = wp.float64(0.0)
     for g in range(OTSU_GROUPS):
         b = g * 8
-        h0 = wp.float64(hist[b])
-        h1 = wp.float64(hist[b + 1])
-        h2 = wp.float64(hist[b + 2])
-        h3 = wp.float64(hist[b + 3])
-        h4 = wp.float64(hist[b + 4])
-        h5 = wp.float64(hist[b + 5])
-        h6 = wp.float64(hist[b + 6])
-        h7 = wp.float64(hist[b + 7])
-        n = n + h0 + h1 + h2 + h3 + h4 + h5 + h6 + h7
-        total = total + wp.float64(b) * h0 + wp.float64(b + 1) * h1
-        total = total + wp.float64(b + 2) * h2 + wp.float64(b + 3) * h3
-        total = total + wp.float64(b + 4) * h4 + wp.float64(b + 5) * h5
-        total = total + wp.float64(b + 6) * h6 + wp.float64(b + 7) * h7
+        h = eight_bins(hist, b)
+        for j in range(8):
+            n += h[j]
+            total += wp.float64(b + j) * h[j]
     state = wp.vec4d(0.0, 0.0, 0.0, 0.0)  # c1, m1, best, t
     for g in range(OTSU_GROUPS):
         b = g * 8
-        h0 = wp.float64(hist[b])
-        h1 = wp.float64(hist[b + 1])
-        h2 = wp.float64(hist[b + 2])
-        h3 = wp.float64(hist[b + 3])
-        h4 = wp.float64(hist[b + 4])
-        h5 = wp.float64(hist[b + 5])
-        h6 = wp.float64(hist[b + 6])
-        h7 = wp.float64(hist[b + 7])
-        state = otsu_step(state, h0, b, n, total)
-        state = otsu_step(state, h1, b + 1, n, total)
-        state = otsu_step(state, h2, b + 2, n, total)
-        state = otsu_step(state, h3, b + 3, n, total)
-        state = otsu_step(state, h4, b + 4, n, total)
-        state = otsu_step(state, h5, b + 5, n, total)
-        state = otsu_step(state, h6, b + 6, n, total)
-        state = otsu_step(state, h7, b + 7, n, total)
+        h = eight_bins(hist, b)
+        for j in range(8):
+            state = otsu_step(state, h[j], b + j, n, total)
     return int(state[3])
 
 
