@@ -183,7 +183,9 @@ def cut_where_widening(region: np.ndarray, widen: float, *, min_rows: int = 3) -
         raise ValueError(f"min_rows={min_rows} must be >= 1")
     r = np.asarray(region)
     if r.ndim == 2 and _is_01_uint8(r):
-        widths = cv2.reduce(r, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()  # 0/1: the sum
+        # 0/1: the sum. (Not cv2.reduce: faster alone, but in a frame loop it can wait
+        # ~1 ms for OpenCV's idle thread pool, measured on the 2-core CI-class VM.)
+        widths = r.sum(axis=1, dtype=np.int32)
     else:
         widths = np.count_nonzero(r, axis=1)
     up = widths[::-1].astype(np.float64)  # bottom first
