@@ -66,6 +66,8 @@ def control_law(
     n = xs.size
     if n == 0:
         return Command.stop()
-    w = -alpha * float(np.sum(xs - 0.5 * (width - 1)))
+    # Summed offset from the centre column: sum(x) - n (W - 1) / 2. Python floats for
+    # the scalars (np.clip on a scalar costs more than the whole law).
+    w = -alpha * (float(xs.sum()) - n * 0.5 * (width - 1))
     v = beta * n - abs(w)
-    return Command(v=float(np.clip(v, 0.0, max_v)), w=float(np.clip(w, -max_w, max_w)))
+    return Command(v=min(max(v, 0.0), max_v), w=min(max(w, -max_w), max_w))
