@@ -644,11 +644,13 @@ def roi_spread(path: PathModel) -> np.ndarray:
     """
     if not path.kept.any():
         return np.zeros(3)
-    mean = path.merged.mean[path.kept]
+    kept = path.models
     w = path.coverage[path.kept]
     w = w / w.sum()
-    ref = mean[int(np.argmax(w))]
-    dev = hsv_difference(mean, ref[None])  # around the dominant model, on the circle
-    centre = (w[:, None] * dev).sum(axis=0)
-    diag = np.einsum("kcc->kc", path.merged.cov[path.kept])
-    return (w[:, None] * (diag + (dev - centre) ** 2)).sum(axis=0)
+    # Around the dominant model, hue on the circle (hsv_difference, inlined: per frame).
+    dev = kept.mean - kept.mean[int(np.argmax(w))]
+    dev[:, 0] = np.mod(dev[:, 0] + 180.0, 360.0) - 180.0
+    wc = w[:, None]
+    centre = (wc * dev).sum(axis=0)
+    diag = kept.cov.reshape(-1, 9)[:, ::4]  # the three variances
+    return (wc * (diag + (dev - centre) ** 2)).sum(axis=0)
