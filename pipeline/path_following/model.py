@@ -647,9 +647,7 @@ def roi_spread(path: PathModel) -> np.ndarray:
     kept = path.models
     w = path.coverage[path.kept]
     w = w / w.sum()
-    # Around the dominant model, hue on the circle (hsv_difference, inlined: per frame).
-    dev = kept.mean - kept.mean[int(np.argmax(w))]
-    dev[:, 0] = np.mod(dev[:, 0] + 180.0, 360.0) - 180.0
+    dev = hsv_difference(kept.mean, kept.mean[int(np.argmax(w))])  # around the dominant
     wc = w[:, None]
     centre = (wc * dev).sum(axis=0)
     diag = kept.cov.reshape(-1, 9)[:, ::4]  # the three variances
