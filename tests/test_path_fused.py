@@ -227,6 +227,43 @@ def test_staged_classification_gives_the_same_masks(method, device):
         assert a.command == b.command and a.info == b.info
 
 
+@pytest.mark.parametrize("method", ["thesis", "robust"])
+def test_speculative_crops_never_change_the_answers(method, device):
+    """The last crop launched before the row is known: kept on a hit, redone on a miss."""
+    from pipeline.path_following.fused import FusedFrames
+
+    cfg = method_config(method, segmenter="quickshift")
+    plain = PathFollower(cfg, device=device, fused=False)
+    spec = PathFollower(cfg, device=device, fused=True)
+    spec._fused = FusedFrames(device, blur_ksize=cfg.blur_ksize, sigma=cfg.quickshift_sigma,
+                              tau=cfg.quickshift_tau, ratio=cfg.quickshift_ratio,
+                              speculate=True)  # fmt: skip
+    launches = []
+    launch = spec._fused._launch_crop
+
+    def spy(size, entry, key):
+        launches.append(key)
+        return launch(size, entry, key)
+
+    spec._fused._launch_crop = spy
+    first = make_scene("straight", 160, 120, seed=1).image
+    other = make_scene("curved_right", 160, 120, seed=2).image
+    lowered = np.concatenate([np.repeat(first[:1], 14, axis=0), first[:-14]])
+    frames = [first, first, other, lowered, lowered, first, other, other]
+    misses = 0
+    for frame in frames:
+        before = len(launches)
+        a, b = plain.step(frame), spec.step(frame)
+        misses += len(launches) - before == 2  # the speculative crop was of another row
+        assert a.horizon_row == b.horizon_row and a.info == b.info
+        np.testing.assert_array_equal(a.mask, b.mask)
+        np.testing.assert_array_equal(a.contour, b.contour)
+        assert a.command == b.command and a.status == b.status
+    # One launch per frame, plus one for each frame whose row or ROI changed.
+    assert len(launches) == len(frames) + misses
+    assert 0 < misses < len(frames) - 1
+
+
 def test_row_flag_counts_match_the_blanket_coverage(device, rng):
     from pipeline.path_following.model import blanket_models, blankets_from_coverage
 

@@ -11,7 +11,10 @@ the Quick shift segmenter as three recorded CUDA graphs per frame:
    K), the segment statistics sized for the largest possible K (so nothing waits for K),
    and the copies back of K, of the table's first :data:`TABLE_PREFIX_ROWS` rows and
    (for the robust method's centre weighting) of the ROI's rows of labels. One wait
-   (a second only when K exceeds the prefix).
+   (a second only when K exceeds the prefix). On CUDA the last frame's crop graph is
+   launched speculatively right after the horizon graph, so that the device segments
+   while the host decides the row; when the row or ROI differs, the right crop graph
+   runs after it, and the answers are the same either way.
 3. **classify and paint graph** (one per horizon row): the M kept path models, the
    floors and the K forced flags (segments the host already decided, e.g. shadow
    matches) go up from staging buffers, one kernel classifies every segment against the
@@ -126,6 +129,8 @@ class _Size:
     horizon_captured: bool = False
     rows: OrderedDict = None  # type: ignore[assignment]
     flags_dev: wp.array | None = None
+    last_key: tuple | None = None  # the last crop segmented (row, ROI, ROI labels)
+    speculated: tuple | None = None  # the crop already launched for this frame
 
 
 class FusedFrames:
@@ -145,6 +150,11 @@ class FusedFrames:
         Run the classification and paint in their graph-ready form (every per-frame
         input staged in device memory; default: as ``use_graphs``). On the CPU this runs
         that form eagerly, which is how the tests check it.
+    speculate : bool, optional
+        Launch the last frame's crop graph right after the horizon graph, while the host
+        decides this frame's row (a video's horizon seldom moves); :meth:`segment` keeps
+        it when the row and ROI are the same and launches the right crop otherwise, so
+        the answers never change (default: as ``use_graphs``).
     """
 
     def __init__(
@@ -157,6 +167,7 @@ class FusedFrames:
         ratio: float,
         use_graphs: bool | None = None,
         staged: bool | None = None,
+        speculate: bool | None = None,
     ) -> None:
         self.device = wp.get_device(device)
         self.blur_ksize = int(blur_ksize)
@@ -165,6 +176,9 @@ class FusedFrames:
         if self.use_graphs and not self.device.is_cuda:
             raise ValueError(f"use_graphs=True needs a CUDA device, not {self.device}")
         self.staged = self.use_graphs if staged is None else bool(staged)
+        self.speculate = self.use_graphs if speculate is None else bool(speculate)
+        # The horizon counts' arrival, waited for alone while a speculative crop runs.
+        self._counts_ready = wp.Event(self.device) if self.device.is_cuda else None
         self._sizes: dict[tuple[int, int], _Size] = {}
         self._models_host: wp.array | None = None
         self._models_view = np.zeros((0, 12))
@@ -254,7 +268,18 @@ class FusedFrames:
             wp.copy(size.counts_host, size.counts_dev)
 
         self._replay(size, "horizon_graph", record)
-        self._wait()
+        size.speculated = None
+        key = size.last_key
+        entry = size.rows.get(key) if self.speculate and key is not None else None
+        if entry is None or (self.use_graphs and entry.graph is None):
+            self._wait()
+            return size.counts_view
+        if self._counts_ready is not None:
+            wp.get_stream(self.device).record_event(self._counts_ready)
+        self._launch_crop(size, entry, key)
+        size.speculated = key
+        if self._counts_ready is not None:
+            wp.synchronize_event(self._counts_ready)
         return size.counts_view
 
     # -- stage 2: blur, Quick shift, statistics ---------------------------------------------
@@ -292,7 +317,27 @@ class FusedFrames:
                 size.rows.popitem(last=False)
         size.rows.move_to_end(key)
         self._row = entry
+        if size.speculated != key:  # (a speculative crop of another row is overwritten)
+            self._launch_crop(size, entry, key)
+        size.speculated, size.last_key = None, key
+        self._wait()
+        n_out = stats._k.N_OUT
+        table_flat = size.stats_buffers.table.flatten()
+        prefix = min(TABLE_PREFIX_ROWS, size.stats_buffers.capacity)
+        r0, _, r1, _ = roi
+        k = int(size.n_labels_view[0])
+        if k > prefix:
+            wp.copy(size.table_host, table_flat, dest_offset=prefix * n_out,
+                    src_offset=prefix * n_out, count=(k - prefix) * n_out)  # fmt: skip
+            self._wait()
+        table = size.table_view[: k * n_out].reshape(k, n_out).copy()
+        sub = size.labels_view[: (r1 - r0) * w].reshape(r1 - r0, w).copy() if roi_labels else None
+        return SegmentedCrop(k, stats.SegmentStats.from_table(table), sub)
 
+    def _launch_crop(self, size: _Size, entry: _Row, key: tuple) -> None:
+        """Launch the crop graph of ``key`` = (row, ROI, ROI labels); nothing waits."""
+        row, roi, roi_labels = key
+        w = size.frame_dev.shape[1]
         n_out = stats._k.N_OUT
         table_flat = size.stats_buffers.table.flatten()
         prefix = min(TABLE_PREFIX_ROWS, size.stats_buffers.capacity)
@@ -316,15 +361,6 @@ class FusedFrames:
             entry.labels, entry.n_labels, entry.keepalive = labels, n_labels, keep
 
         self._replay(entry, "graph", record)
-        self._wait()
-        k = int(size.n_labels_view[0])
-        if k > prefix:
-            wp.copy(size.table_host, table_flat, dest_offset=prefix * n_out,
-                    src_offset=prefix * n_out, count=(k - prefix) * n_out)  # fmt: skip
-            self._wait()
-        table = size.table_view[: k * n_out].reshape(k, n_out).copy()
-        sub = size.labels_view[: (r1 - r0) * w].reshape(r1 - r0, w).copy() if roi_labels else None
-        return SegmentedCrop(k, stats.SegmentStats.from_table(table), sub)
 
     def labels(self) -> np.ndarray:
         """Return a host copy of the last crop's labels, (crop rows, W) int32."""
