@@ -11,8 +11,8 @@ the Quick shift segmenter as three recorded CUDA graphs per frame:
    K), the segment statistics sized for the largest possible K (so nothing waits for K),
    and the copies back of K, of the table's first :data:`TABLE_PREFIX_ROWS` rows and
    (for the robust method's centre weighting) of the ROI's rows of labels. One wait
-   (a second only when K exceeds the prefix). On CUDA the last frame's crop graph is
-   launched speculatively right after the horizon graph, so that the device segments
+   (a second only when K exceeds the prefix). With ``speculate=True`` the last frame's
+   crop graph is launched right after the horizon graph, so that the device segments
    while the host decides the row; when the row or ROI differs, the right crop graph
    runs after it, and the answers are the same either way.
 3. **classify and paint graph** (one per horizon row): the M kept path models, the
@@ -154,7 +154,7 @@ class FusedFrames:
         Launch the last frame's crop graph right after the horizon graph, while the host
         decides this frame's row (a video's horizon seldom moves); :meth:`segment` keeps
         it when the row and ROI are the same and launches the right crop otherwise, so
-        the answers never change (default: as ``use_graphs``).
+        the answers never change (default: off; it has not yet been timed on a GPU).
     """
 
     def __init__(
@@ -176,7 +176,7 @@ class FusedFrames:
         if self.use_graphs and not self.device.is_cuda:
             raise ValueError(f"use_graphs=True needs a CUDA device, not {self.device}")
         self.staged = self.use_graphs if staged is None else bool(staged)
-        self.speculate = self.use_graphs if speculate is None else bool(speculate)
+        self.speculate = False if speculate is None else bool(speculate)
         # The horizon counts' arrival, waited for alone while a speculative crop runs.
         self._counts_ready = wp.Event(self.device) if self.device.is_cuda else None
         self._sizes: dict[tuple[int, int], _Size] = {}
