@@ -209,17 +209,22 @@ def test_fused_robust_with_the_verge_blanket_gives_the_unfused_answers(seed, dev
     assert a.command == b.command
 
 
-@pytest.mark.parametrize("method", ["thesis", "robust"])
-def test_staged_classification_gives_the_same_masks(method, device):
-    """The graph-ready classification (per-frame values read from device memory)."""
+def _plain_and_fused(method: str, device: str, **options: bool):
+    """An unfused follower and a fused one whose FusedFrames take ``options``."""
     from pipeline.path_following.fused import FusedFrames
 
     cfg = method_config(method, segmenter="quickshift")
-    plain = PathFollower(cfg, device=device, fused=False)
-    staged = PathFollower(cfg, device=device, fused=True)
-    staged._fused = FusedFrames(device, blur_ksize=cfg.blur_ksize, sigma=cfg.quickshift_sigma,
-                                tau=cfg.quickshift_tau, ratio=cfg.quickshift_ratio,
-                                staged=True)  # fmt: skip
+    fused = PathFollower(cfg, device=device, fused=True)
+    fused._fused = FusedFrames(device, blur_ksize=cfg.blur_ksize, sigma=cfg.quickshift_sigma,
+                               tau=cfg.quickshift_tau, ratio=cfg.quickshift_ratio,
+                               **options)  # fmt: skip
+    return PathFollower(cfg, device=device, fused=False), fused
+
+
+@pytest.mark.parametrize("method", ["thesis", "robust"])
+def test_staged_classification_gives_the_same_masks(method, device):
+    """The graph-ready classification (per-frame values read from device memory)."""
+    plain, staged = _plain_and_fused(method, device, staged=True)
     for kind, seed in (("straight", 1), ("shadow", 3), ("curved_left", 2)):
         frame = make_scene(kind, 160, 120, seed=seed).image
         a, b = plain.step(frame), staged.step(frame)
@@ -230,14 +235,7 @@ def test_staged_classification_gives_the_same_masks(method, device):
 @pytest.mark.parametrize("method", ["thesis", "robust"])
 def test_speculative_crops_never_change_the_answers(method, device):
     """The last crop launched before the row is known: kept on a hit, redone on a miss."""
-    from pipeline.path_following.fused import FusedFrames
-
-    cfg = method_config(method, segmenter="quickshift")
-    plain = PathFollower(cfg, device=device, fused=False)
-    spec = PathFollower(cfg, device=device, fused=True)
-    spec._fused = FusedFrames(device, blur_ksize=cfg.blur_ksize, sigma=cfg.quickshift_sigma,
-                              tau=cfg.quickshift_tau, ratio=cfg.quickshift_ratio,
-                              speculate=True)  # fmt: skip
+    plain, spec = _plain_and_fused(method, device, speculate=True)
     launches = []
     launch = spec._fused._launch_crop
 
