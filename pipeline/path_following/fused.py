@@ -322,11 +322,11 @@ class FusedFrames:
         size.speculated, size.last_key = None, key
         self._wait()
         n_out = stats._k.N_OUT
-        table_flat = size.stats_buffers.table.flatten()
         prefix = min(TABLE_PREFIX_ROWS, size.stats_buffers.capacity)
         r0, _, r1, _ = roi
         k = int(size.n_labels_view[0])
         if k > prefix:
+            table_flat = size.stats_buffers.table.flatten()
             wp.copy(size.table_host, table_flat, dest_offset=prefix * n_out,
                     src_offset=prefix * n_out, count=(k - prefix) * n_out)  # fmt: skip
             self._wait()
@@ -336,14 +336,14 @@ class FusedFrames:
 
     def _launch_crop(self, size: _Size, entry: _Row, key: tuple) -> None:
         """Launch the crop graph of ``key`` = (row, ROI, ROI labels); nothing waits."""
-        row, roi, roi_labels = key
-        w = size.frame_dev.shape[1]
-        n_out = stats._k.N_OUT
-        table_flat = size.stats_buffers.table.flatten()
-        prefix = min(TABLE_PREFIX_ROWS, size.stats_buffers.capacity)
-        r0, _, r1, _ = roi
 
-        def record() -> None:
+        def record() -> None:  # (called only to run eagerly or to capture the graph)
+            row, roi, roi_labels = key
+            w = size.frame_dev.shape[1]
+            n_out = stats._k.N_OUT
+            table_flat = size.stats_buffers.table.flatten()
+            prefix = min(TABLE_PREFIX_ROWS, size.stats_buffers.capacity)
+            r0, _, r1, _ = roi
             filters.median_blur_device(size.frame_dev[row:], self.blur_ksize, out=entry.blur)
             labels, n_labels, keep = quickshift.quickshift_launch(
                 entry.blur, self.sigma, self.tau, ratio=self.ratio
