@@ -154,7 +154,8 @@ class FusedFrames:
         Launch the last frame's crop graph right after the horizon graph, while the host
         decides this frame's row (a video's horizon seldom moves); :meth:`segment` keeps
         it when the row and ROI are the same and launches the right crop otherwise, so
-        the answers never change (default: off; it has not yet been timed on a GPU).
+        the answers never change (default: as ``use_graphs``; on an H200 it took
+        0.06-0.1 ms off a 320x240 frame).
     """
 
     def __init__(
@@ -176,7 +177,7 @@ class FusedFrames:
         if self.use_graphs and not self.device.is_cuda:
             raise ValueError(f"use_graphs=True needs a CUDA device, not {self.device}")
         self.staged = self.use_graphs if staged is None else bool(staged)
-        self.speculate = False if speculate is None else bool(speculate)
+        self.speculate = self.use_graphs if speculate is None else bool(speculate)
         # The horizon counts' arrival, waited for alone while a speculative crop runs.
         self._counts_ready = wp.Event(self.device) if self.device.is_cuda else None
         self._sizes: dict[tuple[int, int], _Size] = {}
