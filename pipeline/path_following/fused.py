@@ -11,10 +11,10 @@ the Quick shift segmenter as three recorded CUDA graphs per frame:
    K), the segment statistics sized for the largest possible K (so nothing waits for K),
    and the copies back of K, of the table's first :data:`TABLE_PREFIX_ROWS` rows and
    (for the robust method's centre weighting) of the ROI's rows of labels. One wait
-   (a second only when K exceeds the prefix). With ``speculate=True`` the last frame's
-   crop graph is launched right after the horizon graph, so that the device segments
-   while the host decides the row; when the row or ROI differs, the right crop graph
-   runs after it, and the answers are the same either way.
+   (a second only when K exceeds the prefix). With speculation (the default with CUDA
+   graphs) the last frame's crop graph is launched right after the horizon graph, so
+   that the device segments while the host decides the row; when the row or ROI
+   differs, the right crop graph runs after it, and the answers are the same either way.
 3. **classify and paint graph** (one per horizon row): the M kept path models, the
    floors and the K forced flags (segments the host already decided, e.g. shadow
    matches) go up from staging buffers, one kernel classifies every segment against the
@@ -311,8 +311,10 @@ class FusedFrames:
         key = (row, roi, roi_labels)
         entry = size.rows.get(key)
         if entry is None:
-            entry = _Row(crop_rows=h - row,
-                         blur=wp.zeros((h - row, w, 3), dtype=wp.uint8, device=self.device))
+            entry = _Row(
+                crop_rows=h - row,
+                blur=wp.zeros((h - row, w, 3), dtype=wp.uint8, device=self.device),
+            )
             size.rows[key] = entry
             while len(size.rows) > MAX_ROW_GRAPHS:
                 size.rows.popitem(last=False)
