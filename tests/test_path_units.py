@@ -7,7 +7,11 @@ import numpy as np
 import pytest
 
 from pipeline.path_following.config import PathFollowerConfig
-from pipeline.path_following.contour import extract_path_contour, middle_points
+from pipeline.path_following.contour import (
+    extract_path_contour,
+    middle_points,
+    middle_points_of_contour,
+)
 from pipeline.path_following.control import control_law
 from pipeline.path_following.model import (
     SegmentModels,
@@ -248,6 +252,32 @@ def test_middle_points_are_row_centres():
     np.testing.assert_allclose(mids, [[2, 7.0], [3, 7.0], [4, 7.0], [7, 15.0]])
     assert middle_points(np.zeros((5, 5))).shape == (0, 2)
     assert middle_points(np.zeros((0, 5), np.uint8)).shape == (0, 2)
+
+
+def test_middle_points_of_the_contour_equal_those_of_its_fill():
+    # The follower reads the middle points from the final contour's points: on every
+    # region extract_path_contour gives (blobs, one-pixel spurs and lines, frame edges,
+    # U shapes with two runs per row) they must equal the scan of the filled mask.
+    rng = np.random.default_rng(11)
+    checked = 0
+    for trial in range(400):
+        h, w = int(rng.integers(1, 50)), int(rng.integers(1, 50))
+        m = rng.random((h, w)) < rng.uniform(0.1, 0.9)
+        if trial % 3:
+            m = cv2.GaussianBlur(255 * m.astype(np.uint8), (0, 0), rng.uniform(0.3, 2.5)) > 127
+        roi = (h // 2, w // 4, h, w - w // 4) if trial % 4 == 1 else None
+        widen = 2.0 if trial % 5 == 2 else None
+        res = extract_path_contour(m.astype(np.uint8), int(rng.choice([0, 3, 7])),
+                                   roi=roi, widen=widen)  # fmt: skip
+        got = middle_points_of_contour(res.contour)
+        np.testing.assert_array_equal(got, middle_points(res.mask))
+        checked += res.found
+    assert checked > 200
+    u = np.zeros((12, 15), np.uint8)
+    u[2:11, 2:5] = u[2:11, 10:13] = u[8:11, 2:13] = 1  # two runs per row above the bend
+    res = extract_path_contour(u, 0)
+    np.testing.assert_array_equal(middle_points_of_contour(res.contour), middle_points(u))
+    assert middle_points_of_contour(np.zeros((0, 2), np.int32)).shape == (0, 2)
 
 
 @pytest.mark.parametrize("kind", ["01", "bool", "255", "float"])

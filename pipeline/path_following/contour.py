@@ -14,7 +14,13 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["ContourResult", "cut_where_widening", "extract_path_contour", "middle_points"]
+__all__ = [
+    "ContourResult",
+    "cut_where_widening",
+    "extract_path_contour",
+    "middle_points",
+    "middle_points_of_contour",
+]
 
 
 @dataclass(frozen=True)
@@ -235,3 +241,35 @@ def middle_points(region: np.ndarray) -> np.ndarray:
     mirrored = cv2.flip(sub.view(np.uint8), 1).view(np.bool_)
     right = sub.shape[1] - 1 - np.argmax(mirrored, axis=1)
     return np.column_stack([rows.astype(np.float64), 0.5 * (left + right)])
+
+
+def middle_points_of_contour(contour: np.ndarray) -> np.ndarray:
+    """Return :func:`middle_points` of the filled ``contour``, read from its points alone.
+
+    The leftmost and rightmost pixels of every row of a filled external contour are
+    points of the contour (it holds every boundary pixel: ``CHAIN_APPROX_NONE``), and
+    every contour point lies in the fill, so the per-row extremes of the few hundred
+    points give what a scan of the whole region gives (the follower's control stage).
+
+    Parameters
+    ----------
+    contour : ndarray of shape (N, 2), integer
+        ``(col, row)`` points, as in :attr:`ContourResult.contour` (N may be 0).
+
+    Returns
+    -------
+    ndarray of shape (n, 2), float64
+        ``(row, x)`` per row, top to bottom, as :func:`middle_points` of the fill.
+    """
+    pts = np.asarray(contour).reshape(-1, 2)
+    if pts.shape[0] == 0:
+        return np.zeros((0, 2), dtype=np.float64)
+    cols = pts[:, 0].astype(np.int64)
+    span = int(cols.max()) + 1
+    # One sort of row * span + col orders the points by row, then column.
+    key = np.sort(pts[:, 1].astype(np.int64) * span + cols)
+    rows = key // span
+    first = np.flatnonzero(np.diff(rows, prepend=-1))
+    last = np.append(first[1:], key.shape[0]) - 1
+    left, right = key[first] - rows[first] * span, key[last] - rows[last] * span
+    return np.column_stack([rows[first].astype(np.float64), 0.5 * (left + right)])

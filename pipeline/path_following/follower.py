@@ -42,7 +42,7 @@ from kernels import filters, horizon, quickshift, stats
 from kernels.device import init, resolve_device
 from pipeline.navigator import NavigatorOutput
 from pipeline.path_following.config import PathFollowerConfig
-from pipeline.path_following.contour import extract_path_contour, middle_points
+from pipeline.path_following.contour import extract_path_contour, middle_points_of_contour
 from pipeline.path_following.control import control_law
 from pipeline.path_following.distance import pairwise_host
 from pipeline.path_following.fused import FusedFrames
@@ -748,7 +748,7 @@ class PathFollower:
         t8 = clock()
         t["contour"] = t8 - t7
 
-        mids = middle_points(region.mask)
+        mids = middle_points_of_contour(region.contour)  # = middle_points(region.mask)
         status, reason = self._status(path, region.found, mids.shape[0], hc)
         if status == "no_path":
             command = Command.stop()
