@@ -1,13 +1,17 @@
-"""The loop that drives any navigator at a fixed camera rate, and its trajectory logs.
+"""The one loop that drives any navigator on any plant, and its trajectory logs.
 
-:func:`run` feeds camera frames and odometry poses from a *plant* (the simulator, or
-anything with the same four members) into a :class:`~pipeline.navigator.Navigator`
-and sends the navigator's commands back, one camera period at a time (15 Hz by
-default, the thesis camera's rate at 320x240 is 30 Hz and at 640x480 15 Hz). An
-optional latency of whole frames delays the frames the navigator sees, as a slow
-camera pipeline does. The true and estimated trajectories, commands and statuses are
-logged in a :class:`RunLog`, which writes ``trajectory.csv``, ``summary.json`` and a
-``trajectory.png`` plot (drawn with OpenCV), all atomically.
+:func:`run` feeds camera frames and odometry poses from a *plant* (the simulator, a
+real robot, anything with the members of :class:`Plant`) into a
+:class:`~pipeline.navigator.Navigator` and sends the navigator's commands back, one
+camera period at a time (15 Hz by default; the thesis camera gives 30 Hz at 320x240
+and 15 Hz at 640x480). Every mode runs through it: path following, teach (keyboard
+or scripted operator), replay, on the simulator or on the robot. The loop owns
+timing (camera rate, frame-to-command latency) and stale input (no frame, no
+telemetry: the robot is stopped); navigators own only their decisions; sinks
+(:mod:`pipeline.sinks`) see every step. The true and estimated trajectories,
+commands and statuses are logged in a :class:`RunLog`, which writes
+``trajectory.csv``, ``summary.json`` and a ``trajectory.png`` plot (drawn with
+OpenCV), all atomically.
 
 :class:`RouteOdometryNavigator` is the baseline navigator: it drives a route's
 turn-move segments on odometry alone, ignoring the camera (dead reckoning).
@@ -15,14 +19,16 @@ turn-move segments on odometry alone, ignoring the camera (dead reckoning).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
+import itertools
 import json
 import logging
 import math
 import time
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
@@ -32,33 +38,54 @@ import numpy as np
 
 from maps.atomic import atomic_write_bytes, atomic_write_text
 from pipeline.navigator import Navigator, NavigatorOutput
+from robot.errors import LinkError
 from robot.types import Command, Pose2D
 
 __all__ = [
+    "STOP_REASONS",
     "Plant",
     "RouteOdometryNavigator",
     "RunLog",
+    "Sink",
+    "StepRecord",
     "run",
 ]
 
 _log = logging.getLogger(__name__)
+
+#: Why a run ended (:attr:`RunLog.stop_reason`).
+STOP_REASONS = ("done", "time", "stop_when", "stale", "failed", "stopped", "interrupted")
+
+# Navigator statuses that end a run, and the stop reason each gives.
+_FINAL_STATUSES = {"done": "done", "failed": "failed", "stopped": "stopped"}
+
+# A latency remainder below this is rounding of whole periods, not a split [s].
+_LATENCY_EPS_S = 1e-9
 
 
 @runtime_checkable
 class Plant(Protocol):
     """What :func:`run` drives: a camera, an odometry pose and a command input.
 
-    :class:`robot.sim.Simulation` is one; a real-robot adapter (camera + ExaBot link)
-    or a recording player are others. ``true_pose`` may return None when unknown.
+    :class:`robot.sim.Simulation` is one; :class:`robot.plant.RobotPlant` (a frame
+    source plus an ExaBot link) is another.
+
+    Notes
+    -----
+    ``camera()`` returning None, ``odometry_pose`` being None, or either raising
+    :class:`robot.errors.LinkError` or :class:`OSError` is *stale input*: the loop
+    commands a stop for that cycle and ends the run after ``stale_timeout_s`` of it.
+    A plant may also have ``halt() -> None``; :func:`run` calls it once when the run
+    ends, for any reason (a real robot stops its motors there).
     """
 
-    def camera(self) -> np.ndarray:
-        """Return the current RGB frame (H, W, 3) uint8."""
+    def camera(self) -> np.ndarray | None:
+        """Return the current RGB frame (H, W, 3) uint8, or None without a fresh one."""
         ...
 
     @property
-    def odometry_pose(self) -> Pose2D:
-        """The robot's odometric pose."""
+    def odometry_pose(self) -> Pose2D | None:
+        """The robot's odometric pose, or None without telemetry."""
         ...
 
     @property
@@ -72,6 +99,49 @@ class Plant(Protocol):
 
 
 @dataclass
+class StepRecord:
+    """One cycle of :func:`run`, as every :class:`Sink` sees it.
+
+    Attributes
+    ----------
+    index : int
+        Cycle number from 0.
+    t : float
+        Plant time of the cycle since the start [s] (``index / rate_hz``).
+    frame : ndarray of shape (H, W, 3), uint8
+        The frame the navigator was given (latency applied); (0, 0, 3) on stale
+        cycles and with ``grab_frames=False``.
+    odometry : Pose2D or None
+        The odometric pose given with it (None on a stale cycle without telemetry).
+    true : Pose2D or None
+        The plant's true pose at the cycle (None when unknown).
+    output : NavigatorOutput
+        What the navigator returned; on a stale cycle the loop's own stop, with
+        status ``"stale"``.
+    """
+
+    index: int
+    t: float
+    frame: np.ndarray
+    odometry: Pose2D | None
+    true: Pose2D | None
+    output: NavigatorOutput
+
+
+@runtime_checkable
+class Sink(Protocol):
+    """Something that sees every step of a run (JSON lines, overlays, a live view)."""
+
+    def on_step(self, record: StepRecord) -> None:
+        """Take one cycle's record."""
+        ...
+
+    def close(self) -> None:
+        """Release resources; called once when the run ends, also after an exception."""
+        ...
+
+
+@dataclass
 class RunLog:
     """Everything :func:`run` recorded, one row per camera frame.
 
@@ -81,28 +151,37 @@ class RunLog:
         Time of each frame since the start [s].
     true : list of Pose2D or None
         True pose when the frame was taken (None for plants without ground truth).
-    odometry : list of Pose2D
-        Odometric pose given to the navigator with the frame.
+    odometry : list of Pose2D or None
+        Odometric pose given to the navigator with the frame (None: stale telemetry).
     command : list of Command
     status : list of str
+        The navigator's status per frame; ``"stale"`` where the loop stopped the robot
+        for want of input; ``"end"`` for the row after the last command.
     timings_ms : list of dict
     rate_hz : float
     latency_frames : int
+        Whole camera periods of frame-to-command latency.
+    latency_s : float
+        The full frame-to-command latency [s] (whole periods plus the remainder).
     finished : bool
         True if the navigator reported ``done`` before the time limit.
+    stop_reason : str
+        Why the run ended, one of :data:`STOP_REASONS` (empty before the run ends).
     meta : dict
         Free-form run description (world, route, seed...), written to summary.json.
     """
 
     t: list[float] = field(default_factory=list)
     true: list[Pose2D | None] = field(default_factory=list)
-    odometry: list[Pose2D] = field(default_factory=list)
+    odometry: list[Pose2D | None] = field(default_factory=list)
     command: list[Command] = field(default_factory=list)
     status: list[str] = field(default_factory=list)
     timings_ms: list[dict[str, float]] = field(default_factory=list)
     rate_hz: float = 15.0
     latency_frames: int = 0
+    latency_s: float = 0.0
     finished: bool = False
+    stop_reason: str = ""
     wall_s: float = 0.0
     meta: dict[str, Any] = field(default_factory=dict)
 
@@ -115,12 +194,13 @@ class RunLog:
                         dtype=np.float64).reshape(-1, 2)
 
     def odometry_xy(self) -> np.ndarray:
-        """(N, 2) odometric positions [m]."""
-        return np.array([[p.x, p.y] for p in self.odometry], np.float64).reshape(-1, 2)
+        """(N, 2) odometric positions [m] (NaN where telemetry was stale)."""
+        return np.array([[p.x, p.y] if p is not None else [np.nan, np.nan]
+                         for p in self.odometry], np.float64).reshape(-1, 2)
 
     def final_error_m(self) -> float | None:
         """Distance between the last true and odometric positions [m] (None if unknown)."""
-        if not self.true or self.true[-1] is None:
+        if not self.true or self.true[-1] is None or self.odometry[-1] is None:
             return None
         a, b = self.true[-1], self.odometry[-1]
         return float(math.hypot(a.x - b.x, a.y - b.y))
@@ -140,7 +220,9 @@ class RunLog:
             "duration_s": self.t[-1] if self.t else 0.0,
             "rate_hz": self.rate_hz,
             "latency_frames": self.latency_frames,
+            "latency_s": self.latency_s,
             "finished": self.finished,
+            "stop_reason": self.stop_reason,
             "distance_m": dist,
             "final_true": pose(self.true[-1]) if self.true else None,
             "final_odometry": pose(self.odometry[-1]) if self.odometry else None,
@@ -159,8 +241,8 @@ class RunLog:
         for t, tp, op, c, s in zip(self.t, self.true, self.odometry, self.command, self.status,
                                    strict=True):
             tx = ("", "", "") if tp is None else (f"{tp.x:.4f}", f"{tp.y:.4f}", f"{tp.theta:.5f}")
-            w.writerow([f"{t:.4f}", *tx, f"{op.x:.4f}", f"{op.y:.4f}", f"{op.theta:.5f}",
-                        f"{c.v:.4f}", f"{c.w:.4f}", s])
+            ox = ("", "", "") if op is None else (f"{op.x:.4f}", f"{op.y:.4f}", f"{op.theta:.5f}")
+            w.writerow([f"{t:.4f}", *tx, *ox, f"{c.v:.4f}", f"{c.w:.4f}", s])
         return buf.getvalue()
 
     def plot(
@@ -204,6 +286,8 @@ class RunLog:
             pts = [p for p in (true_xy, odo_xy, *routes) if len(p)]
             allp = np.concatenate(pts) if pts else np.zeros((1, 2))
             allp = allp[np.isfinite(allp).all(axis=1)]
+            if not len(allp):  # nothing known yet (stale from the start)
+                allp = np.zeros((1, 2))
             lo = allp.min(axis=0) - 1.0
             hi = allp.max(axis=0) + 1.0
             span = max(float((hi - lo).max()), 1e-3)
@@ -274,34 +358,44 @@ def run(
     plant: Plant,
     *,
     rate_hz: float = 15.0,
-    latency_frames: int = 0,
+    latency_s: float = 0.0,
+    latency_frames: int | None = None,
     max_time_s: float = 600.0,
     stop_when: Callable[[RunLog], bool] | None = None,
     clock: Callable[[], float] = time.perf_counter,
     meta: dict[str, Any] | None = None,
     grab_frames: bool = True,
+    sinks: Iterable[Sink] = (),
+    before_step: Callable[[RunLog], None] | None = None,
+    stale_timeout_s: float = 1.0,
 ) -> RunLog:
-    """Drive ``navigator`` on ``plant`` at a fixed camera rate until it is done.
+    """Drive ``navigator`` on ``plant`` at a fixed camera rate until the run ends.
 
-    Each cycle: grab a frame, hand the navigator the frame from ``latency_frames``
-    cycles ago (the first frames repeat the oldest one) with the current odometry pose,
-    apply its command for one camera period, log. Simulated time advances by exactly
-    ``1 / rate_hz`` per cycle, independent of how long the navigator takes.
+    Each cycle: call ``before_step``, grab a frame and the odometry pose, hand the
+    navigator the frame of ``latency_s // period`` cycles ago (the first frames repeat
+    the oldest one) with the current pose, log, show the sinks, and drive the plant
+    for one camera period: the previous command for the latency's remainder, the new
+    one for the rest. Plant time advances by exactly ``1 / rate_hz`` per cycle,
+    independent of how long the navigator takes.
 
     Parameters
     ----------
     navigator : Navigator
         Anything with ``step(frame, odometry) -> NavigatorOutput``.
     plant : Plant
-        The simulator or a real-robot adapter.
+        The simulator, a real robot (:class:`robot.plant.RobotPlant`) or any
+        :class:`Plant`.
     rate_hz : float
         Camera rate [Hz] (> 0).
-    latency_frames : int
-        Frames of delay between capture and processing (>= 0).
+    latency_s : float
+        Frame-to-command latency in the plant's time [s] (>= 0). Plants that run in
+        real time (a robot) pass 0: their latency is real.
+    latency_frames : int, optional
+        The latency as whole frames (>= 0), instead of ``latency_s``.
     max_time_s : float
-        Stop after this much simulated time [s].
+        Stop after this much plant time [s] (> 0; ``math.inf``: no limit).
     stop_when : callable, optional
-        Extra stop condition, called with the log after each cycle.
+        Extra stop condition, called with the log after each cycle's plant step.
     clock : callable
         Wall clock for the log's ``wall_s`` (injected in tests).
     meta : dict, optional
@@ -310,51 +404,189 @@ def run(
         False skips ``plant.camera()`` and hands the navigator an empty (0, 0, 3) frame;
         for navigators that ignore the camera (:class:`RouteOdometryNavigator`), it saves
         the rendering time.
+    sinks : iterable of Sink
+        Each sees every cycle (:meth:`Sink.on_step`) and is closed once at the end.
+    before_step : callable, optional
+        Called with the log at the start of each cycle (operator input: keyboard
+        teleop, a live view).
+    stale_timeout_s : float
+        End the run (``stop_reason="stale"``) after this much plant time of
+        consecutive stale cycles [s] (> 0).
 
     Returns
     -------
     RunLog
-        The last row holds the pose after the final command (status ``"end"``).
+        ``stop_reason`` says why it ended. When the plant was driven after the last
+        logged frame, a last row holds the pose it reached (status ``"end"``).
+
+    Notes
+    -----
+    Stale input (``camera()`` or ``odometry_pose`` None, or raising
+    :class:`robot.errors.LinkError` or :class:`OSError`): the navigator is not
+    stepped; the loop commands :meth:`Command.stop` at once for the whole period and
+    logs status ``"stale"``; fresh input resumes normally. A navigator status
+    ``"done"`` ends the run with ``finished=True``; ``"failed"`` and ``"stopped"``
+    end it with that stop reason; the plant is not driven after such a frame.
+    ``KeyboardInterrupt`` ends it with ``"interrupted"`` (the log is returned).
+    ``plant.halt()``, when the plant has one, and every sink's ``close`` are called
+    once whatever ends the run, exceptions included.
     """
     if not (math.isfinite(rate_hz) and rate_hz > 0):
         raise ValueError(f"rate_hz={rate_hz!r} must be a positive camera rate in Hz")
-    if latency_frames < 0 or int(latency_frames) != latency_frames:
-        raise ValueError(f"latency_frames={latency_frames!r} must be an integer >= 0")
     if not max_time_s > 0:
-        raise ValueError(f"max_time_s={max_time_s!r} must be > 0 seconds")
+        raise ValueError(f"max_time_s={max_time_s!r} must be > 0 seconds (math.inf: no limit)")
+    if not stale_timeout_s > 0:
+        raise ValueError(f"stale_timeout_s={stale_timeout_s!r} must be > 0 seconds")
     dt = 1.0 / rate_hz
-    log = RunLog(rate_hz=rate_hz, latency_frames=int(latency_frames), meta=dict(meta or {}))
-    queue: deque[np.ndarray] = deque(maxlen=int(latency_frames) + 1)
+    frames_late, remainder_s = _split_latency(latency_s, latency_frames, dt)
+    sinks = list(sinks)
+    for sink in sinks:
+        if not isinstance(sink, Sink):
+            raise ValueError(f"sinks: {sink!r} is not a Sink; it needs on_step(record) and close()")
+    log = RunLog(rate_hz=rate_hz, latency_frames=frames_late,
+                 latency_s=frames_late * dt + remainder_s, meta=dict(meta or {}))
+    cycles = (itertools.count() if math.isinf(max_time_s)
+              else range(math.ceil(max_time_s * rate_hz - 1e-9)))
+    loop = _Loop(navigator, plant, dt, frames_late, remainder_s, grab_frames, sinks,
+                 stale_timeout_s)
     start = clock()
-    n_max = math.ceil(max_time_s * rate_hz - 1e-9)
-    blank = np.zeros((0, 0, 3), np.uint8)
-    for k in range(n_max):
-        frame = plant.camera() if grab_frames else blank
-        queue.append(frame)
-        seen = queue[0]
-        odo = plant.odometry_pose
-        log.t.append(k * dt)
-        log.true.append(plant.true_pose)
-        log.odometry.append(odo)
-        out: NavigatorOutput = navigator.step(seen, odo)
+    with contextlib.ExitStack() as cleanup:
+        for sink in sinks:
+            cleanup.callback(sink.close)
+        halt = getattr(plant, "halt", None)
+        if callable(halt):
+            cleanup.callback(halt)  # registered last: the robot stops before sinks close
+        try:
+            log.stop_reason = "time"
+            for k in cycles:
+                if before_step is not None:
+                    before_step(log)
+                reason = loop.cycle(k, log)
+                if reason is None and stop_when is not None and stop_when(log):
+                    reason = "stop_when"
+                if reason is not None:
+                    log.stop_reason = reason
+                    break
+        except KeyboardInterrupt:
+            _log.info("run interrupted after %d frames", len(log))
+            log.stop_reason = "interrupted"
+        log.finished = log.stop_reason == "done"
+        if loop.driven_since_row:  # log the pose reached after the last command
+            log.t.append(len(log.t) * dt)
+            log.true.append(_read_pose(plant, "true_pose"))
+            log.odometry.append(_read_pose(plant, "odometry_pose"))
+            log.command.append(Command.stop())
+            log.status.append("end")
+            log.timings_ms.append({})
+        log.wall_s = clock() - start
+    return log
+
+
+def _split_latency(latency_s: float, latency_frames: int | None, dt: float) -> tuple[int, float]:
+    """Return (whole periods, remainder [s]) of the frame-to-command latency."""
+    if latency_frames is not None:
+        if latency_s != 0.0:
+            raise ValueError(
+                f"latency_s={latency_s!r} and latency_frames={latency_frames!r}: give one "
+                "(latency_frames is latency_s in whole frames)"
+            )
+        if (isinstance(latency_frames, bool) or latency_frames < 0
+                or int(latency_frames) != latency_frames):
+            raise ValueError(f"latency_frames={latency_frames!r} must be an integer >= 0")
+        return int(latency_frames), 0.0
+    if not (math.isfinite(latency_s) and latency_s >= 0):
+        raise ValueError(f"latency_s={latency_s!r} must be a finite number of seconds >= 0")
+    frames = int(latency_s // dt)
+    remainder = latency_s - frames * dt
+    if remainder >= dt - _LATENCY_EPS_S:  # a whole period lost to rounding
+        frames, remainder = frames + 1, 0.0
+    return frames, (remainder if remainder > _LATENCY_EPS_S else 0.0)
+
+
+def _read_pose(plant: Plant, name: str) -> Pose2D | None:
+    """Read a pose member of ``plant``; None when its input is stale."""
+    try:
+        return getattr(plant, name)
+    except (LinkError, OSError) as exc:
+        _log.debug("plant.%s is stale: %s", name, exc)
+        return None
+
+
+_BLANK = np.zeros((0, 0, 3), np.uint8)
+
+
+class _Loop:
+    """The per-cycle work of :func:`run`: inputs, navigator, log, sinks, plant."""
+
+    def __init__(self, navigator: Navigator, plant: Plant, dt: float, frames_late: int,
+                 remainder_s: float, grab_frames: bool, sinks: list[Sink],
+                 stale_timeout_s: float) -> None:
+        self.navigator = navigator
+        self.plant = plant
+        self.dt = dt
+        self.remainder_s = remainder_s
+        self.grab_frames = grab_frames
+        self.sinks = sinks
+        self.stale_cycles_max = max(1, math.ceil(stale_timeout_s / dt - 1e-9))
+        self.queue: deque[np.ndarray] = deque(maxlen=frames_late + 1)
+        self.previous = Command.stop()
+        self.stale_cycles = 0
+        self.driven_since_row = False
+
+    def _inputs(self) -> tuple[np.ndarray | None, Pose2D | None, str]:
+        """(frame, odometry, why stale or "")."""
+        try:
+            frame = self.plant.camera() if self.grab_frames else _BLANK
+        except (LinkError, OSError) as exc:
+            return None, _read_pose(self.plant, "odometry_pose"), f"camera: {exc}"
+        odometry = _read_pose(self.plant, "odometry_pose")
+        if frame is None:
+            return None, odometry, "camera: no frame"
+        if odometry is None:
+            return frame, None, "odometry: no telemetry"
+        return frame, odometry, ""
+
+    def cycle(self, k: int, log: RunLog) -> str | None:
+        """Run cycle ``k``; return a stop reason when the run ends here."""
+        frame, odometry, stale = self._inputs()
+        true = _read_pose(self.plant, "true_pose")
+        if stale:
+            self.stale_cycles += 1
+            out = NavigatorOutput(Command.stop(), "stale", info={"stale": stale})
+            seen = _BLANK
+        else:
+            self.stale_cycles = 0
+            assert frame is not None and odometry is not None
+            self.queue.append(frame)
+            seen = self.queue[0]
+            out = self.navigator.step(seen, odometry)
+        log.t.append(k * self.dt)
+        log.true.append(true)
+        log.odometry.append(odometry)
         log.command.append(out.command)
         log.status.append(out.status)
         log.timings_ms.append(dict(out.timings_ms))
-        if out.done:
-            log.finished = True
-            break
-        plant.step(out.command, dt)
-        if stop_when is not None and stop_when(log):
-            break
-    if not log.finished:  # log the pose reached after the last command
-        log.t.append(len(log.t) * dt)
-        log.true.append(plant.true_pose)
-        log.odometry.append(plant.odometry_pose)
-        log.command.append(Command.stop())
-        log.status.append("end")
-        log.timings_ms.append({})
-    log.wall_s = clock() - start
-    return log
+        self.driven_since_row = False
+        record = StepRecord(k, k * self.dt, seen, odometry, true, out)
+        for sink in self.sinks:
+            sink.on_step(record)
+        final = _FINAL_STATUSES.get(out.status)
+        if final is not None:
+            return final
+        if stale:
+            # the loop's own decision, made without processing: it stops at once
+            self.plant.step(out.command, self.dt)
+        elif self.remainder_s > 0.0:
+            self.plant.step(self.previous, self.remainder_s)
+            self.plant.step(out.command, self.dt - self.remainder_s)
+        else:
+            self.plant.step(out.command, self.dt)
+        self.previous = out.command
+        self.driven_since_row = True
+        if stale and self.stale_cycles >= self.stale_cycles_max:
+            _log.warning("run ended: stale input for %d cycles (%s)", self.stale_cycles, stale)
+            return "stale"
+        return None
 
 
 class RouteOdometryNavigator:
