@@ -1,25 +1,49 @@
-"""The maps directory: named landmark maps for ``exanav teach / replay / maps``.
+"""The maps directory: named landmark and hybrid maps for ``exanav teach / replay / maps``.
 
 The directory is, in order: the ``root`` argument (the CLI's ``--maps-dir``),
 ``$EXANAV_MAPS_DIR``, ``$XDG_DATA_HOME/exanav/maps``, ``~/.local/share/exanav/maps``
-(Windows: ``%LOCALAPPDATA%/exanav/maps``). A map ``NAME`` is the file ``NAME.lmap``
-(binary) or ``NAME.txt`` (text) in it.
+(Windows: ``%LOCALAPPDATA%/exanav/maps``). A map ``NAME`` is one of
+
+- a landmark map (thesis chapter 5): the file ``NAME.lmap`` (binary) or ``NAME.txt``
+  (text), :mod:`maps.io`;
+- a hybrid map (chapter 7): the manifest ``NAME.hmap`` and its node maps in
+  ``NAME.nodes/``, :mod:`maps.topological_io`.
+
+A name is unique across kinds: saving a map replaces any other file of that name. Should a
+crash between writing the new file and removing the old one leave both, the newer file
+(by modification time) is the map.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
-import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 from maps.io import BINARY_SUFFIX, TEXT_SUFFIX, load_map, save_map
 from maps.landmarks import Route
+from maps.names import NAME_PATTERN, check_name
+from maps.topological import Edge, Step, TopologicalMap
+from maps.topological_io import (
+    HYBRID_SUFFIX,
+    delete_topological,
+    load_topological_files,
+    save_topological,
+)
 
-__all__ = ["MapInfo", "MapStore", "default_maps_dir"]
+__all__ = [
+    "BadMapFile",
+    "HybridMapInfo",
+    "HybridNodeInfo",
+    "MapInfo",
+    "MapListing",
+    "MapStore",
+    "default_maps_dir",
+]
 
-_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")
+_SUFFIXES = (BINARY_SUFFIX, TEXT_SUFFIX, HYBRID_SUFFIX)
 
 
 def default_maps_dir() -> Path:
@@ -66,10 +90,13 @@ class MapInfo:
     segment_landmarks: tuple[int, ...]
     scheme: str
 
+    kind = "landmark"
+
     def as_dict(self) -> dict:
         """JSON-ready fields."""
         return {
             "name": self.name,
+            "kind": self.kind,
             "path": str(self.path),
             "format": self.format,
             "bytes": self.bytes,
@@ -82,8 +109,143 @@ class MapInfo:
         }
 
 
+@dataclass(frozen=True)
+class HybridNodeInfo:
+    """Summary of one node of a hybrid map.
+
+    Attributes
+    ----------
+    name : str
+    taught : bool
+        False for an open area without landmarks yet.
+    segments, landmarks : int
+        Of the node's landmark route (0 if not taught).
+    length_m : float
+        Length of the node's landmark route [m] (0 if not taught).
+    bytes : int
+        Size of the node's map file (0 if not taught).
+    """
+
+    name: str
+    taught: bool
+    segments: int
+    landmarks: int
+    length_m: float
+    bytes: int
+
+    def as_dict(self) -> dict:
+        """JSON-ready fields."""
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class HybridMapInfo:
+    """Summary of one stored hybrid map (``exanav maps show``).
+
+    Attributes
+    ----------
+    name : str
+    path : Path
+        The manifest.
+    bytes : int
+        Manifest plus node maps.
+    manifest_bytes : int
+    nodes : tuple of HybridNodeInfo
+        In the map's node order.
+    edges : tuple of Edge
+    route : tuple of Step
+    path_length_m, landmark_length_m, length_m : float
+        Over the route: edges followed, nodes crossed, and both [m].
+    scheme : str
+    closed : bool
+        The route ends where it starts.
+    untaught_nodes : tuple of str
+        Route nodes without landmarks yet.
+    """
+
+    name: str
+    path: Path
+    bytes: int
+    manifest_bytes: int
+    nodes: tuple[HybridNodeInfo, ...]
+    edges: tuple[Edge, ...]
+    route: tuple[Step, ...]
+    path_length_m: float
+    landmark_length_m: float
+    length_m: float
+    scheme: str
+    closed: bool
+    untaught_nodes: tuple[str, ...]
+
+    kind = "hybrid"
+
+    @property
+    def landmarks(self) -> int:
+        """Landmarks over all nodes."""
+        return sum(n.landmarks for n in self.nodes)
+
+    def as_dict(self) -> dict:
+        """JSON-ready fields."""
+        return {
+            "name": self.name,
+            "kind": self.kind,
+            "path": str(self.path),
+            "bytes": self.bytes,
+            "manifest_bytes": self.manifest_bytes,
+            "nodes": [n.as_dict() for n in self.nodes],
+            "edges": [
+                {
+                    "name": e.name,
+                    "from": e.source,
+                    "to": e.target,
+                    "length_m": e.length_m,
+                    "recorded": e.recorded,
+                }
+                for e in self.edges
+            ],
+            "route": [{"kind": s.kind, "name": s.name} for s in self.route],
+            "path_length_m": self.path_length_m,
+            "landmark_length_m": self.landmark_length_m,
+            "length_m": self.length_m,
+            "landmarks": self.landmarks,
+            "scheme": self.scheme,
+            "closed": self.closed,
+            "untaught_nodes": list(self.untaught_nodes),
+        }
+
+
+@dataclass(frozen=True)
+class BadMapFile:
+    """A file in the maps directory that could not be read as a map.
+
+    Attributes
+    ----------
+    name : str
+        The map name it would have.
+    path : Path
+    error : str
+        One line: what is wrong with it.
+    """
+
+    name: str
+    path: Path
+    error: str
+
+    def as_dict(self) -> dict:
+        """JSON-ready fields."""
+        return {"name": self.name, "path": str(self.path), "error": self.error}
+
+
+@dataclass(frozen=True)
+class MapListing:
+    """What :meth:`MapStore.scan` found: the readable maps and the files that are not."""
+
+    maps: tuple[MapInfo | HybridMapInfo, ...]
+    bad: tuple[BadMapFile, ...]
+
+
 class MapStore:
-    """Named maps in one directory.
+    """Named landmark and hybrid maps in one directory (see module notes).
 
     Parameters
     ----------
@@ -97,26 +259,35 @@ class MapStore:
     @staticmethod
     def check_name(name: str) -> str:
         """Return ``name`` if it is a valid map name, else raise ValueError."""
-        if not _NAME.match(name) or name.endswith((TEXT_SUFFIX, BINARY_SUFFIX)):
-            raise ValueError(
-                f"map name {name!r} must be 1-100 letters, digits, '_', '-' or '.', start "
-                "with a letter or digit, and carry no suffix (e.g. 'corridor')"
-            )
-        return name
+        return check_name(name, "map name")
 
     def names(self) -> list[str]:
-        """Sorted names of the maps in the directory."""
+        """Sorted names of the maps (both kinds) in the directory."""
         if not self.root.is_dir():
             return []
         found = {
             p.stem
             for p in self.root.iterdir()
-            if p.is_file() and p.suffix in (TEXT_SUFFIX, BINARY_SUFFIX) and _NAME.match(p.stem)
+            if p.suffix in _SUFFIXES and NAME_PATTERN.fullmatch(p.stem) and p.is_file()
         }
         return sorted(found)
 
+    def _landmark_file(self, name: str) -> Path | None:
+        for suffix in (BINARY_SUFFIX, TEXT_SUFFIX):
+            candidate = self.root / f"{name}{suffix}"
+            if candidate.is_file():
+                return candidate
+        return None
+
+    def _hybrid_file(self, name: str) -> Path | None:
+        candidate = self.root / f"{name}{HYBRID_SUFFIX}"
+        return candidate if candidate.is_file() else None
+
     def path(self, name: str) -> Path:
-        """Return the file of map ``name`` (binary preferred when both exist).
+        """Return the file of map ``name``: a hybrid map's manifest, else its landmark file.
+
+        A landmark map's binary file is preferred when both a binary and a text file exist;
+        between a hybrid and a landmark file, the newer one (module notes).
 
         Raises
         ------
@@ -124,18 +295,35 @@ class MapStore:
             If there is no such map; the message lists the maps that exist.
         """
         self.check_name(name)
-        for suffix in (BINARY_SUFFIX, TEXT_SUFFIX):
-            candidate = self.root / f"{name}{suffix}"
-            if candidate.is_file():
-                return candidate
+        landmark, hybrid = self._landmark_file(name), self._hybrid_file(name)
+        if landmark is not None and hybrid is not None:
+            newer = hybrid.stat().st_mtime_ns >= landmark.stat().st_mtime_ns
+            return hybrid if newer else landmark
+        found = hybrid or landmark
+        if found is not None:
+            return found
         have = ", ".join(self.names()) or "none"
         raise FileNotFoundError(
             f"no map named {name!r} in {self.root} (maps there: {have}); teach one with "
             f"'exanav teach --map {name}' or pass --maps-dir"
         )
 
+    def kind(self, name: str) -> str:
+        """Return ``"landmark"`` or ``"hybrid"``: the kind of map ``name``.
+
+        Raises
+        ------
+        FileNotFoundError
+            If there is no such map.
+        """
+        return "hybrid" if self.path(name).suffix == HYBRID_SUFFIX else "landmark"
+
     def save(self, name: str, route: Route, *, format: str = "binary") -> Path:
-        """Save ``route`` as map ``name`` atomically; return the file written."""
+        """Save ``route`` as landmark map ``name`` atomically; return the file written.
+
+        Any other map of that name (the other landmark format, or a hybrid map) is removed
+        once the new file is in place.
+        """
         self.check_name(name)
         if format not in ("binary", "text"):
             raise ValueError(f"format={format!r} must be 'binary' or 'text'")
@@ -144,15 +332,78 @@ class MapStore:
         written = save_map(route, self.root / f"{name}{suffix}", format=format)
         if other.exists():  # one file per name: the new map replaces the old one
             other.unlink()
+        delete_topological(self.root / f"{name}{HYBRID_SUFFIX}")
         return written
 
-    def load(self, name: str) -> Route:
-        """Load map ``name``."""
-        return load_map(self.path(name))
+    def save_topological(self, name: str, tmap: TopologicalMap) -> Path:
+        """Save ``tmap`` as hybrid map ``name``; return the manifest written.
 
-    def info(self, name: str) -> MapInfo:
-        """Summarise map ``name``."""
+        The map is stored under ``name`` (its ``name`` field is set to it in the file, so
+        saving under another name makes a copy). A landmark map of that name is removed
+        once the manifest is in place.
+
+        Raises
+        ------
+        ValueError
+            If ``name`` or the map is not valid (:meth:`TopologicalMap.validate`).
+        """
+        self.check_name(name)
+        if not isinstance(tmap, TopologicalMap):
+            raise ValueError(
+                f"tmap={type(tmap).__name__} must be a maps.topological.TopologicalMap; "
+                "save landmark routes with save()"
+            )
+        if tmap.name != name:
+            tmap = dataclasses.replace(tmap, name=name)
+        written = save_topological(tmap, self.root)
+        for suffix in (BINARY_SUFFIX, TEXT_SUFFIX):
+            (self.root / f"{name}{suffix}").unlink(missing_ok=True)
+        return written
+
+    def _wrong_kind(self, name: str, kind: str, want: str) -> ValueError:
+        return ValueError(
+            f"map {name!r} is a {kind} map, but a {want} map is needed here; "
+            "'exanav maps' lists the maps and their kinds"
+        )
+
+    def load(self, name: str) -> Route:
+        """Load landmark map ``name``.
+
+        Raises
+        ------
+        ValueError
+            If ``name`` is a hybrid map (use :meth:`load_topological` or :meth:`load_any`).
+        """
         path = self.path(name)
+        if path.suffix == HYBRID_SUFFIX:
+            raise self._wrong_kind(name, "hybrid", "landmark")
+        return load_map(path)
+
+    def load_topological(self, name: str) -> TopologicalMap:
+        """Load hybrid map ``name``.
+
+        Raises
+        ------
+        ValueError
+            If ``name`` is a landmark map (use :meth:`load` or :meth:`load_any`).
+        """
+        path = self.path(name)
+        if path.suffix != HYBRID_SUFFIX:
+            raise self._wrong_kind(name, "landmark", "hybrid")
+        return load_topological_files(path)[0]
+
+    def load_any(self, name: str) -> Route | TopologicalMap:
+        """Load map ``name`` of either kind."""
+        path = self.path(name)
+        if path.suffix == HYBRID_SUFFIX:
+            return load_topological_files(path)[0]
+        return load_map(path)
+
+    def info(self, name: str) -> MapInfo | HybridMapInfo:
+        """Summarise map ``name``: a :class:`MapInfo`, or a :class:`HybridMapInfo`."""
+        path = self.path(name)
+        if path.suffix == HYBRID_SUFFIX:
+            return self._hybrid_info(name, path)
         route = load_map(path)
         return MapInfo(
             name=name,
@@ -166,3 +417,73 @@ class MapStore:
             segment_landmarks=tuple(len(seg) for seg in route.segments),
             scheme=route.scheme,
         )
+
+    def hybrid_info(self, name: str) -> HybridMapInfo:
+        """Summarise hybrid map ``name``.
+
+        Raises
+        ------
+        ValueError
+            If ``name`` is a landmark map (use :meth:`info`).
+        """
+        path = self.path(name)
+        if path.suffix != HYBRID_SUFFIX:
+            raise self._wrong_kind(name, "landmark", "hybrid")
+        return self._hybrid_info(name, path)
+
+    def _hybrid_info(self, name: str, path: Path) -> HybridMapInfo:
+        tmap, files = load_topological_files(path)
+        nodes = tuple(
+            HybridNodeInfo(
+                name=node.name,
+                taught=node.landmarks is not None,
+                segments=len(node.landmarks.segments) if node.landmarks is not None else 0,
+                landmarks=node.landmarks.n_landmarks if node.landmarks is not None else 0,
+                length_m=node.length_m,
+                bytes=files.node_bytes.get(node.name, 0),
+            )
+            for node in tmap.nodes.values()
+        )
+        return HybridMapInfo(
+            name=name,
+            path=path,
+            bytes=files.total_bytes,
+            manifest_bytes=files.manifest_bytes,
+            nodes=nodes,
+            edges=tuple(tmap.edges.values()),
+            route=tuple(tmap.route),
+            path_length_m=tmap.path_length_m,
+            landmark_length_m=tmap.landmark_length_m,
+            length_m=tmap.length_m,
+            scheme=tmap.scheme,
+            closed=tmap.closed,
+            untaught_nodes=tuple(tmap.untaught_nodes()),
+        )
+
+    def scan(self) -> MapListing:
+        """Summarise every map in the directory, setting aside the files that cannot be read.
+
+        Returns
+        -------
+        MapListing
+            ``maps``: the readable maps by name; ``bad``: one :class:`BadMapFile` per map
+            whose file is damaged, from a newer version, or not a map at all (a stray
+            ``README.txt``), with its one-line error.
+
+        Raises
+        ------
+        OSError
+            If the directory itself cannot be read.
+        """
+        maps: list[MapInfo | HybridMapInfo] = []
+        bad: list[BadMapFile] = []
+        for name in self.names():
+            try:
+                maps.append(self.info(name))
+            except (ValueError, OSError) as exc:
+                try:
+                    path = self.path(name)
+                except FileNotFoundError:  # removed while listing
+                    continue
+                bad.append(BadMapFile(name, path, " ".join(str(exc).split())))
+        return MapListing(tuple(maps), tuple(bad))
