@@ -30,9 +30,12 @@ import numpy as np
 from maps.landmarks import Route
 from pipeline.experiments import Experiment
 from pipeline.landmarks.features import FeatureExtractor, create
+from pipeline.landmarks.operator import ScriptedOperator
 from pipeline.landmarks.replay import ReplayConfig, Replayer
 from pipeline.landmarks.teach import TeachConfig, Teacher
 from pipeline.landmarks.uncertainty import limits
+from pipeline.runner import StepRecord, run
+from robot.sim.offset import pose_right_of
 from robot.types import Command, Pose2D
 
 __all__ = ["EXPERIMENTS", "Scenario", "replay_route", "run_scenario", "teach_route"]
@@ -42,10 +45,6 @@ _log = logging.getLogger(__name__)
 FRAME_DT_S = 0.2  # camera and control period of the experiments [s] (5 Hz)
 TEACH_SPEED_M_S = 0.3
 REPLAY_SPEED_M_S = 0.3
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def default_extractor() -> FeatureExtractor:
@@ -95,47 +94,20 @@ def teach_route(
 ) -> Route:
     """Drive ``sim`` along ``waypoints`` turn-move while ``teacher`` records.
 
-    The scripted operator sees the true pose (a person watching the robot): it turns on
-    the spot towards the next waypoint, then drives forward, steering gently towards it,
-    until the waypoint is reached along the leg; then it stops (closing the segment).
-    The true pose at the end of each leg is appended to ``segment_ends`` if given.
+    The scripted operator (:class:`~pipeline.landmarks.operator.ScriptedOperator`)
+    sees the true pose (a person watching the robot): it turns on the spot towards the
+    next waypoint, then drives forward, steering gently towards it, until the
+    waypoint is reached along the leg; then it stops (closing the segment). It runs in
+    :func:`pipeline.runner.run` at ``1 / dt`` Hz. The true pose at the end of each leg
+    is appended to ``segment_ends`` if given.
     """
-    pts = np.asarray(waypoints, dtype=float)
-    for target, origin in zip(pts[1:], pts[:-1], strict=True):
-        leg = target - origin
-        leg_dir = leg / max(np.linalg.norm(leg), 1e-9)
-        # turn towards the target
-        for _ in range(max_steps):
-            p = sim.true_pose
-            err = _wrap(math.atan2(target[1] - p.y, target[0] - p.x) - p.theta)
-            if abs(err) < math.radians(0.5):
-                break
-            teacher.turn(err, min(0.5, max(1.5 * abs(err), 0.04)))
-            out = teacher.step(sim.camera(), sim.odometry_pose)
-            sim.step(out.command, dt)
-        teacher.stop()
-        teacher.step(sim.camera(), sim.odometry_pose)
-        sim.step(Command.stop(), dt)
-        # drive the leg
-        for _ in range(max_steps):
-            p = sim.true_pose
-            to_go = float(np.dot(target - np.array([p.x, p.y]), leg_dir))
-            if to_go <= 0.0:
-                break
-            err = _wrap(math.atan2(target[1] - p.y, target[0] - p.x) - p.theta)
-            w = float(np.clip(0.8 * err, -0.15, 0.15)) if to_go > 0.3 else 0.0
-            teacher.forward(w)
-            out = teacher.step(sim.camera(), sim.odometry_pose)
-            if on_step is not None:
-                on_step(out)
-            sim.step(out.command, dt)
-        teacher.stop()
-        teacher.step(sim.camera(), sim.odometry_pose)
-        for _ in range(3):  # come to rest before the next turn
-            sim.step(Command.stop(), dt)
-        if segment_ends is not None:
-            segment_ends.append(sim.true_pose)
-    return teacher.finish()
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt={dt!r} must be a positive control period in seconds")
+    operator = ScriptedOperator(teacher, waypoints, lambda: sim.true_pose, max_steps=max_steps,
+                                on_step=on_step, segment_ends=segment_ends)
+    log = run(operator, sim, rate_hz=1.0 / dt, max_time_s=math.inf)
+    assert log.finished and operator.route is not None  # the operator bounds every phase
+    return operator.route
 
 
 # ----------------------------------------------------------------------------- replay
@@ -150,6 +122,35 @@ class ReplayTrace:
     segment_ends: list[Pose2D] = field(default_factory=list)
 
 
+class _TraceSink:
+    """Collect a :class:`ReplayTrace` from the steps of a replay run."""
+
+    POSE_EVERY = 5  # frames between two samples of the true trajectory
+
+    def __init__(self, replayer: Replayer) -> None:
+        self.replayer = replayer
+        self.trace = ReplayTrace([], {}, 0, [])
+        self._loop = 0
+        self._where = (0, 0)
+
+    def on_step(self, record: StepRecord) -> None:
+        rep, trace, status = self.replayer, self.trace, record.output.status
+        trace.steps += 1
+        trace.statuses[status] = trace.statuses.get(status, 0) + 1
+        if record.index and record.index % self.POSE_EVERY == 0:
+            # the pose reached after the previous frame's command
+            trace.poses.append((record.true.x, record.true.y))
+        if (rep.loop, rep.segment_index) != self._where and status != "done":
+            trace.segment_ends.append(record.true)
+            self._where = (rep.loop, rep.segment_index)
+        if rep.loop != self._loop:
+            trace.loop_ends.append(record.true)
+            self._loop = rep.loop
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+
 def replay_route(
     sim: Any,
     route: Route,
@@ -161,35 +162,26 @@ def replay_route(
     max_steps: int = 40000,
     device: str | None = None,
 ) -> ReplayTrace:
-    """Replay ``route`` in ``sim`` with a :class:`Replayer` until it is done or stops."""
+    """Replay ``route`` in ``sim`` with a :class:`Replayer` until it is done or stops.
+
+    The replayer runs in :func:`pipeline.runner.run` at ``1 / dt`` Hz for at most
+    ``max_steps`` frames; then the robot comes to rest (five stopped periods) and its
+    final true pose ends both ``loop_ends`` and ``segment_ends``.
+    """
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt={dt!r} must be a positive control period in seconds")
     rep = Replayer(route, extractor, config, device=device, clock=lambda: sim.time_s, loops=loops)
-    loop_ends: list[Pose2D] = []
-    statuses: dict[str, int] = {}
-    poses = []
-    segment_ends: list[Pose2D] = []
-    loop = 0
-    where = (0, 0)
-    steps = 0
-    for steps in range(1, max_steps + 1):
-        out = rep.step(sim.camera(), sim.odometry_pose)
-        statuses[out.status] = statuses.get(out.status, 0) + 1
-        if (rep.loop, rep.segment_index) != where and out.status != "done":
-            segment_ends.append(sim.true_pose)
-            where = (rep.loop, rep.segment_index)
-        if rep.loop != loop:
-            loop_ends.append(sim.true_pose)
-            loop = rep.loop
-        if out.status in ("done", "stopped"):
-            break
-        sim.step(out.command, dt)
-        if steps % 5 == 0:
-            poses.append((sim.true_pose.x, sim.true_pose.y))
+    sink = _TraceSink(rep)
+    log = run(rep, sim, rate_hz=1.0 / dt, max_time_s=max_steps * dt, sinks=[sink])
+    trace = sink.trace
+    if log.stop_reason == "time" and trace.steps % _TraceSink.POSE_EVERY == 0:
+        trace.poses.append((sim.true_pose.x, sim.true_pose.y))
     # let the robot come to rest: the final position is where it stops
     for _ in range(5):
         sim.step(Command.stop(), dt)
-    loop_ends.append(sim.true_pose)
-    segment_ends.append(sim.true_pose)
-    return ReplayTrace(loop_ends, statuses, steps, poses, segment_ends)
+    trace.loop_ends.append(sim.true_pose)
+    trace.segment_ends.append(sim.true_pose)
+    return trace
 
 
 def _segment_errors(
@@ -211,13 +203,6 @@ def _segment_errors(
         ex, ey = p.x - b.x, p.y - b.y
         out.append([ex * ux + ey * uy, ux * ey - uy * ex])
     return out
-
-
-def _right_of(pose: Pose2D, metres: float) -> Pose2D:
-    """``pose`` moved ``metres`` to its right."""
-    return Pose2D(
-        pose.x + metres * math.sin(pose.theta), pose.y - metres * math.cos(pose.theta), pose.theta
-    )
 
 
 def _make_sim(world: str, seed: int, device: str | None, appearance: dict, start=None):
@@ -293,7 +278,7 @@ def run_scenario(
                 1000 * seed + 2 + i,
                 device,
                 scenario.replay_appearance,
-                start=_right_of(start, right),
+                start=pose_right_of(start, right),
             )
             trace = replay_route(sim, route, extractor, cfg, loops=scenario.loops, device=device)
             errors = [math.hypot(p.x - teach_end.x, p.y - teach_end.y) for p in trace.loop_ends]
@@ -328,7 +313,7 @@ def run_scenario(
             1000 * seed + 2,
             device,
             scenario.replay_appearance,
-            start=_right_of(start, scenario.starts_right_m[0]),
+            start=pose_right_of(start, scenario.starts_right_m[0]),
         )
         trace = replay_route(
             sim,

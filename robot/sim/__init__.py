@@ -28,6 +28,7 @@ _LAZY = {
     "CameraConfig": "robot.sim.camera",
     "OdometryErrorModel": "robot.sim.odometry_error",
     "OdometryErrorProcess": "robot.sim.odometry_error",
+    "pose_right_of": "robot.sim.offset",
 }
 
 __all__ = sorted(_LAZY)

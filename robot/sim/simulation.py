@@ -190,6 +190,44 @@ class Simulation:
         self._illumination = self._camera.illumination(gain=self.appearance.channel_gain,
                                                        gamma=self.appearance.gamma)
 
+    @classmethod
+    def at_offset(
+        cls,
+        world: str | Path | WorldSpec | World,
+        right_m: float = 0.0,
+        *,
+        appearance: Appearance | None = None,
+        start: Pose2D | None = None,
+        **options,
+    ) -> Simulation:
+        """Return a simulation that starts ``right_m`` to the right of the start pose.
+
+        Parameters
+        ----------
+        world : str, Path, WorldSpec or World
+            As for :class:`Simulation`.
+        right_m : float
+            Sideways offset from ``start`` [m] (> 0: right; < 0: left), same heading.
+        appearance : Appearance, optional
+            As for :class:`Simulation`.
+        start : Pose2D, optional
+            The pose to offset (default: the world's start pose).
+        **options
+            The other arguments of :class:`Simulation` (``robot_config``, ``seed``,
+            ``device``, ``camera``, ``odometry_error``).
+
+        Returns
+        -------
+        Simulation
+        """
+        from robot.sim.offset import pose_right_of
+
+        if isinstance(world, World):
+            baked = world if appearance is None else build_world(world.spec, appearance)
+        else:
+            baked = build_world(world, appearance)
+        return cls(baked, start=pose_right_of(start or baked.start, right_m), **options)
+
     # ------------------------------------------------------------------ state
     @property
     def true_pose(self) -> Pose2D:
@@ -271,6 +309,20 @@ class Simulation:
         self.drive.set_pulse_rates(left, right)
         self.advance(dt)
         return self._true
+
+    def carry(self, pose: Pose2D) -> None:
+        """Lift the robot and put it down at ``pose``, as a person carrying it would.
+
+        The wheels do not turn, so the encoders and the odometric pose stay as they were
+        (what a real robot's odometry does when it is carried); only the true pose moves.
+        The robot is put down stopped.
+        """
+        if not all(math.isfinite(v) for v in (pose.x, pose.y, pose.theta)):
+            raise ValueError(f"pose={pose!r} must have finite x, y and theta")
+        self.drive.set_pulse_rates(0.0, 0.0)
+        self._true = Pose2D(float(pose.x), float(pose.y), float(pose.theta))
+        self._history.clear()
+        self._history.append((self.time_s, self._true))
 
     def advance(self, dt: float) -> None:
         """Run the drive train for ``dt`` seconds at the current setpoints."""
