@@ -1,8 +1,10 @@
 """``exanav replay --map NAME``: replay a taught route (thesis 5.3.4, Algorithm 5).
 
-Sources as in ``exanav teach``: ``--sim WORLD`` or ``--camera INDEX --robot URL``. A
-status line shows the segment, distance, matches, histogram mode and lock; ``--overlay
-DIR`` writes the figure 5.2 view of every ``--overlay-every`` th frame as PNG.
+Plants as in ``exanav teach``: ``--sim WORLD``, or ``--camera INDEX`` / ``--video FILE``
+/ ``--images DIR`` with ``--robot URL``. A status line shows the segment, distance,
+matches, histogram mode and lock; ``--overlay DIR`` writes the figure 5.2 view of every
+``--overlay-every`` th frame as PNG. The replayer runs in the one loop,
+:func:`pipeline.runner.run`.
 """
 
 from __future__ import annotations
@@ -11,12 +13,17 @@ import argparse
 import math
 import sys
 from pathlib import Path
-
-import cv2
+from typing import Any
 
 from pipeline.cli.common import print_json
-from pipeline.cli.teach import add_source_arguments, make_extractor, open_io
-from robot.types import Command
+from pipeline.cli.plants import rate_hz
+from pipeline.cli.teach import (
+    add_source_arguments,
+    build_plant,
+    build_sinks,
+    close_plant,
+    make_extractor,
+)
 
 __all__ = ["register"]
 
@@ -69,15 +76,29 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=_run)
 
 
+def _replay_status(record: Any) -> str:
+    out, info = record.output, record.output.info
+    mode = info.get("mode_px")
+    return (
+        f"{out.status:<8} loop {info.get('loop', 0)} seg {info.get('segment', 0)} "
+        f"d {info.get('distance_m', 0.0):6.2f}/{info.get('segment_length_m', 0.0):.2f}"
+        f" m  matches {info.get('matches', 0):4d}  mode "
+        f"{'   -  ' if mode is None else f'{mode:+6.1f}'} px  w {out.command.w:+.2f}"
+    )
+
+
 def _run(args: argparse.Namespace) -> int:
-    from maps.atomic import atomic_write_bytes
     from maps.store import MapStore
     from pipeline.landmarks.overlay import draw_overlay
     from pipeline.landmarks.replay import ReplayConfig, Replayer
+    from pipeline.runner import run
+    from pipeline.sinks import OverlaySink
 
     route = MapStore(args.maps_dir).load(args.map)
     if args.start_right and not args.sim:
         raise ValueError("--start-right moves the simulated robot; use it with --sim WORLD")
+    if args.max_steps < 1:
+        raise ValueError(f"--max-steps={args.max_steps} must be >= 1 frames")
     extractor = make_extractor(args)
     if extractor.scheme != route.scheme:
         raise ValueError(
@@ -91,56 +112,42 @@ def _run(args: argparse.Namespace) -> int:
         visual_distance=args.visual_distance and not args.no_correction,
         hfov_rad=math.radians(66.0) if args.sim else ReplayConfig().hfov_rad,
     )
-    io = open_io(args, start_right_m=args.start_right) if args.sim else open_io(args)
-    rep = Replayer(route, extractor, config, clock=lambda: io.now, loops=args.loops)
-    statuses: dict[str, int] = {}
-    tty = sys.stderr.isatty()
-    out = None
+    hz = rate_hz(args)
+    sinks = build_sinks(args, _replay_status)
+    plant = build_plant(args, start_right_m=args.start_right) if args.sim else build_plant(args)
+    rep = Replayer(route, extractor, config, clock=lambda: plant.time_s, loops=args.loops)
+    if args.overlay is not None:
+
+        def draw(record: Any):
+            status = f"{record.output.status} seg {record.output.info.get('segment', 0)}"
+            return draw_overlay(record.frame, rep.last_correction, rep.last_features,
+                                status=status)
+
+        sinks.append(OverlaySink(args.overlay, draw, every=max(args.overlay_every, 1),
+                                 prefix="replay"))
     try:
-        for step in range(args.max_steps):
-            frame = io.frame()
-            out = rep.step(frame, io.odometry())
-            statuses[out.status] = statuses.get(out.status, 0) + 1
-            io.send(out.command)
-            if out.status in ("done", "stopped"):
-                break
-            info = out.info
-            if tty:
-                mode = info.get("mode_px")
-                sys.stderr.write(
-                    f"\r{out.status:<8} loop {info.get('loop', 0)} seg {info.get('segment', 0)} "
-                    f"d {info.get('distance_m', 0.0):6.2f}/{info.get('segment_length_m', 0.0):.2f}"
-                    f" m  matches {info.get('matches', 0):4d}  mode "
-                    f"{'   -  ' if mode is None else f'{mode:+6.1f}'} px  w {out.command.w:+.2f} "
-                )
-                sys.stderr.flush()
-            if args.overlay is not None and step % max(args.overlay_every, 1) == 0:
-                img = draw_overlay(
-                    frame,
-                    rep.last_correction,
-                    rep.last_features,
-                    status=f"{out.status} seg {info.get('segment', 0)}",
-                )
-                ok, png = cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
-                if ok:
-                    atomic_write_bytes(args.overlay / f"replay_{step:06d}.png", png.tobytes())
-            io.tick(args.period)
-        io.send(Command.stop())
+        log = run(rep, plant, rate_hz=hz, max_time_s=args.max_steps / hz, sinks=sinks,
+                  meta={"map": args.map})
+        final_true = plant.true_pose
     finally:
-        io.close()
-    if tty:
-        sys.stderr.write("\n")
+        close_plant(plant)
+    statuses: dict[str, int] = {}
+    for status in log.status[: len(log) - (log.status[-1:] == ["end"])]:
+        statuses[status] = statuses.get(status, 0) + 1
+    last = [s for s in log.status if s != "end"]
     summary = {
         "map": args.map,
-        "status": out.status if out else "none",
+        "status": last[-1] if last else "none",
         "statuses": statuses,
         "loops": args.loops,
         "correction": not args.no_correction,
         "visual_distance": args.visual_distance and not args.no_correction,
+        "stop_reason": log.stop_reason,
     }
-    if args.sim:
-        p = io.sim.true_pose
-        summary["final_true_pose"] = [p.x, p.y, p.theta]
+    if final_true is not None:
+        summary["final_true_pose"] = [final_true.x, final_true.y, final_true.theta]
+    if log.stop_reason == "interrupted":
+        print(f"replay interrupted after {sum(statuses.values())} frames", file=sys.stderr)
     if args.json:
         print_json(summary)
     else:
@@ -151,4 +158,6 @@ def _run(args: argparse.Namespace) -> int:
         if "final_true_pose" in summary:
             x, y, th = summary["final_true_pose"]
             print(f"final true pose x {x:.3f} m, y {y:.3f} m, theta {math.degrees(th):.1f} deg")
+    if log.stop_reason == "interrupted":
+        return 130
     return 0 if summary["status"] == "done" else 1

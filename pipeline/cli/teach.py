@@ -1,10 +1,11 @@
 """``exanav teach --map NAME``: teach a landmark route (thesis 5.3.3, Algorithm 4).
 
-Sources: ``--sim WORLD`` (the simulator) or ``--camera INDEX --robot URL`` (a real
-ExaBot). The operator drives from the terminal: up arrow forward, left/right arrows turn,
-space (or down) stop and close the segment, ``q`` save and quit; a status line shows the
-segment, distance and landmark counts. With ``--sim WORLD --auto`` a scripted operator
-drives the world's route instead (no terminal needed).
+Plants: ``--sim WORLD`` (the simulator) or ``--camera INDEX`` / ``--video FILE`` /
+``--images DIR`` with ``--robot URL`` (a real ExaBot). The operator drives from the
+terminal: up arrow forward, left/right arrows turn, space (or down) stop and close the
+segment, ``q`` save and quit; a status line shows the segment, distance and landmark
+counts. With ``--sim WORLD --auto`` a scripted operator drives the world's route instead
+(no terminal needed). Both run in the one loop, :func:`pipeline.runner.run`.
 """
 
 from __future__ import annotations
@@ -16,32 +17,32 @@ import os
 import select
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from pipeline.cli.common import add_device_argument, add_seed_argument, print_json
+from pipeline.cli.common import add_device_argument, print_json
 from pipeline.cli.maps import add_maps_dir_argument
-from robot.types import Command, Pose2D
+from pipeline.cli.plants import add_plant_arguments, open_plant, rate_hz
 
-__all__ = ["RobotIO", "SimIO", "add_source_arguments", "open_io", "register"]
+__all__ = [
+    "KeyboardTeleop",
+    "add_source_arguments",
+    "build_plant",
+    "build_sinks",
+    "close_plant",
+    "make_extractor",
+    "read_keys",
+    "register",
+]
 
 _log = logging.getLogger(__name__)
 
 
 def add_source_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add ``--sim WORLD`` | ``--camera INDEX --robot URL`` and the shared options."""
-    src = parser.add_mutually_exclusive_group(required=True)
-    src.add_argument("--sim", metavar="WORLD", help="simulator world (campus, corridor, square)")
-    src.add_argument("--camera", type=int, metavar="INDEX", help="camera index (with --robot)")
-    parser.add_argument(
-        "--robot",
-        metavar="URL",
-        help="ExaBot link URL, e.g. /dev/ttyUSB0, socket://host:port, loop://",
-    )
-    parser.add_argument("--period", type=float, default=0.2, help="control period [s] (0.2 = 5 Hz)")
+    """Add the plant options (:func:`add_plant_arguments`), the features and the outputs."""
+    add_plant_arguments(parser)
     parser.add_argument(
         "--scheme",
         default="star-brief",
@@ -54,131 +55,41 @@ def add_source_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="enlarge frames before detection (default: 2 in --sim, else 1)",
     )
+    parser.add_argument(
+        "--jsonl",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="write one JSON object per step (command, status, poses, timings) to FILE",
+    )
     add_maps_dir_argument(parser)
     add_device_argument(parser)
-    add_seed_argument(parser)
 
 
-class SimIO:
-    """Frames, odometry and commands from the simulator; time advances per :meth:`tick`."""
-
-    def __init__(
-        self,
-        world: str,
-        *,
-        seed: int,
-        device: str | None,
-        start_right_m: float = 0.0,
-        appearance: dict | None = None,
-    ) -> None:
-        from robot.sim import Appearance, Simulation
-
-        probe = Simulation(
-            world, seed=seed, device=device, appearance=Appearance(**(appearance or {}))
-        )
-        start = probe.world.start
-        if start_right_m:
-            start = Pose2D(
-                start.x + start_right_m * math.sin(start.theta),
-                start.y - start_right_m * math.cos(start.theta),
-                start.theta,
-            )
-            probe = Simulation(probe.world, seed=seed, device=device, start=start)
-        self.sim = probe
-        self._command = Command.stop()
-
-    def frame(self) -> np.ndarray:
-        """Return the next RGB frame."""
-        return self.sim.camera()
-
-    def odometry(self) -> Pose2D:
-        """Return the odometric pose."""
-        return self.sim.odometry_pose
-
-    def send(self, command: Command) -> None:
-        """Set the command applied during the next tick."""
-        self._command = command
-
-    def tick(self, dt: float) -> None:
-        """Advance simulated time by ``dt`` [s]."""
-        self.sim.step(self._command, dt)
-
-    @property
-    def now(self) -> float:
-        """Simulated time [s]."""
-        return self.sim.time_s
-
-    def close(self) -> None:
-        """Nothing to release."""
+def build_plant(args: argparse.Namespace, **sim_options: Any):
+    """Return the plant the arguments name (:func:`pipeline.cli.plants.open_plant`)."""
+    return open_plant(args, **sim_options)
 
 
-class RobotIO:
-    """A camera (OpenCV) and an ExaBot (:class:`robot.exabot.ExaBot`) in real time."""
-
-    def __init__(self, camera: int, url: str) -> None:
-        import cv2
-
-        from robot.config import RobotConfig
-        from robot.exabot import ExaBot
-        from robot.odometry import Odometry
-
-        self._cv2 = cv2
-        self.cap = cv2.VideoCapture(camera)
-        if not self.cap.isOpened():
-            raise OSError(f"--camera {camera}: cannot open the camera; check the index")
-        self.bot = ExaBot.open(url)
-        self.config = RobotConfig()
-        tel = self.bot.telemetry()
-        self.odo = Odometry(self.config, counts=(tel.left_count, tel.right_count))
-        self._t0 = time.monotonic()
-        self._next = self._t0
-
-    def frame(self) -> np.ndarray:
-        """Grab an RGB frame."""
-        ok, bgr = self.cap.read()
-        if not ok:
-            raise OSError("the camera returned no frame")
-        return self._cv2.cvtColor(bgr, self._cv2.COLOR_BGR2RGB)
-
-    def odometry(self) -> Pose2D:
-        """Read the encoders and integrate them."""
-        tel = self.bot.telemetry()
-        return self.odo.update(tel.left_count, tel.right_count)
-
-    def send(self, command: Command) -> None:
-        """Send the velocity command."""
-        self.bot.set_velocity(command.v, command.w)
-
-    def tick(self, dt: float) -> None:
-        """Wait for the next control period (real time)."""
-        self._next += dt
-        delay = self._next - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
-        else:
-            self._next = time.monotonic()
-
-    @property
-    def now(self) -> float:
-        """Seconds since start."""
-        return time.monotonic() - self._t0
-
-    def close(self) -> None:
-        """Stop the robot and release the devices."""
-        try:
-            self.bot.stop()
-        finally:
-            self.bot.close()
-            self.cap.release()
+def close_plant(plant: Any) -> None:
+    """Release a plant that holds devices (a real robot); the simulator holds none."""
+    close = getattr(plant, "close", None)
+    if callable(close):
+        close()
 
 
-def open_io(args: argparse.Namespace, **sim_options: Any) -> SimIO | RobotIO:
-    """Open the source the arguments name."""
-    if args.sim:
-        return SimIO(args.sim, seed=args.seed, device=args.device, **sim_options)
-    if args.robot is None:
-        raise ValueError("--camera needs --robot URL (e.g. --robot /dev/ttyUSB0)")
-    return RobotIO(args.camera, args.robot)
+def build_sinks(args: argparse.Namespace, status: Callable | None = None) -> list:
+    """Return the sinks the arguments ask for: the status line, and ``--jsonl FILE``.
+
+    ``status`` formats the status line (:class:`pipeline.sinks.ProgressSink`; shown only
+    on a terminal).
+    """
+    from pipeline.sinks import JsonLinesSink, ProgressSink
+
+    sinks: list = [ProgressSink(status)]
+    if getattr(args, "jsonl", None) is not None:
+        sinks.append(JsonLinesSink.open(args.jsonl))
+    return sinks
 
 
 def make_extractor(args: argparse.Namespace):
@@ -260,9 +171,84 @@ def read_keys(fd: int) -> list[str]:
     return actions
 
 
+class KeyboardTeleop:
+    """Keyboard teleop as the loop's ``before_step``: keys become the teacher's commands.
+
+    Each cycle reads the keys typed since the last one (:func:`read_keys`) and calls
+    the :class:`~pipeline.landmarks.teach.Teacher`'s operator methods; ``q`` stops
+    (the open segment closes at this frame) and asks the run to end
+    (:meth:`stop_when`). With ``pace_s`` it also holds each cycle to that many real
+    seconds (a person drives the simulator, which would otherwise run flat out).
+
+    Parameters
+    ----------
+    teacher : Teacher
+    fd : int
+        File descriptor to read keys from (stdin in cbreak mode).
+    pace_s : float, optional
+        Real seconds per cycle (None: no pacing, the plant keeps real time itself).
+    clock, sleep : callable
+        Real time for the pacing (injected in tests).
+    """
+
+    def __init__(
+        self,
+        teacher: Any,
+        fd: int,
+        *,
+        pace_s: float | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        if pace_s is not None and not (math.isfinite(pace_s) and pace_s > 0):
+            raise ValueError(f"pace_s={pace_s!r} must be a positive number of seconds or None")
+        self.teacher = teacher
+        self.fd = fd
+        self.pace_s = pace_s
+        self.clock = clock
+        self.sleep = sleep
+        self.quit = False
+        self._next: float | None = None
+
+    def __call__(self, log: Any) -> None:
+        """Pace, then apply the keys typed since the last cycle."""
+        del log  # the keys alone decide
+        if self.pace_s is not None:
+            now = self.clock()
+            self._next = now if self._next is None else self._next + self.pace_s
+            if self._next > now:
+                self.sleep(self._next - now)
+        for action in read_keys(self.fd):
+            if action == "forward":
+                self.teacher.forward()
+            elif action in ("left", "right"):
+                self.teacher.turn(1.0 if action == "left" else -1.0)
+            elif action == "stop":
+                self.teacher.stop()
+            elif action == "quit":
+                self.teacher.stop()
+                self.quit = True
+
+    def stop_when(self, log: Any) -> bool:
+        """Return True once ``q`` was pressed (after its cycle, whose frame closes the segment)."""
+        del log
+        return self.quit
+
+
+def _teach_status(record: Any) -> str:
+    info = record.output.info
+    return (
+        f"segment {info.get('segment', -1) + 1} {info.get('mode', ''):<8} d "
+        f"{info.get('distance_m', 0.0):6.2f} m  tracked {info.get('tracked', 0):4d}  mapped "
+        f"{info.get('mapped', 0):5d}  matches {info.get('matches', 0):4d}  "
+        f"{record.output.timings_ms.get('total', 0.0):5.1f} ms"
+    )
+
+
 def _run(args: argparse.Namespace) -> int:
     from maps.store import MapStore
     from pipeline.landmarks.teach import TeachConfig, Teacher
+    from pipeline.runner import run
 
     store = MapStore(args.maps_dir)
     store.check_name(args.map)
@@ -273,21 +259,38 @@ def _run(args: argparse.Namespace) -> int:
             "keyboard teleop needs a terminal on stdin; with --sim pass --auto "
             "to let a scripted operator drive the world's route"
         )
-    io = open_io(args)
+    hz = rate_hz(args)
+    plant = build_plant(args)
     teacher = Teacher(make_extractor(args), TeachConfig(), name=args.map, device=None)
     try:
         if args.auto:
-            from pipeline.experiments.landmarks import teach_route
+            from pipeline.landmarks.operator import ScriptedOperator
 
-            sim = io.sim
             route_obj = (
-                sim.route(args.route) if args.route else next(iter(sim.world.routes.values()))
+                plant.route(args.route) if args.route else next(iter(plant.world.routes.values()))
             )
-            route = teach_route(sim, route_obj.waypoints, teacher, dt=args.period)
+            operator = ScriptedOperator(teacher, route_obj.waypoints, lambda: plant.true_pose)
+            log = run(operator, plant, rate_hz=hz, max_time_s=math.inf,
+                      sinks=build_sinks(args, _teach_status), meta={"map": args.map})
         else:
-            route = _teleop(io, teacher, args.period)
+            print("teach: up=forward  left/right=turn  space=stop segment  q=save and quit",
+                  file=sys.stderr)
+            teleop = KeyboardTeleop(teacher, sys.stdin.fileno(),
+                                    pace_s=args.period if args.sim else None)
+            with raw_terminal():
+                log = run(teacher, plant, rate_hz=hz, max_time_s=math.inf,
+                          before_step=teleop, stop_when=teleop.stop_when,
+                          sinks=build_sinks(args, _teach_status), meta={"map": args.map})
     finally:
-        io.close()
+        close_plant(plant)
+    if log.stop_reason == "interrupted":
+        print(f"teach interrupted after {len(log)} frames: map {args.map!r} not saved "
+              "(press q to save and quit)", file=sys.stderr)
+        return 130
+    if log.stop_reason == "stale":
+        print(f"teach: no frames or telemetry for a while; saving map {args.map!r} as taught "
+              "so far", file=sys.stderr)
+    route = teacher.finish()
     path = store.save(args.map, route, format=args.format)
     info = store.info(args.map)
     if args.json:
@@ -298,37 +301,3 @@ def _run(args: argparse.Namespace) -> int:
             f"{info.landmarks} landmarks, {info.bytes} bytes -> {path}"
         )
     return 0
-
-
-def _teleop(io: SimIO | RobotIO, teacher, period: float):
-    fd = sys.stdin.fileno()
-    next_wall = time.monotonic()
-    print(
-        "teach: up=forward  left/right=turn  space=stop segment  q=save and quit", file=sys.stderr
-    )
-    with raw_terminal():
-        while True:
-            for action in read_keys(fd):
-                if action == "forward":
-                    teacher.forward()
-                elif action in ("left", "right"):
-                    teacher.turn(1.0 if action == "left" else -1.0)
-                elif action == "stop":
-                    teacher.stop()
-                elif action == "quit":
-                    io.send(Command.stop())
-                    sys.stderr.write("\n")
-                    return teacher.finish()
-            out = teacher.step(io.frame(), io.odometry())
-            io.send(out.command)
-            st = teacher.status
-            sys.stderr.write(
-                f"\rsegment {st.segments} {st.mode:<8} d {st.distance_m:6.2f} m  tracked "
-                f"{st.tracked:4d}  mapped {st.mapped:5d}  matches {st.matches:4d}  "
-                f"{out.timings_ms.get('total', 0.0):5.1f} ms "
-            )
-            sys.stderr.flush()
-            io.tick(period)
-            if isinstance(io, SimIO):  # a person drives: keep the simulator in real time
-                next_wall += period
-                time.sleep(max(0.0, next_wall - time.monotonic()))

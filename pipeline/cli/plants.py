@@ -1,0 +1,89 @@
+"""Plants from command-line arguments: ``--sim WORLD`` or a frame source with ``--robot URL``.
+
+Modes that drive a robot (``exanav teach``, ``exanav replay``) add these options with
+:func:`add_plant_arguments` and get a :class:`pipeline.runner.Plant` from
+:func:`open_plant`: the simulator (:class:`robot.sim.Simulation`) or a real robot
+(:class:`robot.plant.RobotPlant`: ``--camera INDEX``, ``--video FILE`` or ``--images
+DIR`` for the frames, ``--robot URL`` for the ExaBot link).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Any
+
+from pipeline.cli.common import add_seed_argument
+from pipeline.runner import Plant
+
+__all__ = ["add_plant_arguments", "open_plant", "rate_hz"]
+
+
+def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--sim | --camera | --video | --images``, ``--robot``, ``--period``, ``--seed``."""
+    src = parser.add_mutually_exclusive_group(required=True)
+    src.add_argument("--sim", metavar="WORLD", help="simulator world (campus, corridor, square)")
+    src.add_argument("--camera", type=int, metavar="INDEX", help="camera index (with --robot)")
+    src.add_argument(
+        "--video", type=Path, metavar="FILE", help="frames from a video file (with --robot)"
+    )
+    src.add_argument(
+        "--images", type=Path, metavar="DIR", help="frames from sorted image files (with --robot)"
+    )
+    parser.add_argument(
+        "--robot",
+        metavar="URL",
+        help="ExaBot link URL, e.g. /dev/ttyUSB0, socket://host:port, udp://host:port",
+    )
+    parser.add_argument("--period", type=float, default=0.2, help="control period [s] (0.2 = 5 Hz)")
+    add_seed_argument(parser)
+
+
+def rate_hz(args: argparse.Namespace) -> float:
+    """Return the loop rate [Hz] of ``--period``, checked."""
+    if not (math.isfinite(args.period) and args.period > 0):
+        raise ValueError(f"--period={args.period} must be a positive number of seconds (0.2)")
+    return 1.0 / args.period
+
+
+def open_plant(args: argparse.Namespace, **sim_options: Any) -> Plant:
+    """Open the plant the arguments name.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        From a parser with :func:`add_plant_arguments` (and ``--device``).
+    **sim_options
+        ``--sim`` only: ``start_right_m`` (start this far right of the world's start
+        [m]) and ``appearance`` (keyword arguments of :class:`robot.sim.Appearance`).
+
+    Returns
+    -------
+    Plant
+        A :class:`robot.sim.Simulation`, or a :class:`robot.plant.RobotPlant` (close
+        it when done).
+    """
+    if args.sim:
+        from robot.sim import Appearance, Simulation
+
+        unknown = set(sim_options) - {"start_right_m", "appearance"}
+        if unknown:
+            raise ValueError(f"sim_options {sorted(unknown)} are not start_right_m, appearance")
+        appearance = sim_options.get("appearance")
+        return Simulation.at_offset(
+            args.sim,
+            sim_options.get("start_right_m", 0.0),
+            appearance=Appearance(**appearance) if appearance else None,
+            seed=args.seed,
+            device=getattr(args, "device", None),
+        )
+    flag = next(f"--{name}" for name in ("camera", "video", "images")
+                if getattr(args, name, None) is not None)
+    if args.robot is None:
+        raise ValueError(f"{flag} needs --robot URL (e.g. --robot /dev/ttyUSB0) to drive the robot")
+    from robot.camera import open_frames
+    from robot.plant import RobotPlant
+
+    frames = open_frames(camera=args.camera, video=args.video, images=args.images)
+    return RobotPlant.open(args.robot, frames)
