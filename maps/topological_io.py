@@ -67,6 +67,7 @@ __all__ = [
     "delete_topological",
     "load_topological",
     "load_topological_files",
+    "loads_topological",
     "save_topological",
 ]
 
@@ -388,7 +389,29 @@ def load_topological_files(
         If the manifest or a node file is damaged, missing, or from a newer version.
     """
     manifest = Path(path)
-    data = manifest.read_bytes()
+    return _parse(manifest.read_bytes(), manifest)
+
+
+def loads_topological(data: bytes, path: str | os.PathLike[str]) -> TopologicalMap:
+    """Parse manifest bytes as if they were the file ``path`` (node files are read).
+
+    Parameters
+    ----------
+    data : bytes
+        The manifest's contents.
+    path : path
+        Where the manifest is (or would be): node files are found relative to its folder,
+        and errors name it.
+
+    Raises
+    ------
+    MapFormatError
+        As :func:`load_topological_files`.
+    """
+    return _parse(bytes(data), Path(path))[0]
+
+
+def _parse(data: bytes, manifest: Path) -> tuple[TopologicalMap, TopologicalFiles]:
     where = str(manifest)
     body = _read_body(data, where)
     r = _Body(where)
