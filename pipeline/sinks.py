@@ -27,13 +27,16 @@ __all__ = ["JsonLinesSink", "OverlaySink", "ProgressSink", "json_safe"]
 MAX_JSON_ARRAY = 64
 
 
+_DROP = object()  # marks a value without a small JSON form
+
+
 def json_safe(value: Any, *, max_array: int = MAX_JSON_ARRAY) -> Any:
     """Return ``value`` as plain JSON data, or None when it has no small JSON form.
 
     NumPy scalars become Python numbers, arrays of at most ``max_array`` elements
     nested lists, non-finite floats None, poses ``{"x", "y", "theta"}``; dicts, lists
     and tuples are converted item by item. Arrays larger than ``max_array`` and
-    objects without a JSON form give None (a dict drops such keys).
+    objects without a JSON form are dropped from dicts and lists (None at the top).
 
     Parameters
     ----------
@@ -46,6 +49,11 @@ def json_safe(value: Any, *, max_array: int = MAX_JSON_ARRAY) -> Any:
     object
         Something :func:`json.dumps` writes with ``allow_nan=False``.
     """
+    out = _safe(value, max_array)
+    return None if out is _DROP else out
+
+
+def _safe(value: Any, max_array: int) -> Any:
     if value is None or isinstance(value, (bool, str)):
         return value
     if isinstance(value, np.bool_):
@@ -56,24 +64,20 @@ def json_safe(value: Any, *, max_array: int = MAX_JSON_ARRAY) -> Any:
         f = float(value)
         return f if math.isfinite(f) else None
     if isinstance(value, Pose2D):
-        return {"x": json_safe(value.x), "y": json_safe(value.y),
-                "theta": json_safe(value.theta)}
+        return {"x": _safe(value.x, max_array), "y": _safe(value.y, max_array),
+                "theta": _safe(value.theta, max_array)}
     if isinstance(value, np.ndarray):
         if value.size > max_array or value.dtype == object:
-            return None
-        return json_safe(value.tolist(), max_array=max_array)
+            return _DROP
+        return _safe(value.tolist(), max_array)
     if isinstance(value, dict):
-        out = {}
-        for k, v in value.items():
-            safe = json_safe(v, max_array=max_array)
-            if safe is not None or v is None:
-                out[str(k)] = safe
-        return out
+        items = ((str(k), _safe(v, max_array)) for k, v in value.items())
+        return {k: v for k, v in items if v is not _DROP}
     if isinstance(value, (list, tuple)):
         if len(value) > max_array:
-            return None
-        return [json_safe(v, max_array=max_array) for v in value]
-    return None
+            return _DROP
+        return [v for v in (_safe(x, max_array) for x in value) if v is not _DROP]
+    return _DROP
 
 
 class JsonLinesSink:
