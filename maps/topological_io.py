@@ -6,22 +6,26 @@ its taught nodes, ``NAME.nodes/<node>.lmap`` in the binary format of :mod:`maps.
 Manifest (``.hmap``), format version 1: UTF-8 text, three parts::
 
     exanav hybrid map, format version 1
-    body CRC-32: 5f1c3a9e
+    body CRC-32: 0cd9dcdc
     {
      "name": "campus",
      "scheme": "star-brief",
      "image_size": [320, 240],
      "nodes": [
-      {"name": "entrance", "description": "open area at the door",
-       "file": "campus.nodes/entrance.lmap", "bytes": 1843, "crc32": 2736342385},
-      {"name": "yard", "description": "", "file": null, "bytes": null, "crc32": null}
+      {"name": "a", "description": "door", "file": "campus.nodes/a.lmap", "bytes": 355, ...},
+      {"name": "b", "description": "", "file": null, "bytes": null, "crc32": null}
      ],
      "edges": [
-      {"name": "hall", "source": "entrance", "target": "yard", "length_m": 21.5,
-       "recorded": "driven"}
+      {"name": "ab", "source": "a", "target": "b", "length_m": 12.5, "recorded": "driven"}
      ],
-     "route": [{"kind": "node", "name": "entrance"}, {"kind": "edge", "name": "hall"}]
+     "route": [
+      {"kind": "node", "name": "a"},
+      {"kind": "edge", "name": "ab"}
+     ]
     }
+
+(Values illustrative; ``...`` stands for ``"crc32": 2238521362``.) One line per field, node,
+edge and step.
 
 The first line is fixed but for the version number; the second holds the CRC-32 of every
 byte after it (the JSON body), as 8 lowercase hex digits. Both lines are compared exactly,
