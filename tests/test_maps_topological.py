@@ -1,6 +1,7 @@
 import dataclasses
 import json
 import math
+import os
 import re
 import zlib
 
@@ -600,3 +601,17 @@ def test_store_scan_sets_bad_files_aside(tmp_path):
     assert "truncated" in bad["cut"].error
     assert "hall.lmap" in bad["broken"].error and "missing" in bad["broken"].error
     assert all("\n" not in b.error for b in listing.bad)
+
+
+def test_store_prefers_the_newer_file_when_a_crash_left_both(tmp_path):
+    store = MapStore(tmp_path)
+    store.save_topological("hall", _map())
+    landmark = tmp_path / "hall.lmap"
+    landmark.write_bytes(dumps_binary(_route(3)))  # as if save() stopped before the clean-up
+    hybrid = tmp_path / "hall.hmap"
+    os.utime(hybrid, ns=(1_000_000_000, 1_000_000_000))
+    os.utime(landmark, ns=(2_000_000_000, 2_000_000_000))
+    assert store.kind("hall") == "landmark" and store.load("hall").equals(_route(3))
+    os.utime(hybrid, ns=(3_000_000_000, 3_000_000_000))
+    assert store.kind("hall") == "hybrid" and store.path("hall") == hybrid
+    assert store.names() == ["hall"]
