@@ -1,7 +1,10 @@
 """Physical parameters of the ExaBot (thesis sections 3.3 to 3.7).
 
 One frozen dataclass holds every number the robot layer needs, so the simulator, the
-firmware emulator, the driver and the odometry agree on geometry and units.
+firmware emulator, the driver and the odometry agree on geometry and units. It is also
+the robot profile of the path follower: the camera's mounting (which the simulated
+camera, :class:`robot.sim.CameraConfig`, takes its defaults from) and the gains and
+look-ahead band of the control law (4.8).
 
 Notes
 -----
@@ -27,7 +30,7 @@ __all__ = ["RobotConfig"]
 
 @dataclass(frozen=True, slots=True)
 class RobotConfig:
-    """Geometry, encoders, motors and control timing of the ExaBot.
+    """Geometry, encoders, motors, control timing, camera and path-following gains of the ExaBot.
 
     Attributes
     ----------
@@ -46,7 +49,45 @@ class RobotConfig:
     no_load_rpm : float
         Output-shaft speed without load at ``motor_voltage_v`` [rpm].
     camera_height_m : float
-        Height of the camera above the floor [m].
+        Height of the camera's optical centre above the floor [m] (thesis 4.9.1: the
+        ExaBot's camera is 40 cm above the ground).
+    camera_tilt_deg : float
+        Downward pitch of the camera's optical axis [deg]. 8 degrees puts the optical
+        axis on the ground 2.9 m ahead and the bottom image row 0.64 m ahead of the
+        robot's centre, so the ROI of 4.6.2 (the bottom rows under the horizon) sees the
+        ground just ahead and the horizon stays in the upper half of the frame.
+    camera_hfov_deg : float
+        Horizontal field of view [deg]: the thesis's 3.5-8 mm lens at its widest
+        (3.5 mm) on a 1/3" sensor (4.8 mm wide) gives about 66 degrees.
+    camera_forward_m : float
+        Optical centre ahead of the robot's rotation centre [m] (0.05).
+    follow_alpha : float
+        Angular gain of the path-following law 4.8 [rad/s per px of summed middle-point
+        offset] at 320x240, applied to the look-ahead band's middle points
+        (:class:`pipeline.path_following.navigator.PathNavigator` scales it by
+        ``(320 / W) * (240 / H)`` for a W x H frame: the sum has H / 240 times the rows,
+        each offset W / 320 times the pixels). 6e-4 was tuned in closed loop on the
+        simulated campus path with the look-ahead band below (docs/FOLLOW.md: lateral
+        RMS 0.128 m over 47 m, against 0.234 m with the thesis's every-row law).
+    follow_beta : float
+        Linear gain of 4.8 [m/s per middle point] at 320x240 (scaled by ``240 / H``):
+        the 25 rows of the band give ``v = 25 * 0.014 = 0.35 m/s`` minus ``|w|`` when the
+        path is centred, two thirds of the drive's 0.53 m/s, which keeps every start of
+        the closed-loop experiment on the path (docs/FOLLOW.md, follow-beta: up to
+        0.042 completes too, at the motors' limit).
+    follow_max_v, follow_max_w : float
+        Clips of the path follower's commands [m/s], [rad/s]: 0.5 m/s is just under the
+        drive's 0.53 m/s top speed; 1.5 rad/s turns the 0.19 m track at 0.14 m/s per
+        wheel, well inside the motors' range.
+    lookahead_near_m, lookahead_far_m : float
+        The look-ahead band of the path following law, as ground distances ahead of the
+        robot's centre [m]: the law steers by the middle points of the image rows whose
+        whole ground strip lies between these distances (1.25-1.85 m: rows 140-164 of
+        a 320x240 frame with the camera above). Nearer rows of this camera see less
+        ground than a 2 m path is wide, so both edges are out of the frame and the
+        middle point is the image centre whatever the robot's offset; farther rows span
+        metres of path each and pull the robot to the inside of a bend before it gets
+        there (docs/FOLLOW.md, "Control: the look-ahead band").
     motor_stall_current_a : float
         Motor current at stall [A]; section 3.6 gives a 2 A maximum.
     motor_no_load_current_a : float
@@ -81,6 +122,15 @@ class RobotConfig:
     motor_voltage_v: float = 7.2
     no_load_rpm: float = 160.0
     camera_height_m: float = 0.40
+    camera_tilt_deg: float = 8.0
+    camera_hfov_deg: float = 66.0
+    camera_forward_m: float = 0.05
+    follow_alpha: float = 6.0e-4
+    follow_beta: float = 1.4e-2
+    follow_max_v: float = 0.5
+    follow_max_w: float = 1.5
+    lookahead_near_m: float = 1.25
+    lookahead_far_m: float = 1.85
     motor_stall_current_a: float = 2.0
     motor_no_load_current_a: float = 0.3
     motor_inertia_kg_m2: float = 1.5e-3
@@ -105,6 +155,12 @@ class RobotConfig:
             "motor_inertia_kg_m2",
             "pwm_full_scale",
             "watchdog_s",
+            "follow_alpha",
+            "follow_beta",
+            "follow_max_v",
+            "follow_max_w",
+            "lookahead_near_m",
+            "lookahead_far_m",
         )
         for name in positive:
             value = getattr(self, name)
@@ -124,6 +180,19 @@ class RobotConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"RobotConfig.{name}={value!r} must be a finite number >= 0")
+        for name, lo, hi in (("camera_tilt_deg", -80.0, 80.0), ("camera_hfov_deg", 1.0, 170.0),
+                             ("camera_forward_m", -5.0, 5.0)):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and lo <= value <= hi):
+                raise ValueError(
+                    f"RobotConfig.{name}={value!r} must be a number in [{lo:g}, {hi:g}]"
+                )
+        if not self.lookahead_near_m < self.lookahead_far_m:
+            raise ValueError(
+                f"RobotConfig.lookahead_near_m={self.lookahead_near_m!r} must be < "
+                f"lookahead_far_m={self.lookahead_far_m!r} (the band's near and far ground "
+                f"distances ahead [m])"
+            )
 
     # ----------------------------------------------------------------- derived values
     @property

@@ -2,8 +2,9 @@
 
 The ground geometry is checked against the simulator's own camera projection; the view
 score on synthetic masks with known answers and on rendered campus views (facing along
-the path from its edge must beat facing the verge); the scan's state machine against a
-fake follower on a fake turntable; one short closed loop starts literally at the edge.
+the path from its edge must beat facing the verge); the scan's state machine on a fake
+turntable (the navigator around it: tests/test_path_navigator.py); one short closed
+loop starts literally at the edge.
 """
 
 from __future__ import annotations
@@ -15,11 +16,11 @@ import pytest
 
 from pipeline.path_following.acquisition import (
     GroundCamera,
-    PathAcquisition,
+    Scan,
     band_score,
     best_heading,
 )
-from pipeline.path_following.follower import PathResult
+from robot.config import RobotConfig
 from robot.types import Command, Pose2D
 
 
@@ -49,6 +50,38 @@ def test_ground_rows_match_the_simulators_projection():
         0.40 / math.tan(math.radians(8.0)) + 0.05, rel=1e-6)
     assert np.isinf(edges[0]) and np.isnan(lateral[0]).all()
     assert np.all(np.diff(edges[np.isfinite(edges)]) < 0)  # further up, further away
+
+
+def test_the_ground_camera_of_the_robot_profile_is_the_simulators():
+    from robot.sim import CameraConfig
+
+    cfg, ground = CameraConfig(), GroundCamera.from_robot(RobotConfig())
+    assert (ground.height_m, ground.tilt_deg, ground.hfov_deg, ground.forward_m) == (
+        cfg.height_m, cfg.tilt_deg, cfg.hfov_deg, cfg.forward_m)
+    assert GroundCamera.from_robot(RobotConfig(camera_tilt_deg=12.0)).tilt_deg == 12.0
+
+
+@pytest.mark.parametrize(("size", "rows"), [((320, 240), (140, 165)), ((160, 120), (70, 82)),
+                                            ((640, 480), (280, 330))])
+def test_band_rows_are_the_rows_whose_ground_lies_between_two_distances(size, rows):
+    ground = GroundCamera()
+    top, bottom = ground.band_rows(*size, 1.25, 1.85)
+    assert (top, bottom) == rows
+    edges, _ = ground.rows(*size)
+    assert edges[top] <= 1.85 and edges[bottom] >= 1.25  # every band row inside
+    assert edges[top - 1] > 1.85 and edges[bottom + 1] < 1.25  # the next ones are not
+    near, far = ground.band_rows(*size, 1.0, 3.0)
+    assert near < top and far > bottom  # a wider band: more rows on both sides
+
+
+def test_band_rows_reject_bands_no_row_sees():
+    ground = GroundCamera()
+    with pytest.raises(ValueError, match="no whole image row"):
+        ground.band_rows(320, 240, 0.1, 0.5)  # under the bottom row (0.64 m)
+    with pytest.raises(ValueError, match="no whole image row"):
+        ground.band_rows(320, 240, 1.500, 1.501)  # thinner than a row
+    with pytest.raises(ValueError, match="near_m"):
+        ground.band_rows(320, 240, 2.0, 1.0)
 
 
 def test_ground_camera_rejects_bad_mountings():
@@ -208,107 +241,86 @@ def test_best_heading_takes_the_middle_of_the_best_plateau():
 
 
 # --------------------------------------------------------------- state machine
-class HeadingFollower:
-    """A fake follower whose mask is a 2 m path band when facing near ``path_deg``."""
+def _turntable(scan: Scan, score_at, theta0: float, frames: int, dt: float = 0.25,
+               delay: int = 0):
+    """Turn on the spot by the scan's commands; odometry heading = true heading + theta0.
 
-    def __init__(self, path_deg: float, heading: list[float], delay: int = 0) -> None:
-        self.path_deg = path_deg
-        self.heading = heading  # shared with the turntable: the true heading [rad]
-        self.delay = delay  # frames: the view is the one taken this many steps ago
-        self.seen: list[float] = []
-        self.resets = 0
-        self.steps = 0
-
-    def reset(self) -> None:
-        self.resets += 1
-
-    def step(self, frame, odometry=None):
-        self.steps += 1
-        self.seen.append(self.heading[0])
-        off = math.degrees(self.seen[max(0, len(self.seen) - 1 - self.delay)]) - self.path_deg
-        mask = np.zeros(frame.shape[:2], np.uint8)
-        if abs(off) < 25:
-            mask = _band_mask(frame.shape[1], frame.shape[0], 0.0, 2.0)
-        else:
-            mask[100:] = 1  # the lawn
-        return PathResult(command=Command(0.3, 0.0), status="ok", mask=mask)
-
-
-def _turntable(nav, heading, theta0: float, frames: int, dt: float = 0.25):
-    """Turn on the spot by the commanded w; odometry heading = true heading + theta0."""
-    frame = np.zeros((120, 160, 3), np.uint8)
-    outs = []
+    ``score_at(true_heading_rad)`` scores a view; with ``delay`` the view is the one
+    taken that many frames before. Returns the commands and the true headings.
+    """
+    heading, seen, commands = 0.0, [], []
+    scan.begin(theta0)
     for _ in range(frames):
-        out = nav.step(frame, Pose2D(1.0, 2.0, math.atan2(math.sin(heading[0] + theta0),
-                                                          math.cos(heading[0] + theta0))))
-        outs.append(out)
-        assert out.command.v == 0.0 or out.status != "acquiring"
-        heading[0] += out.command.w * dt
-    return outs
+        seen.append(heading)
+        h = scan.track(math.atan2(math.sin(heading + theta0), math.cos(heading + theta0)))
+        if scan.scanning:
+            scan.view(h, score_at(seen[max(0, len(seen) - 1 - delay)]))
+        if scan.phase == "failed":
+            break
+        command = scan.turn(h)
+        if command is None:
+            break
+        assert command.v == 0.0
+        commands.append(command)
+        heading += command.w * dt
+    return commands, heading, seen
+
+
+def _path_at(path_deg: float):
+    return lambda heading: 3.0 if abs(math.degrees(heading) - path_deg) < 25 else 0.0
 
 
 @pytest.mark.parametrize("path_deg", [-50.0, 40.0])
-def test_the_scan_turns_right_then_left_then_back_to_the_path_and_hands_over(path_deg):
-    heading = [0.0]
-    follower = HeadingFollower(path_deg, heading)
-    nav = PathAcquisition(follower, GroundCamera(), scan_deg=90, turn_rate_rad_s=0.8)
-    outs = _turntable(nav, heading, theta0=3.0, frames=60)  # odometry wraps past pi
-    phases = [o.info.get("phase", "follow") for o in outs]
-    first = {p: phases.index(p) for p in ("scan_right", "scan_left", "return", "follow")}
-    assert first["scan_right"] < first["scan_left"] < first["return"] < first["follow"]
-    assert all(o.command.w < 0 for o in outs[: first["scan_left"]])
-    assert math.degrees(min(nav.headings)) <= -90 and math.degrees(max(nav.headings)) >= 90
-    assert math.degrees(nav.target_rad) == pytest.approx(path_deg, abs=12.0)
-    assert math.degrees(heading[0]) == pytest.approx(math.degrees(nav.target_rad), abs=3.5)
-    follow = outs[first["follow"]:]
-    assert all(o.command == Command(0.3, 0.0) and o.status == "ok" for o in follow)
-    assert follower.resets >= len(nav.scores)  # every scored view forgotten
-    nav.reset()
-    assert nav.phase == "start" and nav.scores == []
+def test_the_scan_turns_right_then_left_then_back_to_the_best_view(path_deg):
+    scan = Scan(scan_deg=90, turn_rate_rad_s=0.8)
+    commands, heading, _ = _turntable(scan, _path_at(path_deg), theta0=3.0, frames=60)
+    assert scan.phase == "done"
+    w = [c.w for c in commands]
+    first_left = next(k for k, x in enumerate(w) if x > 0)
+    assert all(x == -0.8 for x in w[:first_left])  # right first, at the scan's rate
+    assert math.degrees(min(scan.headings)) <= -90 and math.degrees(max(scan.headings)) >= 90
+    assert math.degrees(scan.target_rad) == pytest.approx(path_deg, abs=12.0)
+    assert math.degrees(heading) == pytest.approx(math.degrees(scan.target_rad), abs=3.5)
+    scan.begin(0.0)
+    assert scan.phase == "scan_right" and scan.scores == []
 
 
 def test_views_older_than_their_odometry_are_scored_where_they_were_taken():
-    heading = [0.0]
-    follower = HeadingFollower(-50.0, heading, delay=2)  # the runner's latency_frames=2
-    nav = PathAcquisition(follower, GroundCamera(), frame_delay=2)
-    _turntable(nav, heading, theta0=0.0, frames=60)
-    n = len(nav.scores)
-    np.testing.assert_allclose(nav.headings, [follower.seen[max(0, k - 2)] for k in range(n)],
+    scan = Scan(frame_delay=2)
+    _, _, seen = _turntable(scan, _path_at(-50.0), theta0=0.0, frames=60, delay=2)
+    n = len(scan.scores)
+    np.testing.assert_allclose(scan.headings, [seen[max(0, k - 2)] for k in range(n)],
                                atol=1e-9)
-    assert math.degrees(nav.target_rad) == pytest.approx(-50.0, abs=12.0)
-    with pytest.raises(ValueError, match="frame_delay"):
-        PathAcquisition(follower, frame_delay=-1)
+    assert math.degrees(scan.target_rad) == pytest.approx(-50.0, abs=12.0)
 
 
-def test_with_no_band_in_view_the_scan_returns_to_the_initial_heading():
-    heading = [0.0]
-    follower = HeadingFollower(path_deg=1e9, heading=heading)  # always the lawn
-    nav = PathAcquisition(follower, GroundCamera(), scan_deg=60)
-    outs = _turntable(nav, heading, theta0=0.0, frames=40)
-    assert max(nav.scores) == 0.0 and nav.target_rad == 0.0
-    assert outs[-1].status == "ok" and abs(math.degrees(heading[0])) <= 3.5
+def test_a_scan_with_no_band_in_any_view_fails():
+    scan = Scan(scan_deg=60)
+    commands, _, _ = _turntable(scan, lambda h: 0.0, theta0=0.0, frames=40)
+    assert scan.phase == "failed" and max(scan.scores) == 0.0
+    assert "no view of the scan" in scan.failure and "+-60 deg" in scan.failure
+    assert len(commands) >= 2 * 60 / math.degrees(0.8 * 0.25)  # it turned both ways first
+    with pytest.raises(ValueError, match="failed"):
+        scan.turn(0.0)
 
 
-def test_acquisition_rejects_bad_options_and_maskless_followers():
-    heading = [0.0]
-    follower = HeadingFollower(0.0, heading)
+def test_scan_rejects_bad_options_and_scores():
     for kwargs, match in [({"scan_deg": 0.0}, "scan_deg"),
                           ({"turn_rate_rad_s": 0.0}, "turn_rate"),
                           ({"tolerance_deg": 0.0}, "tolerance_deg"),
                           ({"window_deg": -1.0}, "window_deg"),
-                          ({"no_such": 1.0}, "no_such"),
-                          ({"width_ratio": 0.5}, "width_ratio")]:
+                          ({"frame_delay": -1}, "frame_delay"),
+                          ({"frame_delay": 1.5}, "frame_delay")]:
         with pytest.raises(ValueError, match=match):
-            PathAcquisition(follower, **kwargs)
-
-    class NoMask:
-        def step(self, frame, odometry=None):
-            return Command.stop()
-
-    with pytest.raises(ValueError, match="no mask"):
-        PathAcquisition(NoMask()).step(np.zeros((120, 160, 3), np.uint8), Pose2D())
-    with pytest.raises(ValueError, match="odometry"):
-        PathAcquisition(follower).step(np.zeros((120, 160, 3), np.uint8), None)
+            Scan(**kwargs)
+    scan = Scan()
+    with pytest.raises(ValueError, match="score=nan"):
+        scan.view(0.0, float("nan"))
+    scan.phase = "return"
+    with pytest.raises(ValueError, match="while scanning"):
+        scan.view(0.0, 1.0)
+    assert scan.turn(scan.target_rad) is None and scan.phase == "done"
+    assert Scan().turn(0.0) == Command(0.0, -0.8)
 
 
 # ----------------------------------------------------------------- closed loop

@@ -1,7 +1,8 @@
 """Tests of the closed-loop path following experiment (issue 8).
 
-The pieces (centre line geometry, the latency plant, the latency measurement, the
-look-ahead control, settings) are tested against fakes; short closed loops (10 m of
+The pieces (centre line geometry, the sampling plant, the latency measurement, the
+settings and the navigator they build) are tested against fakes; the navigator itself
+(look-ahead law, scan, statuses) in tests/test_path_navigator.py; short closed loops (10 m of
 the campus south path from 0.5 m right of the centre line, at 160x120, and others)
 check that the follower, behind its acquisition scan, really drives the simulated
 robot along the path. The scan itself is tested in tests/test_acquisition.py.
@@ -19,18 +20,18 @@ import pytest
 from pipeline.experiments import registry
 from pipeline.experiments.follow import (
     CentreLine,
-    DelayedPlant,
     FollowSettings,
-    LookAheadFollower,
+    SampledPlant,
     format_beta_table,
     format_table,
+    latency_frames,
     measure_latency,
     run_beta_sweep,
     run_follow,
     standard_starts,
 )
-from pipeline.path_following.control import control_law
 from pipeline.path_following.follower import PathResult
+from pipeline.path_following.navigator import PathNavigator
 from robot.sim.world import Route
 from robot.types import Command, Pose2D
 
@@ -93,18 +94,47 @@ def test_standard_starts_cover_issue_8():
         standard_starts(1.0, 1.0)
 
 
+class FixedFollower:
+    """A follower whose every result is the same (no segmentation)."""
+
+    def __init__(self, midpoints: np.ndarray, status: str = "ok") -> None:
+        self.midpoints = midpoints
+        self.status = status
+
+    def step(self, frame, odometry=None):
+        return PathResult(command=Command(0.123, 0.456), status=self.status,
+                          midpoints=self.midpoints)
+
+
 def test_every_run_starts_with_the_acquisition_scan_unless_switched_off():
-    from pipeline.path_following.acquisition import PathAcquisition
+    follower = FixedFollower(np.zeros((0, 2)))
+    nav = FollowSettings(acquisition={"scan_deg": 60}).make_navigator(follower=follower,
+                                                                      frame_delay=2)
+    assert isinstance(nav, PathNavigator) and nav.follower is follower
+    assert nav.acquire is True and nav.frame_delay == 2
+    assert math.degrees(nav.scan.scan_rad) == pytest.approx(60.0)
+    assert nav.ground.height_m == 0.40 and nav.ground.tilt_deg == 8.0
+    assert FollowSettings(acquire=False).make_navigator(follower=follower).acquire is False
+    assert nav.lookahead(320, 240) == (140, 165)
 
-    follower = LookAheadFollower(FixedFollower(np.zeros((0, 2))), (120, 150))
-    nav = FollowSettings(acquisition={"scan_deg": 60}).make_navigator(follower)
-    assert isinstance(nav, PathAcquisition) and nav.navigator is follower
-    assert math.degrees(nav.scan_rad) == pytest.approx(60.0)
-    assert nav.camera.height_m == 0.40 and nav.camera.tilt_deg == 8.0
-    assert FollowSettings(acquire=False).make_navigator(follower) is follower
+
+def test_settings_gains_override_the_robot_profile():
+    nav = FollowSettings(beta=0.03, robot={"no_load_rpm": 400}).make_navigator(
+        follower=FixedFollower(np.zeros((0, 2))))
+    assert nav.robot.follow_beta == 0.03 and nav.robot.no_load_rpm == 400
+    assert nav.robot.follow_alpha == 6e-4  # the profile's
+    assert nav.gains(160, 120) == pytest.approx((4 * 6e-4, 2 * 0.03))
+    with pytest.raises(ValueError, match="lookahead_near_m"):
+        FollowSettings(robot={"lookahead_near_m": 3.0, "lookahead_far_m": 2.0})
 
 
-# ---------------------------------------------------------------- delayed plant
+def test_latency_frames_are_the_runners_whole_periods():
+    assert latency_frames(0.04, 4.0) == 0
+    assert latency_frames(0.3, 4.0) == 1
+    assert latency_frames(0.5, 4.0) == 2  # exactly two periods
+
+
+# ---------------------------------------------------------------- sampling plant
 @dataclass
 class FakeSim:
     """Records the commands and durations it is driven with; moves at v along x."""
@@ -135,42 +165,45 @@ class FakeSim:
         return np.zeros((4, 4, 3), np.uint8)
 
 
-def _durations(calls, command):
-    return sum(dt for c, dt in calls if c == command)
-
-
-def test_delayed_plant_applies_previous_command_during_latency():
-    sim = FakeSim()
+def test_sampled_plant_records_the_true_pose_every_sample_period():
+    sim = FakeSim(off_path_x=0.05)
     line = CentreLine(np.array([[0.0, 0.0], [100.0, 0.0]]), 1.0)
-    plant = DelayedPlant(sim, line, latency_s=0.04, sample_dt_s=0.05)
-    a, b = Command(0.2, 0.0), Command(0.4, 0.1)
-    plant.step(a, 0.25)
-    assert _durations(sim.calls, Command.stop()) == pytest.approx(0.04)
-    assert _durations(sim.calls, a) == pytest.approx(0.21)
-    assert max(dt for _, dt in sim.calls) <= 0.05 + 1e-12
-    sim.calls.clear()
-    plant.step(b, 0.25)
-    assert _durations(sim.calls, a) == pytest.approx(0.04)
-    assert _durations(sim.calls, b) == pytest.approx(0.21)
-    assert sim.time_s == pytest.approx(0.5)
-    assert plant.samples[-1].s_m == pytest.approx(0.2 * 0.21 + 0.2 * 0.04 + 0.4 * 0.21)
+    plant = SampledPlant(sim, line, sample_dt_s=0.05)
+    plant.step(Command(0.2, 0.0), 0.02)  # a latency's remainder: one short piece
+    plant.step(Command(0.4, 0.0), 0.23)  # the rest of the period: 4 x 0.05 + 0.03
+    assert [dt for _, dt in sim.calls] == pytest.approx([0.02, 0.05, 0.05, 0.05, 0.05, 0.03])
+    assert len(plant.samples) == 7  # the start and one per piece
+    assert plant.samples[-1].t == pytest.approx(0.25)
+    assert plant.samples[-1].s_m == pytest.approx(0.2 * 0.02 + 0.4 * 0.23)
+    assert plant.best_s_m == pytest.approx(plant.samples[-1].s_m)
     assert plant.samples[-1].travel_m == pytest.approx(plant.samples[-1].s_m)
+    assert plant.samples[1].on_path and not plant.samples[-1].on_path
+    with pytest.raises(ValueError, match="sample_dt_s"):
+        SampledPlant(FakeSim(), line, sample_dt_s=0.0)
+    with pytest.raises(ValueError, match="dt=-1"):
+        plant.step(Command.stop(), -1.0)
 
 
-def test_delayed_plant_without_latency_applies_command_at_once():
+def test_the_runner_applies_the_latency_to_the_sampled_plant():
+    from pipeline.runner import run
+
+    class Constant:
+        def __init__(self):
+            self.k = 0
+
+        def step(self, frame, odometry):
+            from pipeline.navigator import NavigatorOutput
+
+            self.k += 1
+            return NavigatorOutput(Command(0.1 * self.k, 0.0))
+
     sim = FakeSim()
-    line = CentreLine(np.array([[0.0, 0.0], [100.0, 0.0]]), 1.0)
-    plant = DelayedPlant(sim, line, latency_s=0.0)
-    plant.step(Command(0.3, 0.0), 0.25)
-    assert all(c == Command(0.3, 0.0) for c, _ in sim.calls)
-
-
-def test_delayed_plant_rejects_latency_of_a_whole_period():
-    plant = DelayedPlant(FakeSim(), _line(), latency_s=0.3)
-    with pytest.raises(ValueError, match="latency_frames=1"):
-        plant.step(Command(0.1, 0.0), 0.25)
-    with pytest.raises(ValueError, match="latency_s"):
-        DelayedPlant(FakeSim(), _line(), latency_s=-1.0)
+    plant = SampledPlant(sim, CentreLine(np.array([[0.0, 0.0], [100.0, 0.0]]), 1.0))
+    run(Constant(), plant, rate_hz=4.0, latency_s=0.04, max_time_s=0.5)
+    first, second = Command(0.1, 0.0), Command(0.2, 0.0)
+    assert sum(dt for c, dt in sim.calls if c == Command.stop()) == pytest.approx(0.04)
+    assert sum(dt for c, dt in sim.calls if c == first) == pytest.approx(0.25)
+    assert sum(dt for c, dt in sim.calls if c == second) == pytest.approx(0.21)
 
 
 # --------------------------------------------------------------------- latency
@@ -200,67 +233,6 @@ def test_measure_latency_is_the_median_after_warmup():
         measure_latency(follower, frames[:2], warmup=2)
 
 
-# ------------------------------------------------------------------ look-ahead
-@dataclass
-class _Cfg:
-    alpha: float = 1e-3
-    beta: float = 1e-2
-    max_v: float = 0.5
-    max_w: float = 1.5
-
-
-class FixedFollower:
-    config = _Cfg()
-
-    def __init__(self, midpoints: np.ndarray, status: str = "ok") -> None:
-        self.midpoints = midpoints
-        self.status = status
-
-    def step(self, frame, odometry=None):
-        return PathResult(command=Command(0.123, 0.456), status=self.status,
-                          midpoints=self.midpoints)
-
-
-def test_look_ahead_steers_by_its_band_only():
-    rows = np.arange(100, 240, dtype=np.float64)
-    x = np.where(rows < 150, 200.0, 100.0)  # far rows right, near rows left
-    follower = FixedFollower(np.column_stack([rows, x]))
-    frame = np.zeros((240, 320, 3), np.uint8)
-    out = LookAheadFollower(follower, (120, 150)).step(frame)
-    cfg = follower.config
-    want = control_law(np.full(30, 200.0), 320, alpha=cfg.alpha, beta=cfg.beta,
-                       max_v=cfg.max_v, max_w=cfg.max_w)
-    assert out.command == want and out.command.w < 0  # path to the right: turn right
-    assert out.midpoints.shape == (30, 2)
-    mirrored = FixedFollower(np.column_stack([rows, 319.0 - x]))
-    assert LookAheadFollower(mirrored, (120, 150)).step(frame).command.w == pytest.approx(-want.w)
-
-
-def test_look_ahead_keeps_the_followers_stop_and_checks_rows():
-    follower = FixedFollower(np.zeros((0, 2)), status="no_path")
-    out = LookAheadFollower(follower, (120, 150)).step(np.zeros((240, 320, 3), np.uint8))
-    assert out.command == Command(0.123, 0.456)
-    with pytest.raises(ValueError, match="rows="):
-        LookAheadFollower(follower, (150, 120))
-    with pytest.raises(ValueError, match="min_points"):
-        LookAheadFollower(follower, (120, 150), min_points=0)
-
-
-def test_look_ahead_uses_the_rows_nearest_the_band_when_it_is_empty():
-    rows = np.arange(200, 240, dtype=np.float64)  # the path region stops below the band
-    x = np.where(rows < 230, 250.0, 100.0)
-    follower = FixedFollower(np.column_stack([rows, x]))
-    out = LookAheadFollower(follower, (120, 150)).step(np.zeros((240, 320, 3), np.uint8))
-    cfg = follower.config
-    want = control_law(np.full(30, 250.0), 320, alpha=cfg.alpha, beta=cfg.beta,
-                       max_v=cfg.max_v, max_w=cfg.max_w)  # rows 200..229: 30 = band height
-    assert out.command == want
-    np.testing.assert_array_equal(out.midpoints[:, 0], rows[:30])
-    empty = FixedFollower(np.zeros((0, 2)), status="low_confidence")
-    out = LookAheadFollower(empty, (120, 150)).step(np.zeros((240, 320, 3), np.uint8))
-    assert out.command == Command(0.123, 0.456)
-
-
 # -------------------------------------------------------------------- settings
 def test_settings_pick_the_followers_method():
     from pipeline.path_following.config import ROBUST
@@ -276,11 +248,9 @@ def test_settings_robot_overrides():
     assert FollowSettings().robot_config().no_load_rpm == 160
 
 
-def test_settings_scale_gains_with_frame_size():
-    ref = FollowSettings(alpha=2e-4, beta=8e-3).follower_config()
-    small = FollowSettings(alpha=2e-4, beta=8e-3, size=(160, 120)).follower_config()
-    assert small.alpha == pytest.approx(4 * ref.alpha)
-    assert small.beta == pytest.approx(2 * ref.beta)
+def test_settings_mount_the_simulated_camera_as_the_robot_profile_says():
+    cam = FollowSettings(size=(160, 120), robot={"camera_tilt_deg": 10.0}).camera_config()
+    assert (cam.width, cam.height, cam.tilt_deg, cam.height_m) == (160, 120, 10.0, 0.40)
 
 
 @pytest.mark.parametrize(
@@ -290,7 +260,8 @@ def test_settings_scale_gains_with_frame_size():
         ({"size": (16, 16)}, "size"),
         ({"rate_hz": 0.0}, "rate_hz"),
         ({"latency_s": -0.1}, "latency_s"),
-        ({"lookahead_rows": (150, 100)}, "lookahead_rows"),
+        ({"beta": 0.0}, "beta"),
+        ({"acquire": "auto"}, "acquire"),
         ({"settle_m": -1.0}, "settle_m"),
         ({"method": "magic"}, "method"),
         ({"robot": {"warp_drive": True}}, "warp_drive"),

@@ -1,16 +1,18 @@
 """Closed-loop path following in the simulator (thesis 4.9.2, figure 4.6).
 
-The segmentation-based follower of chapter 4 (:class:`~pipeline.path_following.PathFollower`)
-alone drives the simulated ExaBot along a path of the ``campus`` world from a set of
-starts: on the centre line, 0.5 m left and right of it, at the path's edge pointing
-30 and 45 degrees away from it, and on the centre line under a changed appearance (a
-low autumn sun with hard shadows). Every run begins with the path-acquisition scan
-(:mod:`pipeline.path_following.acquisition`: turn on the spot, score each view for a
-path band ahead, turn back to the best view), then the follower drives; the scan's
-time counts in the run. Frames are 320x240 at 4 Hz of simulated time; each
-command reaches the wheels after the follower's step time measured on the chosen
-device (the latency), applied in simulated time: the previous command keeps driving
-the robot while the frame is being processed.
+The path-following navigator of chapter 4
+(:class:`~pipeline.path_following.navigator.PathNavigator`, the product that
+``exanav follow`` runs) alone drives the simulated ExaBot along a path of the ``campus``
+world from a set of starts: on the centre line, 0.5 m left and right of it, at the
+path's edge pointing 30 and 45 degrees away from it, and on the centre line under a
+changed appearance (a low autumn sun with hard shadows). Every run begins with the
+path-acquisition scan (``acquire=True``: turn on the spot, score each view for a path
+band ahead, turn back to the best view), then the navigator follows; the scan's time
+counts in the run. This module only sets up the worlds and starts, seeds the runs and
+measures them. Frames are 320x240 at 4 Hz of simulated time; each command reaches the
+wheels after the navigator's step time measured on the chosen device (the latency),
+applied in simulated time by :func:`pipeline.runner.run` (``latency_s``): the previous
+command keeps driving the robot while the frame is being processed.
 
 ``exanav experiment follow [--seed N] [--device D] [--json]`` prints::
 
@@ -30,8 +32,9 @@ Measures (all from the simulator's ground truth, sampled every 50 ms of simulate
 * ``time_off_path_s``: simulated time with the robot's centre off the path (the world's
   traversable map, edges included as rendered), after the first ``settle_m``.
 
-The control gains are given for 320x240 and scaled with the frame size (the law sums
-pixel offsets over rows), so a 160x120 run drives like a 320x240 one.
+The control gains and the look-ahead band come from the robot profile
+(:class:`robot.config.RobotConfig`); the navigator scales the gains with the frame size
+(the law sums pixel offsets over rows), so a 160x120 run drives like a 320x240 one.
 """
 
 from __future__ import annotations
@@ -49,16 +52,19 @@ import numpy as np
 
 from maps.atomic import atomic_write_text
 from pipeline.experiments import Experiment
+from pipeline.path_following.acquisition import OPTIONS as ACQUISITION_OPTIONS
 from pipeline.path_following.config import METHODS, PathFollowerConfig, method_config
+from pipeline.path_following.follower import PathFollower
+from pipeline.path_following.navigator import REFERENCE_SIZE, PathNavigator
+from robot.config import RobotConfig
 from robot.types import Command, Pose2D
 
 __all__ = [
     "EXPERIMENTS",
     "CentreLine",
-    "DelayedPlant",
     "FollowSettings",
-    "LookAheadFollower",
     "RunOutcome",
+    "SampledPlant",
     "Start",
     "course_frames",
     "format_beta_table",
@@ -72,9 +78,6 @@ __all__ = [
 ]
 
 _log = logging.getLogger(__name__)
-
-#: Frame size the control gains are given for [px].
-REFERENCE_SIZE = (320, 240)
 
 #: Appearance of the changed-appearance run: a low autumn sun with hard shadows, the
 #: camera's exposure raised for the low sun. (Without the gain, or with an 18 degree
@@ -194,7 +197,7 @@ def standard_starts(half_width_m: float, margin_m: float = 0.1) -> tuple[Start, 
     From there the camera does not see the path ahead: its bottom row meets the ground
     0.64 m ahead of the robot's centre, 0.22 m (30 degrees) or 0.36 m (45 degrees)
     beyond the edge, and its ROI shows the verge. Every run therefore starts with the
-    acquisition scan (:class:`~pipeline.path_following.acquisition.PathAcquisition`,
+    acquisition scan (:class:`~pipeline.path_following.navigator.PathNavigator`,
     docs/FOLLOW.md).
 
     Raises
@@ -223,7 +226,12 @@ def standard_starts(half_width_m: float, margin_m: float = 0.1) -> tuple[Start, 
 # --------------------------------------------------------------------- settings
 @dataclass(frozen=True)
 class FollowSettings:
-    """Course, rates and control gains of the closed-loop experiment.
+    """Course, rates and robot of the closed-loop experiment.
+
+    The navigator is the product's (:class:`~pipeline.path_following.navigator.PathNavigator`):
+    its look-ahead band, gains and camera mounting come from the robot profile
+    (:class:`robot.config.RobotConfig`, ``robot``); ``alpha``, ``beta``, ``max_v`` and
+    ``max_w`` override the profile's for a run (the speed sweep of ``follow-beta``).
 
     Attributes
     ----------
@@ -239,15 +247,15 @@ class FollowSettings:
         Frame (width, height) [px]: 320x240 as the thesis.
     rate_hz : float
         Camera and control rate [Hz] of simulated time (>= 4 in issue 8).
-    alpha, beta : float
-        Control gains of 4.8 at 320x240 [rad/s per px] and [m/s per middle point];
-        scaled to ``size`` (``alpha * (320 / W) * (240 / H)``, ``beta * 240 / H``).
-        Tuned here with the look-ahead band (the follower's own defaults, 1e-4 and
-        2.5e-3, sum every row: docs/FOLLOW.md compares them).
-    max_v, max_w : float
-        Command clips [m/s], [rad/s].
+    alpha, beta : float or None
+        Control gains of 4.8 at 320x240 [rad/s per px] and [m/s per middle point]
+        (the navigator scales them to ``size``); None: the robot profile's
+        ``follow_alpha`` (6e-4) and ``follow_beta`` (1.4e-2).
+    max_v, max_w : float or None
+        Command clips [m/s], [rad/s]; None: the profile's ``follow_max_v`` (0.5) and
+        ``follow_max_w`` (1.5).
     latency_s : float or None
-        Frame-to-command latency [s] in simulated time; None measures the follower's
+        Frame-to-command latency [s] in simulated time; None measures the navigator's
         median step time on the device (:func:`measure_latency`).
     settle_m : float
         Travel [m] after which the lateral error and off-path time are counted.
@@ -261,25 +269,21 @@ class FollowSettings:
         The edge starts' centre stands this far inside the path's edge [m]
         (:func:`standard_starts`).
     acquire : bool
-        Start every run with the path-acquisition scan
-        (:class:`~pipeline.path_following.acquisition.PathAcquisition`); False hands
-        the first frame to the follower (the runs before the scan existed).
+        Start every run with the path-acquisition scan (``PathNavigator(acquire=True)``);
+        False hands the first frame to the follower (the runs before the scan existed).
     acquisition : dict
-        Keyword options of :class:`PathAcquisition` (``scan_deg``, ``turn_rate_rad_s``,
-        ``window_deg``, ``tolerance_deg``, :func:`band_score`'s ``max_range_m``...).
-    lookahead_rows : tuple of 2 int or None
-        ``(top, bottom)``: steer by the middle points of these image rows only, given at
-        320x240 and scaled to ``size`` (:class:`LookAheadFollower`); None uses every
-        row (thesis). Rows 140-165 see the ground 1.2-1.8 m ahead, where both edges of
-        the 2 m path are in view.
+        Options of the scan and its score (``scan_deg``, ``turn_rate_rad_s``,
+        ``window_deg``, ``tolerance_deg``, :func:`band_score`'s ``max_range_m``...:
+        :data:`pipeline.path_following.acquisition.OPTIONS`).
     method : str
         The follower's named configuration (:func:`~pipeline.path_following.config.method_config`):
         ``"thesis"`` (chapter 4 as written) or ``"robust"`` (issue 6).
     follower : dict
         Other :class:`PathFollowerConfig` fields, set on top of ``method``.
     robot : dict
-        :class:`robot.config.RobotConfig` fields of the simulated robot (default: the
-        ExaBot; ``{"no_load_rpm": 400}`` is the faster motor of figure 3.10).
+        :class:`robot.config.RobotConfig` fields of the simulated robot and of the
+        navigator's profile (default: the ExaBot; ``{"no_load_rpm": 400}`` is the faster
+        motor of figure 3.10; ``{"lookahead_far_m": 2.0}`` moves the look-ahead band).
     """
 
     world: str = "campus"
@@ -288,17 +292,16 @@ class FollowSettings:
     end_s_m: float = 48.5
     size: tuple[int, int] = REFERENCE_SIZE
     rate_hz: float = 4.0
-    alpha: float = 6.0e-4
-    beta: float = 1.4e-2
-    max_v: float = 0.5
-    max_w: float = 1.5
+    alpha: float | None = None
+    beta: float | None = None
+    max_v: float | None = None
+    max_w: float | None = None
     latency_s: float | None = None
     settle_m: float = 3.0
     lost_m: float = 3.0
     stall_s: float = 20.0
     sample_dt_s: float = 0.05
     edge_margin_m: float = 0.1
-    lookahead_rows: tuple[int, int] | None = (140, 165)
     method: str = "robust"
     follower: dict[str, Any] = field(default_factory=dict)
     robot: dict[str, Any] = field(default_factory=dict)
@@ -309,8 +312,6 @@ class FollowSettings:
         """Validate; errors name the field, its value and the fix."""
         if self.method not in METHODS:
             raise ValueError(f"method={self.method!r} is not known; use one of {METHODS}")
-        from robot.config import RobotConfig
-
         bad = sorted(set(self.robot) - set(RobotConfig.__dataclass_fields__))
         if bad:
             raise ValueError(f"robot={self.robot}: {bad} are not RobotConfig fields")
@@ -321,10 +322,13 @@ class FollowSettings:
         w, h = self.size
         if min(w, h) < 32:
             raise ValueError(f"size={self.size} must be at least 32x32 px (thesis: 320x240)")
-        for name in ("rate_hz", "alpha", "beta", "max_v", "max_w", "sample_dt_s", "stall_s",
-                     "lost_m"):
+        for name in ("rate_hz", "sample_dt_s", "stall_s", "lost_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}={getattr(self, name)} must be > 0")
+        for name in ("alpha", "beta", "max_v", "max_w"):
+            value = getattr(self, name)
+            if value is not None and not value > 0:
+                raise ValueError(f"{name}={value} must be > 0 (or None: the robot profile's)")
         if self.latency_s is not None and not (math.isfinite(self.latency_s)
                                                and self.latency_s >= 0):
             raise ValueError(
@@ -332,136 +336,72 @@ class FollowSettings:
             )
         if self.settle_m < 0:
             raise ValueError(f"settle_m={self.settle_m} must be >= 0")
-        from pipeline.path_following.acquisition import OPTIONS
-
-        bad = sorted(set(self.acquisition) - set(OPTIONS))
+        if self.acquire not in (True, False):
+            raise ValueError(f"acquire={self.acquire!r} must be true or false")
+        bad = sorted(set(self.acquisition) - set(ACQUISITION_OPTIONS))
         if bad:
-            raise ValueError(f"acquisition={self.acquisition}: {bad} are not PathAcquisition "
-                             f"options; use {', '.join(OPTIONS)}")
-        if self.lookahead_rows is not None:
-            rows = tuple(self.lookahead_rows)
-            if len(rows) != 2 or not 0 <= rows[0] < rows[1] <= REFERENCE_SIZE[1]:
-                raise ValueError(
-                    f"lookahead_rows={self.lookahead_rows} must be (top, bottom) rows of a "
-                    f"320x240 frame with 0 <= top < bottom <= 240 (None: every row)"
-                )
+            raise ValueError(f"acquisition={self.acquisition}: {bad} are not acquisition "
+                             f"options; use {', '.join(ACQUISITION_OPTIONS)}")
+        self.robot_config()  # validates the profile with the gains set here
 
     def follower_config(self) -> PathFollowerConfig:
-        """Return the follower's configuration with the gains scaled to :attr:`size`."""
-        w, h = self.size
-        rw, rh = REFERENCE_SIZE
-        return method_config(self.method, **{
-            **self.follower,
-            "alpha": self.alpha * (rw / w) * (rh / h),
-            "beta": self.beta * rh / h,
-            "max_v": self.max_v,
-            "max_w": self.max_w,
-        })
+        """Return the segmentation follower's configuration (``method`` and ``follower``)."""
+        return method_config(self.method, **self.follower)
 
-    def robot_config(self) -> Any:
-        """Return the simulated robot's :class:`robot.config.RobotConfig`."""
-        from robot.config import RobotConfig
+    def robot_config(self) -> RobotConfig:
+        """Return the robot profile: ``robot`` with the gains and clips set here."""
+        gains = {f"follow_{name}": getattr(self, name)
+                 for name in ("alpha", "beta", "max_v", "max_w")
+                 if getattr(self, name) is not None}
+        return RobotConfig(**{**self.robot, **gains})
 
-        return RobotConfig(**self.robot)
-
-    def make_follower(self, device: str | None = None) -> Any:
-        """Build the navigator: a :class:`PathFollower`, wrapped for the look-ahead."""
-        from pipeline.path_following.follower import PathFollower
-
-        follower = PathFollower(self.follower_config(), device=device)
-        if self.lookahead_rows is None:
-            return follower
-        k = self.size[1] / REFERENCE_SIZE[1]
-        top, bottom = (round(r * k) for r in self.lookahead_rows)
-        return LookAheadFollower(follower, (top, max(bottom, top + 1)),
-                                 min_points=max(1, round(5 * k)))
-
-    def make_navigator(self, follower: Any, frame_delay: int = 0) -> Any:
-        """Return what drives a run: ``follower`` behind the acquisition scan (``acquire``).
-
-        The scan's ground geometry is the simulated camera's mounting (height, tilt,
-        field of view): what a real robot knows of its own camera. ``frame_delay`` is the
-        runner's ``latency_frames`` (frames older than the odometry that comes with them).
-        """
-        if not self.acquire:
-            return follower
-        from pipeline.path_following.acquisition import GroundCamera, PathAcquisition
+    def camera_config(self) -> Any:
+        """Return the simulated camera: ``size``, mounted as the robot profile says."""
         from robot.sim import CameraConfig
 
-        cam = CameraConfig(width=self.size[0], height=self.size[1])
-        ground = GroundCamera(height_m=cam.height_m, tilt_deg=cam.tilt_deg,
-                              hfov_deg=cam.hfov_deg, forward_m=cam.forward_m)
-        return PathAcquisition(follower, ground, frame_delay=frame_delay, **self.acquisition)
+        cfg = self.robot_config()
+        return CameraConfig(width=self.size[0], height=self.size[1],
+                            height_m=cfg.camera_height_m, tilt_deg=cfg.camera_tilt_deg,
+                            hfov_deg=cfg.camera_hfov_deg, forward_m=cfg.camera_forward_m)
+
+    def make_follower(self, device: str | None = None) -> PathFollower:
+        """Build the segmentation follower the navigator steers with."""
+        return PathFollower(self.follower_config(), device=device)
+
+    def make_navigator(
+        self,
+        device: str | None = None,
+        *,
+        follower: PathFollower | None = None,
+        frame_delay: int = 0,
+        acquire: bool | None = None,
+    ) -> PathNavigator:
+        """Build what drives a run: the product's :class:`PathNavigator` for these settings.
+
+        Parameters
+        ----------
+        device : str, optional
+            Warp device of a follower built here.
+        follower : PathFollower, optional
+            Reuse this follower (one per experiment: its kernels compile once).
+        frame_delay : int
+            The runner's latency in whole frames (frames older than the odometry that
+            comes with them).
+        acquire : bool, optional
+            Override :attr:`acquire` (the latency probe runs without the scan).
+        """
+        navigator = PathNavigator(
+            follower if follower is not None else self.make_follower(device),
+            self.robot_config(),
+            acquire=self.acquire if acquire is None else acquire,
+            frame_delay=frame_delay,
+            acquisition=dict(self.acquisition),
+        )
+        navigator.lookahead(*self.size)  # the band must be visible at this size
+        return navigator
 
 
-# ------------------------------------------------------------------ look-ahead
-class LookAheadFollower:
-    """The path follower with its control law (4.8) on a band of image rows.
-
-    The thesis sums the middle points of every row of the path region, from the image
-    bottom up to the horizon. On the ExaBot's camera (0.40 m high, 66 degrees wide),
-    the rows nearest the robot see less ground than the path is wide: both edges are
-    out of the frame, the middle point is the image centre whatever the robot's offset,
-    and those rows only dilute the sum. Rows near the horizon span metres of path each
-    and on a bend pull the robot to the inside of the curve long before it gets there.
-    This wrapper keeps the middle points of the rows ``top <= row < bottom`` (the
-    look-ahead) and applies the same law, with the follower's own gains, to them.
-    Everything else is the follower's result unchanged.
-
-    Parameters
-    ----------
-    follower : PathFollower
-        Its ``config`` gives alpha, beta, max_v and max_w.
-    rows : tuple of 2 int
-        ``(top, bottom)`` image rows [px], ``0 <= top < bottom``.
-    min_points : int
-        With fewer middle points than this in the band, the law uses the ``bottom -
-        top`` middle points nearest the band instead (none at all: the follower's own
-        command).
-    """
-
-    def __init__(self, follower: Any, rows: tuple[int, int], min_points: int = 5) -> None:
-        top, bottom = (int(r) for r in rows)
-        if not 0 <= top < bottom:
-            raise ValueError(f"rows={rows!r} must be (top, bottom) image rows, 0 <= top < bottom")
-        if min_points < 1:
-            raise ValueError(f"min_points={min_points} must be >= 1")
-        self.follower = follower
-        self.rows = (top, bottom)
-        self.min_points = int(min_points)
-
-    def reset(self) -> None:
-        """Forget the follower's temporal state, if it keeps any."""
-        if hasattr(self.follower, "reset"):
-            self.follower.reset()
-
-    def step(self, frame: np.ndarray, odometry: Pose2D | None = None) -> Any:
-        """Run the follower on ``frame`` and steer by the look-ahead's middle points."""
-        import dataclasses
-
-        from pipeline.path_following.control import control_law
-
-        result = self.follower.step(frame, odometry)
-        if result.status == "no_path":
-            return result
-        top, bottom = self.rows
-        every = result.midpoints
-        mids = every[(every[:, 0] >= top) & (every[:, 0] < bottom)]
-        if mids.shape[0] < self.min_points:
-            # The path region does not reach the band (a shadow edge or a bend cuts it
-            # short): steer by as many of its rows as the band holds, those nearest
-            # the band, rather than stop or speed up on a different count of rows.
-            if every.shape[0] == 0:
-                return result
-            order = np.argsort(np.abs(every[:, 0] - 0.5 * (top + bottom - 1)), kind="stable")
-            mids = every[np.sort(order[: bottom - top])]
-        cfg = self.follower.config
-        command = control_law(mids[:, 1], frame.shape[1], alpha=cfg.alpha, beta=cfg.beta,
-                              max_v=cfg.max_v, max_w=cfg.max_w)
-        return dataclasses.replace(result, command=command, midpoints=mids)
-
-
-# ---------------------------------------------------------------- delayed plant
+# ------------------------------------------------------------------ the plant
 @dataclass
 class _Sample:
     t: float
@@ -472,37 +412,29 @@ class _Sample:
     on_path: bool
 
 
-class DelayedPlant:
-    """A simulator whose commands take effect ``latency_s`` after the frame was taken.
+class SampledPlant:
+    """The simulator as the runner's plant, its true pose sampled for the measures.
 
-    For the :func:`pipeline.runner.run` loop: in each camera period ``dt``, the previous
-    command drives for the first ``latency_s`` (the follower is still working on the
-    frame), the new one for the rest. The runner's ``latency_frames`` takes the whole
-    periods of longer latencies; pass only the remainder here. The true pose is sampled
-    every ``sample_dt_s`` for the measures.
+    :func:`pipeline.runner.run` applies the latency (``latency_s``: the previous command
+    drives for the latency's remainder of each period, the new one for the rest); this
+    plant drives each piece in steps of at most ``sample_dt_s`` and records the true
+    pose after each, projected on the centre line.
 
     Parameters
     ----------
     sim : robot.sim.Simulation
     line : CentreLine
         Centre line the samples are projected on.
-    latency_s : float
-        In ``[0, dt)`` of the runner's period [s].
     sample_dt_s : float
-        Ground-truth sampling period [s].
+        Ground-truth sampling period [s] (> 0).
     """
 
-    def __init__(self, sim: Any, line: CentreLine, latency_s: float,
-                 sample_dt_s: float = 0.05) -> None:
-        if not latency_s >= 0:
-            raise ValueError(f"latency_s={latency_s} must be >= 0")
+    def __init__(self, sim: Any, line: CentreLine, sample_dt_s: float = 0.05) -> None:
         if not sample_dt_s > 0:
             raise ValueError(f"sample_dt_s={sample_dt_s} must be > 0")
         self.sim = sim
         self.line = line
-        self.latency_s = float(latency_s)
         self.sample_dt_s = float(sample_dt_s)
-        self._previous = Command.stop()
         self.samples: list[_Sample] = []
         self._travel = 0.0
         self.best_s_m = -math.inf
@@ -524,15 +456,10 @@ class DelayedPlant:
         return self.sim.true_pose
 
     def step(self, command: Command, dt: float) -> None:
-        """Drive ``dt`` seconds: the previous command for the latency, then ``command``."""
-        if self.latency_s >= dt:
-            raise ValueError(
-                f"latency_s={self.latency_s} must be < the period dt={dt}; give the runner "
-                f"latency_frames={int(self.latency_s // dt)} and the remainder here"
-            )
-        self._drive(self._previous, self.latency_s)
-        self._drive(command, dt - self.latency_s)
-        self._previous = command
+        """Drive ``command`` for ``dt`` seconds, sampling the true pose on the way."""
+        if not dt >= 0:
+            raise ValueError(f"dt={dt} must be >= 0 seconds")
+        self._drive(command, dt)
 
     # measures --------------------------------------------------------------------------
     def _drive(self, command: Command, duration: float) -> None:
@@ -608,7 +535,7 @@ def _seed(seed: int, k: int) -> int:
     return int(np.random.SeedSequence([int(seed), 0xF011, k]).generate_state(1)[0] & 0x7FFFFFFF)
 
 
-def _metrics(plant: DelayedPlant, settings: FollowSettings, completed: bool,
+def _metrics(plant: SampledPlant, settings: FollowSettings, completed: bool,
              start_s: float) -> dict[str, Any]:
     samples = plant.samples
     after = [p for p in samples if p.travel_m >= settings.settle_m] or samples
@@ -644,7 +571,8 @@ class RunOutcome:
     duration_s : float
         Simulated time of the run [s].
     stop_reason : str
-        ``"end"`` (completed), ``"lost"``, ``"stalled"`` or ``"time"``.
+        ``"end"`` (completed), ``"lost"``, ``"stalled"``, ``"failed"`` (the acquisition
+        scan found no path band) or ``"time"``.
     """
 
     record: dict[str, Any]
@@ -662,25 +590,25 @@ def run_start(
     latency_s: float,
     seed: int = 0,
     device: str | None = None,
-    follower: Any = None,
+    navigator: PathNavigator | None = None,
     world: Any = None,
 ) -> RunOutcome:
-    """Drive one start to the end of the course (or until lost or stalled).
+    """Drive one start to the end of the course (or until lost, stalled or failed).
 
     Parameters
     ----------
     start : Start
     settings : FollowSettings
     latency_s : float
-        Frame-to-command latency in simulated time [s] (>= 0).
+        Frame-to-command latency in simulated time [s] (>= 0), applied by the runner.
     seed : int
         Seeds the simulator (odometry errors, sensor noise).
     device : str, optional
-        Warp device of the renderer and of a follower built here.
-    follower : PathFollower or LookAheadFollower, optional
-        Reused across runs (its ``reset`` is called first, forgetting any temporal
-        state); built from ``settings`` when None. With ``settings.acquire`` it drives
-        behind a new acquisition scan (:meth:`FollowSettings.make_navigator`).
+        Warp device of the renderer and of a navigator built here.
+    navigator : PathNavigator, optional
+        Reused across runs (its ``reset`` is called first: a new run); its
+        ``frame_delay`` must be the latency's whole frames at ``settings.rate_hz``.
+        Built from ``settings`` when None (:meth:`FollowSettings.make_navigator`).
     world : robot.sim.World, optional
         A baked world whose spec to use (default: ``settings.world``); it is rendered
         with the start's appearance (the world's default when the start gives none).
@@ -690,29 +618,33 @@ def run_start(
     RunOutcome
     """
     from pipeline.runner import run
-    from robot.sim import Appearance, CameraConfig, Simulation
+    from robot.sim import Appearance, Simulation
     from robot.sim.world import build_world
 
     if not (math.isfinite(latency_s) and latency_s >= 0):
         raise ValueError(f"latency_s={latency_s} must be >= 0 seconds")
+    frames_late = latency_frames(latency_s, settings.rate_hz)
+    if navigator is None:
+        navigator = settings.make_navigator(device, frame_delay=frames_late)
+    elif navigator.frame_delay != frames_late:
+        raise ValueError(
+            f"navigator.frame_delay={navigator.frame_delay} but latency_s={latency_s} is "
+            f"{frames_late} whole frames at {settings.rate_hz} Hz; build it with "
+            f"settings.make_navigator(frame_delay={frames_late})"
+        )
     appearance = Appearance(**start.appearance) if start.appearance else None
     baked = build_world(world.spec if world is not None else settings.world, appearance)
-    width, height = settings.size
-    follower = follower or settings.make_follower(device)
+    robot = settings.robot_config()
     line = path_line(baked, settings.path)
     end_s = min(settings.end_s_m, line.length_m)
     pose = line.pose_at(settings.start_s_m, start.lateral_m, math.radians(start.heading_deg))
-    sim = Simulation(baked, settings.robot_config(), seed=seed, device=device, start=pose,
-                     camera=CameraConfig(width=width, height=height))
-    dt = 1.0 / settings.rate_hz
-    frames_late = int(latency_s // dt)
-    navigator = settings.make_navigator(follower, frame_delay=frames_late)
-    plant = DelayedPlant(sim, line, latency_s - frames_late * dt, settings.sample_dt_s)
-    if hasattr(navigator, "reset"):  # a new run: forget any temporal state
-        navigator.reset()
+    sim = Simulation(baked, robot, seed=seed, device=device, start=pose,
+                     camera=settings.camera_config())
+    plant = SampledPlant(sim, line, settings.sample_dt_s)
+    navigator.reset()  # a new run: forget the scan and any temporal state
     state = {"completed": False, "reason": "time", "best": plant.best_s_m, "since": 0.0}
     course = end_s - settings.start_s_m
-    max_time = 4.0 * course / max(settings.max_v, 1e-3) + 60.0
+    max_time = 4.0 * course / max(robot.follow_max_v, 1e-3) + 60.0
 
     def stop_when(_log: Any) -> bool:
         last = plant.samples[-1]
@@ -731,14 +663,28 @@ def run_start(
 
     meta = {"world": baked.name, "path": settings.path, "start": start.name,
             "latency_s": latency_s, "seed": seed}
-    log = run(navigator, plant, rate_hz=settings.rate_hz, latency_frames=frames_late,
+    log = run(navigator, plant, rate_hz=settings.rate_hz, latency_s=latency_s,
               max_time_s=max_time, stop_when=stop_when, meta=meta)
+    if log.stop_reason == "failed":  # the scan saw no path band: the navigator stopped
+        state["reason"] = "failed"
     record = {"start": start.name,
               **_metrics(plant, settings, state["completed"], settings.start_s_m)}
     log.meta["stop_reason"] = state["reason"]
     log.meta.update(record)
     _log.info("follow %s: %s (%s)", start.name, record, state["reason"])
     return RunOutcome(record, log, baked, line, plant.samples[-1].t, state["reason"])
+
+
+def latency_frames(latency_s: float, rate_hz: float) -> int:
+    """Return the whole camera periods in a latency, as :func:`pipeline.runner.run` splits it.
+
+    The navigator's ``frame_delay`` (its scan views are that many frames older than
+    their odometry).
+    """
+    from pipeline.runner import _split_latency
+
+    frames, _ = _split_latency(latency_s, None, 1.0 / rate_hz)
+    return frames
 
 
 def course_frames(settings: FollowSettings, device: str | None, n: int = 10) -> list[np.ndarray]:
@@ -749,14 +695,13 @@ def course_frames(settings: FollowSettings, device: str | None, n: int = 10) -> 
     list of ndarray of shape (H, W, 3), uint8
         At :attr:`FollowSettings.size`, the world's default appearance.
     """
-    from robot.sim import CameraConfig, Simulation
+    from robot.sim import Simulation
     from robot.sim.world import build_world
 
     world = build_world(settings.world)
     line = path_line(world, settings.path)
-    width, height = settings.size
-    sim = Simulation(world, seed=0, device=device,
-                     camera=CameraConfig(width=width, height=height))
+    sim = Simulation(world, settings.robot_config(), seed=0, device=device,
+                     camera=settings.camera_config())
     frames = []
     for s in np.linspace(settings.start_s_m, min(settings.end_s_m, line.length_m), n):
         rgb, _ = sim.render(line.pose_at(float(s)))
@@ -817,7 +762,7 @@ def _run_all(
     device: str | None,
     report: Path | None,
     latency_s: float | None = None,
-    follower: Any = None,
+    follower: PathFollower | None = None,
     stop_on_failure: bool = False,
 ) -> tuple[list[dict[str, Any]], float, str, list[float]]:
     from kernels.device import resolve_device
@@ -828,8 +773,10 @@ def _run_all(
     if latency_s is None:
         latency_s = settings.latency_s
     if latency_s is None:
-        latency_s = measure_latency(follower, course_frames(settings, device))
-        _log.info("follow: measured latency %.1f ms on %s", 1e3 * latency_s, device)
+        latency_s = _measure_navigator(settings, follower, device)
+    navigator = settings.make_navigator(
+        follower=follower, frame_delay=latency_frames(latency_s, settings.rate_hz)
+    )
     world = build_world(settings.world)
     line = path_line(world, settings.path)
     starts = _select(standard_starts(line.half_width_m, settings.edge_margin_m), names)
@@ -837,7 +784,7 @@ def _run_all(
     speeds: list[float] = []
     for k, start in enumerate(starts):
         out = run_start(start, settings, latency_s=latency_s, seed=_seed(seed, k),
-                        device=device, follower=follower, world=world)
+                        device=device, navigator=navigator, world=world)
         runs.append(out.record)
         speeds.append(out.record["distance_m"] / max(out.duration_s, 1e-9))
         if report is not None:
@@ -845,6 +792,14 @@ def _run_all(
         if stop_on_failure and not out.record["completed"]:
             break
     return runs, latency_s, device, speeds
+
+
+def _measure_navigator(settings: FollowSettings, follower: PathFollower, device: str) -> float:
+    """Median step time [s] of the navigator following (no scan) on frames of the course."""
+    probe = settings.make_navigator(follower=follower, acquire=False)
+    latency_s = measure_latency(probe, course_frames(settings, device))
+    _log.info("follow: measured latency %.1f ms on %s", 1e3 * latency_s, device)
+    return latency_s
 
 
 def run_follow(seed: int = 0, device: str | None = None, **options: Any) -> dict[str, Any]:
@@ -878,8 +833,8 @@ def run_follow(seed: int = 0, device: str | None = None, **options: Any) -> dict
         "latency_ms": round(1e3 * latency_s, 2),
         "rate_hz": settings.rate_hz,
         "size": f"{settings.size[0]}x{settings.size[1]}",
-        "alpha": settings.alpha,
-        "beta": settings.beta,
+        "alpha": settings.robot_config().follow_alpha,
+        "beta": settings.robot_config().follow_beta,
         "course_m": round(settings.end_s_m - settings.start_s_m, 2),
     }
     if report is not None:
@@ -946,12 +901,12 @@ def run_beta_sweep(seed: int = 0, device: str | None = None, **options: Any) -> 
     opts.setdefault("max_v", round(pulses * cfg.metres_per_pulse / cfg.pid_period_s, 3))
     settings, names, report = _options(opts)
     if betas is None:
-        betas = [round(f * settings.beta, 6) for f in BETA_FACTORS]
+        betas = [round(f * settings.robot_config().follow_beta, 6) for f in BETA_FACTORS]
     dev = resolve_device(device)
+    follower = settings.make_follower(dev)
     latency_s = settings.latency_s
     if latency_s is None:
-        probe = settings.make_follower(dev)
-        latency_s = measure_latency(probe, course_frames(settings, dev))
+        latency_s = _measure_navigator(settings, follower, dev)
     if back_to_back:
         settings = FollowSettings(
             **{**settings.__dict__, "rate_hz": device_rate_hz(latency_s, camera_hz)}
@@ -962,7 +917,8 @@ def run_beta_sweep(seed: int = 0, device: str | None = None, **options: Any) -> 
         s = FollowSettings(**{**settings.__dict__, "beta": beta})
         sub = report / f"beta_{beta:g}" if report is not None else None
         runs, _, _, speeds = _run_all(s, names, seed=seed, device=dev, report=sub,
-                                      latency_s=latency_s, stop_on_failure=True)
+                                      latency_s=latency_s, follower=follower,
+                                      stop_on_failure=True)
         ok = all(r["completed"] for r in runs)
         sweep.append({"beta": beta, "all_completed": ok,
                       "mean_speed_m_s": round(float(np.mean(speeds)), 4), "runs": runs})
@@ -975,7 +931,7 @@ def run_beta_sweep(seed: int = 0, device: str | None = None, **options: Any) -> 
         "latency_ms": round(1e3 * latency_s, 2),
         "rate_hz": round(settings.rate_hz, 3),
         "size": f"{settings.size[0]}x{settings.size[1]}",
-        "max_v": settings.max_v,
+        "max_v": settings.robot_config().follow_max_v,
         "robot": dict(settings.robot),
         "sweep": sweep,
         "max_beta": best,

@@ -3,9 +3,20 @@
 :class:`PathFollower` runs horizon detection, median blur, segmentation (graph-based or
 Quick shift), segment Gaussian models, the ROI path model, classification, contour
 extraction and the control law; :class:`PathFollowerConfig` holds every threshold.
+:class:`PathNavigator` (built by :func:`make_path_navigator`) is the follower in closed
+loop: the control law on a look-ahead band with the robot profile's gains, behind the
+path-acquisition scan.
 """
 
 from pipeline.path_following.config import PathFollowerConfig
 from pipeline.path_following.follower import STAGES, PathFollower, PathResult
+from pipeline.path_following.navigator import PathNavigator, make_path_navigator
 
-__all__ = ["STAGES", "PathFollower", "PathFollowerConfig", "PathResult"]
+__all__ = [
+    "STAGES",
+    "PathFollower",
+    "PathFollowerConfig",
+    "PathNavigator",
+    "PathResult",
+    "make_path_navigator",
+]

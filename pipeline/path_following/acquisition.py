@@ -3,10 +3,12 @@
 The chapter-4 follower learns what the path looks like from its ROI, a patch of ground
 just ahead of the robot (4.6.2). When the robot is placed at the side of the road
 pointing away from it (4.9.2, figure 4.6), that patch shows the verge and the follower
-models and follows the verge. :class:`PathAcquisition` runs before the follower, on
-every start: it turns on the spot through a scan of headings measured by odometry
-(``scan_deg`` to the right of the initial heading, then to the left), scores each view
-with :func:`band_score`, turns back to the best heading and hands over to the follower.
+models and follows the verge. The acquisition scan (:class:`Scan`, run by
+:class:`~pipeline.path_following.navigator.PathNavigator` before it follows) turns on
+the spot through a scan of headings measured by odometry (``scan_deg`` to the right of
+the initial heading, then to the left), scores each view with :func:`band_score`,
+turns back to the best heading and hands over to the follower; when no view shows a
+band, the scan fails rather than drive on.
 
 The cue is ground-plane geometry. Each view's path region is the follower's own mask
 (the region its ROI model classifies as path); :class:`GroundCamera` back-projects the
@@ -29,22 +31,24 @@ import logging
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
-from pipeline.navigator import NavigatorOutput
-from robot.types import Command, Pose2D
+from robot.config import RobotConfig
+from robot.types import Command
 
-__all__ = ["OPTIONS", "GroundCamera", "PathAcquisition", "band_score", "best_heading"]
+__all__ = ["OPTIONS", "SCAN_OPTIONS", "SCORE_OPTIONS", "GroundCamera", "Scan", "band_score",
+           "best_heading"]
 
 _log = logging.getLogger(__name__)
 
-#: :func:`band_score`'s keyword options, which :class:`PathAcquisition` passes on.
+#: :func:`band_score`'s keyword options, which the scan passes on.
 SCORE_OPTIONS = ("max_range_m", "min_width_m", "max_width_m", "width_ratio", "width_slope")
-#: The keyword options of :class:`PathAcquisition` a user sets (``frame_delay`` follows
-#: from the runner's latency instead).
-OPTIONS = ("scan_deg", "turn_rate_rad_s", "tolerance_deg", "window_deg", *SCORE_OPTIONS)
+#: :class:`Scan`'s keyword options a user sets (``frame_delay`` follows from the runner's
+#: latency instead).
+SCAN_OPTIONS = ("scan_deg", "turn_rate_rad_s", "tolerance_deg", "window_deg")
+#: Every acquisition option (``PathNavigator(acquisition=...)``).
+OPTIONS = (*SCAN_OPTIONS, *SCORE_OPTIONS)
 
 
 def _wrap(angle: float) -> float:
@@ -72,7 +76,8 @@ class GroundCamera:
     Square pixels, principal point at the image centre, no distortion: the model of
     :class:`robot.sim.CameraConfig` with ``k1 = k2 = 0``. Without roll, every image row
     sees a ground line at one distance ahead, so :meth:`rows` gives per-row distances
-    and per-column lateral scales.
+    and per-column lateral scales. The defaults are the ExaBot's
+    (:class:`robot.config.RobotConfig`); :meth:`from_robot` reads any robot profile.
     """
 
     height_m: float = 0.40
@@ -91,6 +96,58 @@ class GroundCamera:
             )
         if not 1.0 <= self.hfov_deg <= 170.0:
             raise ValueError(f"hfov_deg={self.hfov_deg} must be in [1, 170] degrees")
+
+    @classmethod
+    def from_robot(cls, robot: RobotConfig) -> GroundCamera:
+        """Return the camera mounting of a robot profile (its ``camera_*`` fields)."""
+        return cls(height_m=robot.camera_height_m, tilt_deg=robot.camera_tilt_deg,
+                   hfov_deg=robot.camera_hfov_deg, forward_m=robot.camera_forward_m)
+
+    def band_rows(self, width: int, height: int, near_m: float, far_m: float) -> tuple[int, int]:
+        """Image rows whose whole ground strip lies between two distances ahead.
+
+        Parameters
+        ----------
+        width, height : int
+            Frame size [px].
+        near_m, far_m : float
+            Ground distances ahead of the robot's centre [m], ``0 <= near_m < far_m``.
+
+        Returns
+        -------
+        (int, int)
+            ``(top, bottom)``: rows ``top <= row < bottom`` see the ground from
+            ``near_m`` to ``far_m`` ahead (each row's near and far edges inside them).
+
+        Raises
+        ------
+        ValueError
+            If no whole row of a ``width`` x ``height`` frame lies between the two
+            distances (the band is above the horizon, below the bottom row, or thinner
+            than a row): the message gives the ground the frame sees.
+
+        Notes
+        -----
+        The ExaBot's camera at 320x240 with 1.25-1.85 m gives rows 140-164
+        (``(140, 165)``); at 160x120 ``(70, 82)``, at 640x480 ``(280, 330)``.
+        """
+        if not 0 <= near_m < far_m:
+            raise ValueError(f"near_m={near_m}, far_m={far_m}: need 0 <= near_m < far_m [m]")
+        edges, _ = self.rows(width, height)
+        # edges[r] is row r's far edge and edges[r + 1] its near edge (rows go nearer
+        # downwards); a small tolerance keeps a band whose limit is a row edge stable
+        # against rounding.
+        inside = (edges[:-1] <= far_m + 1e-9) & (edges[1:] >= near_m - 1e-9)
+        rows = np.flatnonzero(inside)
+        if rows.size == 0:
+            seen = edges[np.isfinite(edges)]
+            far_seen = f"{seen.max():.2f}" if seen.size else "no ground"
+            raise ValueError(
+                f"near_m={near_m}, far_m={far_m}: no whole image row of a {width}x{height} "
+                f"frame sees the ground between them (it sees {edges[-1]:.2f} to {far_seen} m "
+                f"ahead); choose look-ahead distances inside that range, at least a row apart"
+            )
+        return int(rows[0]), int(rows[-1]) + 1
 
     def rows(self, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
         """Ground geometry of a ``width`` x ``height`` frame's rows.
@@ -261,30 +318,32 @@ def best_heading(
     return float(h[k]), float(smooth[k])
 
 
-class PathAcquisition:
-    """Find the path by a scan on the spot, then hand over to a follower (a Navigator).
 
-    Phases (``info["phase"]``, status ``"acquiring"`` until the hand-over):
+
+class Scan:
+    """The acquisition scan's state machine: odometric headings and view scores in, turns out.
+
+    Phases (:attr:`phase`):
 
     ``scan_right``
-        Turn right at ``turn_rate_rad_s`` until ``scan_deg`` right of the initial
-        odometric heading; every frame is scored.
+        Turn right at ``turn_rate_rad_s`` until ``scan_deg`` right of the heading the
+        scan began at; every frame is a scored view (:meth:`view`).
     ``scan_left``
-        Turn left until ``scan_deg`` left of it; every frame is scored.
+        Turn left until ``scan_deg`` left of it; every frame is a scored view.
     ``return``
-        Turn to the heading :func:`best_heading` chose (the initial one when no view
-        scored above 0), proportionally, within ``tolerance_deg``.
-    ``follow``
-        The follower's output, unchanged.
+        Turn to the heading :func:`best_heading` chose, proportionally, until within
+        ``tolerance_deg`` of it; then ``done``.
+    ``done``
+        Hand over to the follower (:meth:`turn` returns None).
+    ``failed``
+        No view scored above 0: there is no path band to turn to (:attr:`failure`).
+
+    The scan spans only ``+-scan_deg`` of the heading it began at: a path seen behind the
+    robot is the same path the other way, so the way the robot was put down gives the
+    direction of travel (figure 4.6).
 
     Parameters
     ----------
-    navigator : Navigator
-        The follower (:class:`PathFollower` or a wrapper of it): its ``step`` result must
-        have a ``mask`` (the path region, :attr:`PathResult.mask`). Its ``reset`` (if
-        any) is called after every scored view and at the hand-over.
-    camera : GroundCamera, optional
-        The camera's mounting (default: the ExaBot's).
     scan_deg : float
         Half-width of the scan around the initial heading [deg], in (0, 180].
     turn_rate_rad_s : float
@@ -296,22 +355,18 @@ class PathAcquisition:
         Averaging window of :func:`best_heading` [deg] (>= 0).
     frame_delay : int
         Frames by which each frame is older than the odometry that comes with it (the
-        runner's ``latency_frames``, >= 0): a view is scored at the heading it was taken.
-    **score
-        Keyword arguments of :func:`band_score`.
+        runner's latency in whole frames, >= 0): a view is scored at the heading it was
+        taken.
     """
 
     def __init__(
         self,
-        navigator: Any,
-        camera: GroundCamera | None = None,
         *,
         scan_deg: float = 90.0,
         turn_rate_rad_s: float = 0.8,
         tolerance_deg: float = 3.0,
         window_deg: float = 30.0,
         frame_delay: int = 0,
-        **score: Any,
     ) -> None:
         if not 0 < scan_deg <= 180:
             raise ValueError(f"scan_deg={scan_deg} must be in (0, 180] degrees")
@@ -321,104 +376,94 @@ class PathAcquisition:
             raise ValueError(f"tolerance_deg={tolerance_deg} must be > 0")
         if not window_deg >= 0:
             raise ValueError(f"window_deg={window_deg} must be >= 0")
-        if int(frame_delay) != frame_delay or frame_delay < 0:
+        if isinstance(frame_delay, bool) or int(frame_delay) != frame_delay or frame_delay < 0:
             raise ValueError(f"frame_delay={frame_delay!r} must be an integer >= 0 (frames)")
-        bad = sorted(set(score) - set(SCORE_OPTIONS))
-        if bad:
-            raise ValueError(f"{bad} are not band_score options; use {', '.join(SCORE_OPTIONS)}")
-        self.navigator = navigator
-        self.camera = camera or GroundCamera()
         self.scan_rad = math.radians(scan_deg)
         self.turn_rate = float(turn_rate_rad_s)
         self.tolerance = math.radians(tolerance_deg)
         self.window = math.radians(window_deg)
         self.frame_delay = int(frame_delay)
-        self.score_options = dict(score)
-        band_score(np.zeros((2, 2), np.uint8), self.camera, **self.score_options)  # validate
-        self.reset()
+        self.begin(0.0)
 
-    def reset(self) -> None:
-        """Start afresh: the next frame begins a new scan (a new run)."""
-        self.phase = "start"
+    def begin(self, theta: float) -> None:
+        """Start a scan at the odometric heading ``theta`` [rad]: forget any earlier one."""
+        self.phase = "scan_right"
         self.headings: list[float] = []
         self.scores: list[float] = []
         self.target_rad = 0.0
         self.target_score = 0.0
+        self.failure = ""
         self._heading = 0.0
-        self._last_theta = 0.0
+        self._last_theta = float(theta)
         self._recent: deque[float] = deque(maxlen=self.frame_delay + 1)
-        if hasattr(self.navigator, "reset"):
-            self.navigator.reset()
 
-    def _track(self, odometry: Pose2D) -> float:
-        """Unwrapped odometric heading relative to the first frame's [rad]."""
-        if self.phase == "start":
-            self._last_theta = odometry.theta
-            self._heading = 0.0
-        else:
-            self._heading += _wrap(odometry.theta - self._last_theta)
-            self._last_theta = odometry.theta
+    @property
+    def scanning(self) -> bool:
+        """True while frames are scored (``scan_right`` and ``scan_left``)."""
+        return self.phase in ("scan_right", "scan_left")
+
+    def track(self, theta: float) -> float:
+        """Unwrapped heading [rad] relative to where the scan began, from odometry ``theta``."""
+        self._heading += _wrap(float(theta) - self._last_theta)
+        self._last_theta = float(theta)
         return self._heading
 
-    def step(self, frame: np.ndarray, odometry: Pose2D | None = None) -> NavigatorOutput:
-        """Scan, return or follow for one frame with the robot's odometric pose."""
-        if self.phase == "follow":
-            return self.navigator.step(frame, odometry)
-        if odometry is None:
-            raise ValueError("odometry is None; the acquisition scan turns by odometry")
-        heading = self._track(odometry)
-        if self.phase == "start":
-            self.phase = "scan_right"
-        if self.phase in ("scan_right", "scan_left"):
-            result = self.navigator.step(frame, odometry)
-            mask = getattr(result, "mask", None)
-            if mask is None:
-                raise ValueError(
-                    f"{type(self.navigator).__name__}.step returned no mask; wrap a follower "
-                    f"whose result has the path region (PathResult.mask)"
-                )
-            score = band_score(mask, self.camera, **self.score_options) if mask.size else 0.0
-            if hasattr(self.navigator, "reset"):
-                self.navigator.reset()  # each view is scored on its own
-            self._recent.append(heading)
-            self.headings.append(self._recent[0])  # where this (possibly older) frame was taken
-            self.scores.append(score)
-            if self.phase == "scan_right" and heading <= -self.scan_rad:
-                self.phase = "scan_left"
-            if self.phase == "scan_left" and heading >= self.scan_rad:
-                self._choose()
-            else:
-                w = -self.turn_rate if self.phase == "scan_right" else self.turn_rate
-                return self._output(Command(0.0, w), heading, score, result.timings_ms)
-        err = self.target_rad - heading
-        if abs(err) <= self.tolerance:
-            self.phase = "follow"
-            if hasattr(self.navigator, "reset"):
-                self.navigator.reset()
+    def view(self, heading: float, score: float) -> None:
+        """Record a scored view taken with the robot at ``heading`` [rad] (from :meth:`track`).
+
+        The view's heading is the one ``frame_delay`` frames ago, where its frame was
+        taken. Ends ``scan_right`` past ``-scan_deg`` and ``scan_left`` past ``scan_deg``,
+        then chooses the heading to return to (or fails: no view scored above 0).
+        """
+        if not self.scanning:
+            raise ValueError(f"view() in phase {self.phase!r}; views are scored while scanning")
+        if not (math.isfinite(score) and score >= 0):
+            raise ValueError(f"score={score} must be a finite band_score >= 0 [m]")
+        self._recent.append(heading)
+        self.headings.append(self._recent[0])
+        self.scores.append(float(score))
+        if self.phase == "scan_right" and heading <= -self.scan_rad:
+            self.phase = "scan_left"
+        if self.phase == "scan_left" and heading >= self.scan_rad:
+            self._choose()
+
+    def turn(self, heading: float) -> Command | None:
+        """Return the turn on the spot for this frame, or None once the scan has handed over.
+
+        Raises
+        ------
+        ValueError
+            In phase ``failed``: there is nothing to turn to (:attr:`failure`).
+        """
+        if self.phase == "failed":
+            raise ValueError(f"the scan failed ({self.failure}); there is no heading to turn to")
+        if self.phase == "scan_right":
+            return Command(0.0, -self.turn_rate)
+        if self.phase == "scan_left":
+            return Command(0.0, self.turn_rate)
+        if self.phase == "return":
+            err = self.target_rad - heading
+            if abs(err) > self.tolerance:
+                return Command(0.0, math.copysign(min(self.turn_rate, max(0.15, 2.0 * abs(err))),
+                                                  err))
+            self.phase = "done"
             _log.info("acquisition: following from %.1f deg (score %.2f)",
                       math.degrees(heading), self.target_score)
-            return self.navigator.step(frame, odometry)
-        w = math.copysign(min(self.turn_rate, max(0.15, 2.0 * abs(err))), err)
-        return self._output(Command(0.0, w), heading, None, {})
+        return None
 
     def _choose(self) -> None:
-        """End the scan: choose the heading to return to."""
+        """End the scan: choose the heading to return to, or fail."""
         target, score = best_heading(np.array(self.headings), np.array(self.scores),
                                      self.window)
         if score <= 0:
-            target = 0.0  # no band in any view: keep the heading the robot was put down with
-            _log.warning("acquisition: no view of the scan shows a path band; "
-                         "following from the initial heading")
+            self.phase = "failed"
+            self.failure = (
+                f"no view of the scan ({len(self.scores)} views, "
+                f"+-{math.degrees(self.scan_rad):.0f} deg) shows a path band"
+            )
+            _log.warning("acquisition: %s", self.failure)
+            return
         self.target_rad, self.target_score = target, score
         self.phase = "return"
         _log.info("acquisition: %d views, best %.1f deg (score %.2f)", len(self.scores),
                   math.degrees(target), score)
-
-    def _output(self, command: Command, heading: float, score: float | None,
-                timings_ms: dict[str, float]) -> NavigatorOutput:
-        info = {"phase": self.phase, "heading_deg": math.degrees(heading)}
-        if score is not None:
-            info["score_m"] = score
-        if self.phase == "return":
-            info["target_deg"] = math.degrees(self.target_rad)
-        return NavigatorOutput(command, "acquiring", dict(timings_ms), info)

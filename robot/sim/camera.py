@@ -14,9 +14,14 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from kernels.render import Illumination, PinholeModel, Renderer
+from robot.config import RobotConfig
 from robot.types import Pose2D
 
 __all__ = ["SIZES", "Camera", "CameraConfig", "parse_size"]
+
+#: The robot profile whose camera mounting gives :class:`CameraConfig`'s defaults, so the
+#: simulated camera and the path follower's ground geometry share one source.
+_ROBOT = RobotConfig()
 
 SIZES = ("320x240", "640x480")
 """Image sizes of the thesis's camera (section 4.9.1)."""
@@ -50,13 +55,15 @@ class CameraConfig:
         Image size [px].
     hfov_deg : float
         Horizontal field of view [deg]; the thesis's 3.5 mm lens on a 1/3" sensor gives
-        about 66 degrees.
+        about 66 degrees (default: :attr:`RobotConfig.camera_hfov_deg`).
     height_m : float
-        Optical centre above the ground [m] (ExaBot 0.40, Pioneer 3-AT 0.70).
+        Optical centre above the ground [m] (ExaBot 0.40, Pioneer 3-AT 0.70; default:
+        :attr:`RobotConfig.camera_height_m`).
     tilt_deg : float
-        Downward pitch of the optical axis [deg].
+        Downward pitch of the optical axis [deg] (default: :attr:`RobotConfig.camera_tilt_deg`).
     forward_m : float
-        Optical centre ahead of the robot's rotation centre [m].
+        Optical centre ahead of the robot's rotation centre [m] (default:
+        :attr:`RobotConfig.camera_forward_m`).
     k1, k2 : float
         Radial distortion coefficients (0 = ideal pinhole).
     noise_sigma : float
@@ -82,10 +89,10 @@ class CameraConfig:
 
     width: int = 320
     height: int = 240
-    hfov_deg: float = 66.0
-    height_m: float = 0.40
-    tilt_deg: float = 8.0
-    forward_m: float = 0.05
+    hfov_deg: float = _ROBOT.camera_hfov_deg
+    height_m: float = _ROBOT.camera_height_m
+    tilt_deg: float = _ROBOT.camera_tilt_deg
+    forward_m: float = _ROBOT.camera_forward_m
     k1: float = 0.0
     k2: float = 0.0
     noise_sigma: float = 0.0
