@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import logging
 import os
 import re
 import zlib
@@ -82,6 +83,7 @@ _TITLE = "exanav hybrid map, format version "
 _TITLE_LINE = re.compile(r"exanav hybrid map, format version ([1-9][0-9]{0,8})")
 _CRC_LINE = re.compile(r"body CRC-32: ([0-9a-f]{8})")
 _SECOND_SLOT = "~"
+_log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -224,7 +226,10 @@ def save_topological(tmap: TopologicalMap, root: str | os.PathLike[str]) -> Path
             atomic_write_bytes(target, data)
         files[node.name] = (rel, len(data), crc)
     atomic_write_bytes(manifest, _manifest(tmap, files))
-    _collect_garbage(root / nodes_dir, {root / rel for rel, _, _ in files.values()})
+    try:
+        _collect_garbage(root / nodes_dir, {root / rel for rel, _, _ in files.values()})
+    except OSError as exc:  # the map is saved; stale node files only waste space
+        _log.warning("saved %s but could not remove stale node maps: %s", manifest, exc)
     return manifest
 
 
