@@ -85,3 +85,107 @@ def test_replay_short_map_in_the_simulator(tmp_path, capsys):
     x, y, _ = out["final_true_pose"]
     assert abs(x - sim.true_pose.x) < 0.15 and abs(y - sim.true_pose.y) < 0.15
     assert len(list((tmp_path / "ov").glob("replay_*.png"))) >= 3
+
+
+class FakeTeacher:
+    """Records the operator calls; drives forward while told to."""
+
+    def __init__(self):
+        self.calls = []
+        self.v = 0.0
+
+    def forward(self, w=0.0):
+        self.calls.append("forward")
+        self.v = 0.3
+
+    def turn(self, direction=1.0, rate_rad_s=None):
+        self.calls.append(f"turn{direction:+.0f}")
+        self.v = 0.0
+
+    def stop(self):
+        self.calls.append("stop")
+        self.v = 0.0
+
+    def step(self, frame, odometry):
+        from pipeline.navigator import NavigatorOutput
+        from robot.types import Command
+
+        return NavigatorOutput(Command(self.v, 0.0), "teaching")
+
+
+class StillPlant:
+    def __init__(self):
+        from robot.types import Pose2D
+
+        self.pose = Pose2D()
+        self.commands = []
+
+    def camera(self):
+        return np.zeros((2, 2, 3), np.uint8)
+
+    @property
+    def odometry_pose(self):
+        return self.pose
+
+    @property
+    def true_pose(self):
+        return None
+
+    def step(self, command, dt):
+        self.commands.append(command.v)
+
+
+def test_keyboard_teleop_drives_the_teacher_in_the_loop():
+    from pipeline.cli.teach import KeyboardTeleop
+    from pipeline.runner import run
+
+    r, w = os.pipe()
+    try:
+        now = [0.0]
+        slept = []
+        teacher = FakeTeacher()
+
+        def sleep(s):
+            slept.append(s)
+            now[0] += s
+
+        teleop = KeyboardTeleop(teacher, r, pace_s=0.2, clock=lambda: now[0], sleep=sleep)
+        keys = {0: b"\x1b[A", 2: b"\x1b[D", 3: b"q"}
+
+        def before(log):
+            os.write(w, keys.get(len(log), b""))
+            teleop(log)
+
+        log = run(teacher, StillPlant(), rate_hz=5.0, before_step=before,
+                  stop_when=teleop.stop_when)
+    finally:
+        os.close(r)
+        os.close(w)
+    assert teacher.calls == ["forward", "turn+1", "stop"]
+    assert log.stop_reason == "stop_when" and len([s for s in log.status if s != "end"]) == 4
+    assert [c.v for c in log.command[:4]] == [0.3, 0.3, 0.0, 0.0]
+    assert slept == pytest.approx([0.2, 0.2, 0.2])  # the simulator held to real time
+    with pytest.raises(ValueError, match="pace_s=0"):
+        KeyboardTeleop(teacher, 0, pace_s=0)
+
+
+def test_open_plant_builds_the_simulator_at_an_offset():
+    import argparse
+
+    from pipeline.cli.plants import add_plant_arguments, open_plant
+    from robot.sim import pose_right_of
+
+    parser = argparse.ArgumentParser()
+    add_plant_arguments(parser)
+    args = parser.parse_args(["--sim", "square", "--seed", "3"])
+    args.device = "cpu"
+    base = open_plant(args)
+    moved = open_plant(args, start_right_m=0.5)
+    want = pose_right_of(base.world.start, 0.5)
+    assert moved.true_pose == want and moved.odometry_pose == want and moved.seed == 3
+    assert base.true_pose == base.world.start
+    with pytest.raises(ValueError, match="sim_options"):
+        open_plant(args, speed=1.0)
+    args = parser.parse_args(["--images", "somewhere"])
+    with pytest.raises(ValueError, match="--images needs --robot URL"):
+        open_plant(args)

@@ -371,3 +371,28 @@ def test_simulated_teaching_is_deterministic():
             teach_route(sim, np.array([[0.0, 0.0], [1.0, 0.0]]), Teacher(default_extractor()))
         )
     assert routes[0].n_landmarks > 100 and routes[0].equals(routes[1])
+
+
+def test_scripted_operator_teaches_turn_move_in_the_loop():
+    pytest.importorskip("robot.sim.simulation")
+    from pipeline.experiments.landmarks import default_extractor
+    from pipeline.landmarks.operator import ScriptedOperator
+    from pipeline.runner import run
+    from robot.sim import Simulation
+
+    sim = Simulation("square", seed=5, device="cpu")
+    ends: list = []
+    operator = ScriptedOperator(Teacher(default_extractor()), np.array([[0.0, 0.0], [1.0, 0.0],
+                                                                        [1.0, 0.6]]),
+                                lambda: sim.true_pose, segment_ends=ends)
+    log = run(operator, sim, rate_hz=5.0, max_time_s=120.0)
+    assert log.stop_reason == "done" and operator.route is not None
+    assert len(operator.route.segments) == 2 and len(ends) == 2
+    assert abs(ends[0].x - 1.0) < 0.1 and abs(ends[1].y - 0.6) < 0.1
+    assert operator.route.segments[1].alpha == pytest.approx(math.pi / 2, abs=0.15)
+    assert log.status.count("teaching") == len(log) - 1
+    with pytest.raises(ValueError, match="N >= 2"):
+        ScriptedOperator(Teacher(default_extractor()), np.zeros((1, 2)), lambda: sim.true_pose)
+    with pytest.raises(ValueError, match="max_steps=0"):
+        ScriptedOperator(Teacher(default_extractor()), np.zeros((2, 2)), lambda: sim.true_pose,
+                         max_steps=0)
