@@ -28,8 +28,17 @@ File format (all lengths in metres, angles in degrees)::
                  {"type": "pole", "at": [x, y], "height_m": 4},
                  {"type": "bush", "at": [x, y], "height_m": 1.2}],
      "start": [x, y, theta_deg],
-     "routes": {"main": {"waypoints": [[x, y], ...], "description": "..."}},
+     "routes": {"main": {"waypoints": [[x, y], ...], "description": "...",
+                         "primitives": [...]}},
      "walkways": [[[x, y], ...], ...]}
+
+A route may also say how the hybrid method of thesis chapter 7 travels it, as
+``primitives`` in order: ``{"kind": "edge", "name": "east path", "path": "loop path",
+"from": "plaza", "to": "plaza", "end": [x, y]}`` (path following along the surface
+``path`` until the robot passes ``end``; ``from``/``to`` name the open areas it joins) and
+``{"kind": "node", "name": "plaza", "waypoints": [[x, y], ...]}`` (the open area, taught as
+turn-move segments through the waypoints). The scripted operator of ``exanav teach
+--hybrid --auto`` reads them.
 
 ``offset_m`` moves a wall-mounted object (door, poster) along the left normal of its
 ``from -> to`` direction, so it sits in front of the wall it hangs on.
@@ -55,6 +64,7 @@ __all__ = [
     "SEASONS",
     "Appearance",
     "Route",
+    "RoutePrimitive",
     "Surface",
     "World",
     "WorldSpec",
@@ -180,6 +190,34 @@ class Appearance:
 
 
 @dataclass(frozen=True)
+class RoutePrimitive:
+    """One primitive of a hybrid route (thesis 7.2): a path edge or an open-area node.
+
+    Attributes
+    ----------
+    kind : {"edge", "node"}
+    name : str
+        The edge's or the node's name in the topological map.
+    path : str
+        Edges: the name of the path surface followed ("" for nodes).
+    source, target : str
+        Edges: the nodes the path leaves and reaches ("" for nodes).
+    end : ndarray of shape (2,) or None
+        Edges: the path following ends when the robot passes this point [m].
+    waypoints : ndarray of shape (N, 2) or None
+        Nodes: the turn-move waypoints across the open area [m], N >= 2.
+    """
+
+    kind: str
+    name: str
+    path: str = ""
+    source: str = ""
+    target: str = ""
+    end: np.ndarray | None = None
+    waypoints: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
 class Route:
     """A taught route: a polyline of waypoints driven as turn-move segments.
 
@@ -189,11 +227,14 @@ class Route:
     waypoints : ndarray of shape (N, 2), float64
         Waypoints [m]; the first is where the route starts.
     description : str
+    primitives : tuple of RoutePrimitive
+        How the hybrid method travels the route (empty: landmark teach-and-replay only).
     """
 
     name: str
     waypoints: np.ndarray
     description: str = ""
+    primitives: tuple[RoutePrimitive, ...] = ()
 
     @property
     def length_m(self) -> float:
@@ -288,6 +329,22 @@ def _xy_list(value: Any, where: str, min_len: int) -> np.ndarray:
     return arr
 
 
+def _primitive(p: Any, where: str) -> RoutePrimitive:
+    if not isinstance(p, dict) or p.get("kind") not in ("edge", "node"):
+        raise ValueError(f"{where} must be an object with kind 'edge' or 'node'; got {p!r}")
+    name = p.get("name")
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"{where}: name={name!r} must be a non-empty string")
+    if p["kind"] == "node":
+        return RoutePrimitive("node", name, waypoints=_xy_list(p.get("waypoints"),
+                                                               f"{where}.waypoints", 2))
+    for key in ("path", "from", "to"):
+        if not isinstance(p.get(key), str) or not p[key]:
+            raise ValueError(f"{where}: {key}={p.get(key)!r} must name a path or a node")
+    end = _xy_list([p.get("end")], f"{where}.end", 1)[0]
+    return RoutePrimitive("edge", name, p["path"], p["from"], p["to"], end=end)
+
+
 def load_world(world: str | Path) -> WorldSpec:
     """Load a world by bundled name (``"campus"``) or JSON file path.
 
@@ -347,8 +404,16 @@ def parse_world(data: dict[str, Any], source: str = "<dict>") -> WorldSpec:
     start_pose = Pose2D(float(start[0]), float(start[1]), math.radians(float(start[2])))
     routes = {}
     for name, r in data["routes"].items():
-        routes[name] = Route(name, _xy_list(r.get("waypoints"), f"{where}: routes.{name}", 2),
-                             str(r.get("description", "")))
+        rw = f"{where}: routes.{name}"
+        prims = tuple(_primitive(p, f"{rw}.primitives[{k}]")
+                      for k, p in enumerate(r.get("primitives", [])))
+        paths = {sf.name for sf in surfaces if sf.kind == "path"}
+        for k, prim in enumerate(prims):
+            if prim.kind == "edge" and prim.path not in paths:
+                raise ValueError(f"{rw}.primitives[{k}]: path={prim.path!r} is not a path "
+                                 f"surface of the world; use one of {sorted(paths)}")
+        routes[name] = Route(name, _xy_list(r.get("waypoints"), rw, 2),
+                             str(r.get("description", "")), prims)
     if not routes:
         raise ValueError(f"{where}: routes is empty; a world names at least one taught route")
     walkways = tuple(_xy_list(w, f"{where}: walkways[{k}]", 2)

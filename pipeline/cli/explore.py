@@ -1,0 +1,98 @@
+"""``exanav explore --map NAME``: measure a path by following it (thesis chapter 8, future work).
+
+The path follower drives the naturally delimited path ahead by itself and stops where
+it opens into an open area (the path region, seen on the ground, gets wider than 1.6
+times the path's own width: :mod:`pipeline.hybrid.explore`). The edge and its odometric
+length are written as a topological map whose open areas are not taught yet; teach them
+with ``exanav teach --hybrid --map NAME`` (the edges' lengths are kept, so the operator
+teaches only the open areas).
+
+Sources as in ``exanav teach``: ``--sim WORLD`` or a frame source with ``--robot URL``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from pipeline.cli.common import add_device_argument, print_json
+from pipeline.cli.maps import add_maps_dir_argument
+from pipeline.cli.plants import add_plant_arguments, open_plant, rate_hz
+
+__all__ = ["register"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``explore`` subcommand."""
+    parser = sub.add_parser(
+        "explore",
+        help="follow a path to the next open area and record it as a map edge (thesis ch. 8)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--map", required=True, metavar="NAME", help="name to save the map as")
+    add_plant_arguments(parser)
+    parser.add_argument("--from", dest="source", default="start", metavar="NODE",
+                        help="name of the open area the path leaves (start)")
+    parser.add_argument("--to", dest="target", default="end", metavar="NODE",
+                        help="name of the open area it reaches (end; the --from name for a "
+                             "loop back to the same area)")
+    parser.add_argument("--edge", default="path-1", metavar="NAME", help="the edge's name")
+    parser.add_argument("--method", choices=("thesis", "robust"), default="robust",
+                        help="path follower preset (robust)")
+    parser.add_argument("--max-time", type=float, default=1200.0, metavar="S",
+                        help="give up after this long [s] (1200)")
+    parser.add_argument("--force", action="store_true", help="replace a map of the same name")
+    add_maps_dir_argument(parser)
+    add_device_argument(parser)
+    parser.add_argument("--json", action="store_true", help="print a JSON summary")
+    parser.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from maps.store import MapStore
+    from pipeline.hybrid.explore import Explorer
+    from pipeline.path_following.navigator import make_path_navigator
+    from pipeline.runner import run
+    from pipeline.sinks import ProgressSink
+
+    store = MapStore(args.maps_dir)
+    store.check_name(args.map)
+    if not args.max_time > 0:
+        raise ValueError(f"--max-time {args.max_time} must be > 0 seconds")
+    if args.map in store.names() and not args.force:
+        raise ValueError(f"map {args.map!r} exists in {store.root}; pick another --map name "
+                         "or pass --force to replace it")
+    rate = rate_hz(args)
+    plant = open_plant(args)
+    nav = make_path_navigator(args.method, device=args.device, acquire="auto")
+    explorer = Explorer(nav, source=args.source, target=args.target, edge=args.edge)
+    try:
+        log = run(explorer, plant, rate_hz=rate, max_time_s=args.max_time,
+                  sinks=[ProgressSink()])
+    finally:
+        close = getattr(plant, "close", None)
+        if close is not None:
+            close()
+    if explorer.length_m is None or explorer.phase != "done":
+        why = explorer.failure or f"no open area reached ({log.stop_reason})"
+        print(f"exanav explore: nothing saved: {why}", file=sys.stderr)
+        return 1
+    tmap = explorer.result(args.map)
+    path = store.save_topological(args.map, tmap)
+    summary = {
+        "map": args.map,
+        "edges": [{"from": e.source, "to": e.target, "length_m": round(e.length_m, 3)}
+                  for e in tmap.edges.values()],
+        "distance_m": round(explorer.distance_m, 3),
+        "path": str(path),
+        "untaught": sorted(n for n, node in tmap.nodes.items() if node.landmarks is None),
+    }
+    if args.json:
+        print_json(summary)
+    else:
+        for e in summary["edges"]:
+            print(f"explored {args.edge}: {e['from']} -> {e['to']}, {e['length_m']:.2f} m")
+        print(f"saved map {args.map} -> {path}; teach its open areas with "
+              f"'exanav teach --hybrid --map {args.map}'")
+    return 0

@@ -1,0 +1,491 @@
+"""Chapter 7 experiments in simulation: teach a hybrid route, replay it for loops, measure.
+
+In the ``plaza`` world (an open tiled plaza and a loop of asphalt path with a 30 m straight
+out, a 180 degree bend and a 30 m straight back), a scripted operator teaches the route of
+thesis 7.2: the path is followed by segmentation and its odometric length recorded, the
+plaza is taught with landmarks (three short turn-move segments back to the start). The
+robot then replays the route for ``loops`` loops from ``start_right_m`` to the right of
+the taught start (thesis 7.4: 0.6 m, 3 loops), with another odometry error draw and
+another appearance. The same route is also taught and replayed with landmarks alone
+(chapter 5), for the map size and the straight-edge comparison of 7.1.
+
+``exanav experiment hybrid [--seed N] [--json]`` prints::
+
+    {"experiment": "hybrid", "path_length_m": L, "loops": [{"final_error_m": e}, ...],
+     "map_bytes": b, "landmark_only_map_bytes": b0, "straight": {...}, "sides": [...], ...}
+
+Measures, from the simulator's ground truth:
+
+* ``loops[k].final_error_m``: distance between the robot's true position at the end of
+  loop k (where the plaza's landmark map ends) and where the taught route ended [m];
+* ``map_bytes``: the hybrid map's files (manifest and node maps); ``landmark_only_map_bytes``
+  the binary landmark map of the same route taught with landmarks alone;
+* ``straight``: lateral distance from the centre line of the 30 m straight, for the hybrid
+  replay and the landmark-only replay, after the first ``settle_m`` of it [m];
+* ``sides``: the true position at the end of each side of every loop (the two straights,
+  the bend, the plaza's segments), for the Monte Carlo of 7.3 over seeds
+  (``bench/hybrid_report.py`` draws figure 7.1 from them).
+
+``--set explore=true`` measures the edge by exploring (:mod:`pipeline.hybrid.explore`)
+instead of teaching it; the operator then teaches only the plaza.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import tempfile
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from maps.io import dumps_binary
+from maps.landmarks import Route
+from maps.topological import TopologicalMap
+from pipeline.experiments import Experiment
+from pipeline.landmarks.features import FeatureExtractor, create
+from pipeline.landmarks.replay import ReplayConfig, Replayer
+from pipeline.landmarks.teach import TeachConfig, Teacher
+from robot.types import Command, Pose2D
+
+__all__ = ["EXPERIMENTS", "HybridSettings", "run_hybrid"]
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class HybridSettings:
+    """The setup of the hybrid experiment.
+
+    Attributes
+    ----------
+    world, route : str
+        Simulator world and the route whose ``primitives`` say how it is taught.
+    loops : int
+        Loops replayed (thesis 7.4: 3).
+    start_right_m : float
+        The replay starts this far right of the taught start [m] (thesis: 0.6).
+    rate_hz : float
+        Camera and control rate [Hz] (5, as the chapter-5 experiments).
+    latency_s : float
+        Frame-to-command latency in simulated time [s].
+    speed_m_s : float
+        Teach and landmark-replay forward speed [m/s].
+    method : str
+        Path follower preset.
+    straight : tuple of float
+        ``(x_from, x_to)`` [m]: the part of the first straight (y = 0) where lateral
+        errors are measured.
+    settle_m : float
+        Metres of the straight, after ``x_from``, that the offset start may use to settle.
+    landmark_only : bool
+        Also teach and replay the route with landmarks alone (map size, straight edge).
+    explore : bool
+        Measure the edges by exploring instead of teaching them.
+    max_time_s : float
+        Simulated time limit of each run [s].
+    """
+
+    world: str = "plaza"
+    route: str = "loop"
+    loops: int = 3
+    start_right_m: float = 0.6
+    rate_hz: float = 5.0
+    latency_s: float = 0.05
+    speed_m_s: float = 0.3
+    method: str = "robust"
+    straight: tuple[float, float] = (1.0, 29.0)
+    settle_m: float = 5.0
+    landmark_only: bool = True
+    explore: bool = False
+    max_time_s: float = 3000.0
+
+    def __post_init__(self) -> None:
+        """Validate; errors name the field, its value and the fix."""
+        if int(self.loops) != self.loops or self.loops < 1:
+            raise ValueError(f"loops={self.loops!r} must be an integer >= 1")
+        for name in ("rate_hz", "speed_m_s", "max_time_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name}={value!r} must be a number > 0")
+        for name in ("latency_s", "settle_m"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}={value!r} must be a number >= 0")
+        if not (isinstance(self.start_right_m, int | float)
+                and math.isfinite(self.start_right_m) and abs(self.start_right_m) <= 0.9):
+            raise ValueError(f"start_right_m={self.start_right_m!r} must be within the 2 m "
+                             "path: a number in [-0.9, 0.9] m")
+        a, b = self.straight
+        if not b > a:
+            raise ValueError(f"straight={self.straight!r} must be (x_from, x_to), x_to > x_from")
+
+
+# ------------------------------------------------------------------------- building blocks
+def default_extractor() -> FeatureExtractor:
+    """STAR + BRIEF on the 2x enlarged simulator frame (as the chapter-5 experiments)."""
+    return create("star-brief", 600, threshold=10, upsample=2)
+
+
+def replay_config(speed_m_s: float) -> ReplayConfig:
+    """Algorithm 5 with the visual distance correction (as the chapter-5 experiments)."""
+    return ReplayConfig(speed_m_s=speed_m_s, lost_speed_m_s=0.15,
+                        hfov_rad=math.radians(66.0), visual_distance=True)
+
+
+def _sim(world: str, seed: int, device: str | None, start: Pose2D | None = None,
+         appearance: dict | None = None):
+    from robot.sim import Appearance, Simulation
+
+    return Simulation(world, seed=seed, device=device, start=start,
+                      appearance=Appearance(**(appearance or {})))
+
+
+def _right_of(pose: Pose2D, metres: float) -> Pose2D:
+    return Pose2D(pose.x + metres * math.sin(pose.theta),
+                  pose.y - metres * math.cos(pose.theta), pose.theta)
+
+
+def _path_navigator(method: str, device: str | None, latency_frames: int):
+    from pipeline.path_following.navigator import make_path_navigator
+
+    return make_path_navigator(method, device=device, acquire="auto",
+                               frame_delay=latency_frames)
+
+
+def _rest(sim: Any, dt: float, n: int = 5) -> Pose2D:
+    """Let the robot come to rest; return where it stopped."""
+    for _ in range(n):
+        sim.step(Command.stop(), dt)
+    return sim.true_pose
+
+
+class _Trace:
+    """A sink that keeps the true pose of every frame and the frames of hand-overs."""
+
+    def __init__(self, sim: Any) -> None:
+        self.sim = sim
+        self.poses: list[Pose2D] = []
+        self.events: list[tuple[int, str, Any]] = []
+        self._segment: tuple[int, int] | None = None
+
+    def on_step(self, record: Any) -> None:
+        out = record.output
+        self.poses.append(self.sim.true_pose)
+        info = out.info
+        if "handover" in info:
+            self.events.append((len(self.poses) - 1, info["handover"], info.get("loop")))
+        inner = info.get("inner", info)
+        seg = (inner.get("loop", 0), inner.get("segment")) if "segment" in inner else None
+        if seg is not None and seg != self._segment:
+            if self._segment is not None:
+                self.events.append((len(self.poses) - 1, "segment", seg))
+            self._segment = seg
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+
+# ---------------------------------------------------------------------------------- phases
+def teach_hybrid(sim: Any, settings: HybridSettings, name: str, *, device: str | None,
+                 extractor: FeatureExtractor, typed: dict[str, float] | None = None,
+                 ) -> TopologicalMap:
+    """Teach the world route's primitives with the scripted operator; return the map."""
+    from pipeline.hybrid.teach import HybridTeacher, ScriptedHybridOperator
+    from pipeline.landmarks.operator import ScriptedOperator
+    from pipeline.runner import run
+
+    route = sim.route(settings.route)
+    period = 1.0 / settings.rate_hz
+    frames_late = int(settings.latency_s // period)
+    teacher = HybridTeacher(
+        name,
+        lambda node: Teacher(extractor, TeachConfig(forward_speed_m_s=settings.speed_m_s),
+                             name=node, device=device),
+        _path_navigator(settings.method, device, frames_late),
+        scheme=extractor.scheme,
+    )
+    operator = ScriptedHybridOperator(
+        teacher, route.primitives, lambda: sim.true_pose,
+        lambda t, waypoints: ScriptedOperator(t, waypoints, lambda: sim.true_pose),
+        typed_lengths=typed, carry=sim.carry, end_pose=lambda p: _edge_end_pose(sim, p),
+    )
+    log = run(operator, sim, rate_hz=settings.rate_hz, latency_s=settings.latency_s,
+              max_time_s=settings.max_time_s)
+    if operator.result is None:
+        raise RuntimeError(f"hybrid teach did not finish ({log.stop_reason}): "
+                           f"{teacher.failure or 'time limit'}")
+    return operator.result
+
+
+def _edge_end_pose(sim: Any, prim: Any) -> Pose2D:
+    """Where a typed edge leaves the robot: its end point, heading along the path there."""
+    surface = next(s for s in sim.world.spec.surfaces if s.name == prim.path)
+    pts = surface.points
+    k = int(np.argmin(np.linalg.norm(pts - prim.end, axis=1)))
+    a, b = (pts[k - 1], pts[k]) if k > 0 else (pts[1], pts[0])
+    return Pose2D(float(prim.end[0]), float(prim.end[1]),
+                  math.atan2(float(b[1] - a[1]), float(b[0] - a[0])))
+
+
+def explore_edges(sim: Any, settings: HybridSettings, *, device: str | None) -> dict[str, float]:
+    """Explore every edge of the route by path following; return the measured lengths."""
+    from pipeline.hybrid.explore import Explorer
+    from pipeline.runner import run
+
+    lengths = {}
+    for prim in sim.route(settings.route).primitives:
+        if prim.kind != "edge":
+            continue
+        explorer = Explorer(_path_navigator(settings.method, device, 0), source=prim.source,
+                            target=prim.target, edge=prim.name)
+        run(explorer, sim, rate_hz=settings.rate_hz, latency_s=settings.latency_s,
+            max_time_s=settings.max_time_s)
+        if explorer.length_m is None:
+            raise RuntimeError(f"exploring edge {prim.name!r} found no open area: "
+                               f"{explorer.failure or 'time limit'}")
+        lengths[prim.name] = explorer.length_m
+        sim.carry(_edge_end_pose(sim, prim))  # on to the next edge's start, by hand
+    return lengths
+
+
+def replay_hybrid(sim: Any, tmap: TopologicalMap, settings: HybridSettings, *,
+                  device: str | None, extractor: FeatureExtractor) -> tuple[Any, _Trace]:
+    """Replay ``tmap`` for ``settings.loops`` loops; return the run log and the trace."""
+    from pipeline.hybrid.navigator import HybridNavigator
+    from pipeline.runner import run
+
+    period = 1.0 / settings.rate_hz
+    nav = HybridNavigator(
+        tmap,
+        lambda route: Replayer(route, extractor, replay_config(settings.speed_m_s),
+                               device=device, clock=lambda: sim.time_s),
+        _path_navigator(settings.method, device, int(settings.latency_s // period)),
+        loops=settings.loops, clock=lambda: sim.time_s,
+    )
+    trace = _Trace(sim)
+    log = run(nav, sim, rate_hz=settings.rate_hz, latency_s=settings.latency_s,
+              max_time_s=settings.max_time_s, sinks=[trace])
+    log.meta["failure"] = nav.failure
+    return log, trace
+
+
+def replay_landmarks(sim: Any, route: Route, settings: HybridSettings, loops: int, *,
+                     device: str | None, extractor: FeatureExtractor) -> tuple[Any, _Trace]:
+    """Replay a landmark-only route (chapter 5) for ``loops`` loops."""
+    from pipeline.runner import run
+
+    rep = Replayer(route, extractor, replay_config(settings.speed_m_s), device=device,
+                   clock=lambda: sim.time_s, loops=loops)
+    trace = _Trace(sim)
+    log = run(rep, sim, rate_hz=settings.rate_hz, latency_s=settings.latency_s,
+              max_time_s=settings.max_time_s, sinks=[trace])
+    return log, trace
+
+
+# -------------------------------------------------------------------------------- measures
+def _loop_ends(trace: _Trace, loops: int, final: Pose2D) -> list[Pose2D]:
+    """Return the true pose where each loop ended (the last: where the robot came to rest)."""
+    ends = [trace.poses[i] for i, text, _ in trace.events
+            if isinstance(text, str) and text.startswith("node") and "-> edge" in text]
+    return [*ends, final][:loops]
+
+
+def _landmark_loop_ends(trace: _Trace, loops: int, final: Pose2D) -> list[Pose2D]:
+    ends = [trace.poses[i] for i, text, seg in trace.events
+            if text == "segment" and seg[1] == 0 and seg[0] > 0]
+    return [*ends, final][:loops]
+
+
+def straight_errors(poses: list[Pose2D], straight: tuple[float, float], settle_m: float,
+                    y_line: float = 0.0) -> dict[str, float | None]:
+    """Lateral error [m] on the straight ``x_from + settle_m <= x <= x_to`` at y = y_line.
+
+    Only the first pass (the first loop) is measured: the poses up to the first time the
+    robot leaves the straight's far end.
+    """
+    a, b = straight
+    ys: list[float] = []
+    for p in poses:
+        if p.x > b:
+            break
+        if a + settle_m <= p.x <= b and abs(p.y - y_line) < 2.5 and math.cos(p.theta) > 0:
+            ys.append(p.y - y_line)
+    if not ys:
+        return {"lateral_rms_m": None, "lateral_max_m": None, "samples": 0}
+    y = np.abs(np.asarray(ys))
+    return {"lateral_rms_m": float(np.sqrt(np.mean(y * y))), "lateral_max_m": float(y.max()),
+            "samples": len(ys)}
+
+
+def _side_points(trace: _Trace) -> list[dict[str, Any]]:
+    """Return the true positions at the end of every side, in order.
+
+    The sides: the straight out and the bend (crossings of x = 30 m), the straight back
+    (the edge's end) and each of the plaza's landmark segments.
+    """
+    out: list[dict[str, Any]] = []
+    side = 0
+    loop = 0
+    for k in range(1, len(trace.poses)):
+        p0, p1 = trace.poses[k - 1], trace.poses[k]
+        if (p0.x - 30.0) * (p1.x - 30.0) <= 0 and p0.x != p1.x and abs(p1.y - 2.5) < 4:
+            out.append({"loop": loop, "side": "straight out" if p1.x > p0.x else "bend",
+                        "x": p1.x, "y": p1.y})
+        for i, text, seg in trace.events:
+            if i != k:
+                continue
+            if isinstance(text, str) and "-> node" in text:
+                out.append({"loop": loop, "side": "straight back", "x": p1.x, "y": p1.y})
+            elif text == "segment" and seg is not None:
+                out.append({"loop": loop, "side": f"plaza {side + 1}", "x": p1.x, "y": p1.y})
+                side += 1
+            elif isinstance(text, str) and text.startswith("node") and (
+                    "-> edge" in text or "-> end" in text):
+                out.append({"loop": loop, "side": f"plaza {side + 1}", "x": p1.x, "y": p1.y})
+                loop += 1
+                side = 0
+    return out
+
+
+# ------------------------------------------------------------------------------ experiment
+def _options(options: dict[str, Any]) -> HybridSettings:
+    known = set(HybridSettings.__dataclass_fields__)
+    bad = sorted(set(options) - known)
+    if bad:
+        raise ValueError(f"unknown option(s) {bad}; use HybridSettings fields "
+                         f"({', '.join(sorted(known))})")
+    if isinstance(options.get("straight"), list):
+        options["straight"] = tuple(options["straight"])
+    return HybridSettings(**options)
+
+
+def run_hybrid(seed: int = 0, device: str | None = None, **options: Any) -> dict[str, Any]:
+    """Teach, replay for loops, and compare with landmarks alone (``exanav experiment hybrid``).
+
+    Parameters
+    ----------
+    seed : int
+        Seeds the teach and replay simulations (odometry errors, sensor noise).
+    device : str, optional
+        Warp device.
+    **options
+        :class:`HybridSettings` fields.
+
+    Returns
+    -------
+    dict
+        See the module notes.
+    """
+    from maps.store import MapStore
+
+    settings = _options(dict(options))
+    extractor = default_extractor()
+    teach_sim = _sim(settings.world, 1000 * seed + 1, device)
+    start = teach_sim.true_pose
+    world_route = teach_sim.route(settings.route)
+    typed = None
+    if settings.explore:
+        typed = explore_edges(_sim(settings.world, 1000 * seed + 5, device), settings,
+                              device=device)
+    tmap = teach_hybrid(teach_sim, settings, "hybrid", device=device, extractor=extractor,
+                        typed=typed)
+    if typed:  # lengths measured by exploring, not typed by a person
+        from dataclasses import replace
+
+        tmap.edges = {k: replace(e, recorded="explored") if k in typed else e
+                      for k, e in tmap.edges.items()}
+    teach_end = _rest(teach_sim, 1.0 / settings.rate_hz)
+    with tempfile.TemporaryDirectory() as tmp:
+        store = MapStore(tmp)
+        store.save_topological("hybrid", tmap)
+        map_bytes = int(store.hybrid_info("hybrid").as_dict()["bytes"])
+    result: dict[str, Any] = {
+        "experiment": "hybrid",
+        "seed": seed,
+        "world": settings.world,
+        "path_length_m": tmap.length_m * settings.loops,
+        "route_length_m": tmap.length_m,
+        "world_route_length_m": world_route.length_m,
+        "edges": [{"name": e.name, "from": e.source, "to": e.target, "length_m": e.length_m,
+                   "recorded": e.recorded} for e in tmap.edges.values()],
+        "map_bytes": map_bytes,
+        "teach_end": [teach_end.x, teach_end.y],
+    }
+    sim = _sim(settings.world, 1000 * seed + 2, device,
+               start=_right_of(start, settings.start_right_m))
+    log, trace = replay_hybrid(sim, tmap, settings, device=device, extractor=extractor)
+    final = _rest(sim, 1.0 / settings.rate_hz)
+    ends = _loop_ends(trace, settings.loops, final)
+    result["loops"] = [{"loop": k + 1, "final_error_m": math.hypot(p.x - teach_end.x,
+                                                                   p.y - teach_end.y)}
+                       for k, p in enumerate(ends)]
+    result["status"] = log.stop_reason
+    result["failure"] = log.meta.get("failure")
+    result["sides"] = _side_points(trace)
+    straight = {"hybrid": straight_errors(trace.poses, settings.straight, settings.settle_m)}
+    if settings.landmark_only:
+        only = _landmark_only(settings, seed, device, extractor, start, world_route)
+        result["landmark_only_map_bytes"] = only.pop("map_bytes")
+        result["map_ratio"] = result["landmark_only_map_bytes"] / max(map_bytes, 1)
+        straight["landmark_only"] = only.pop("straight")
+        result["landmark_only"] = only
+    result["straight"] = straight
+    return result
+
+
+def _landmark_only(settings: HybridSettings, seed: int, device: str | None,
+                   extractor: FeatureExtractor, start: Pose2D, world_route: Any
+                   ) -> dict[str, Any]:
+    """Teach the same route with landmarks alone and replay one loop of it."""
+    from pipeline.experiments.landmarks import teach_route
+
+    sim = _sim(settings.world, 1000 * seed + 3, device)
+    teacher = Teacher(extractor, TeachConfig(forward_speed_m_s=settings.speed_m_s),
+                      name="landmarks", device=device)
+    route = teach_route(sim, world_route.waypoints, teacher, dt=1.0 / settings.rate_hz)
+    end = _rest(sim, 1.0 / settings.rate_hz)
+    replay_sim = _sim(settings.world, 1000 * seed + 4, device,
+                      start=_right_of(start, settings.start_right_m))
+    log, trace = replay_landmarks(replay_sim, route, settings, 1, device=device,
+                                  extractor=extractor)
+    final = _rest(replay_sim, 1.0 / settings.rate_hz)
+    return {
+        "map_bytes": len(dumps_binary(route)),
+        "landmarks": route.n_landmarks,
+        "segments": len(route.segments),
+        "status": log.stop_reason,
+        "final_error_m": math.hypot(final.x - end.x, final.y - end.y),
+        "straight": straight_errors(trace.poses, settings.straight, settings.settle_m),
+    }
+
+
+def _table(result: dict[str, Any]) -> str:
+    lines = [f"hybrid: {result['world']} route {result['route_length_m']:.1f} m x "
+             f"{len(result['loops'])} loops, seed {result['seed']}, status {result['status']}"]
+    for e in result["edges"]:
+        lines.append(f"  edge {e['name']}: {e['from']} -> {e['to']}, {e['length_m']:.2f} m "
+                     f"({e['recorded']})")
+    for loop in result["loops"]:
+        lines.append(f"  loop {loop['loop']}: final error {loop['final_error_m']:.3f} m")
+    if result.get("failure"):
+        lines.append(f"  failure: {result['failure']}")
+    lines.append(f"  map {result['map_bytes']} bytes")
+    if "landmark_only_map_bytes" in result:
+        lines.append(f"  landmark-only map {result['landmark_only_map_bytes']} bytes "
+                     f"({result['map_ratio']:.1f} x the hybrid map)")
+    for kind, s in result["straight"].items():
+        if s["lateral_rms_m"] is not None:
+            lines.append(f"  straight, {kind}: lateral rms {s['lateral_rms_m']:.3f} m, "
+                         f"max {s['lateral_max_m']:.3f} m ({s['samples']} frames)")
+    return "\n".join(lines)
+
+
+EXPERIMENTS = {
+    "hybrid": Experiment(
+        "hybrid",
+        "hybrid teach and replay of the plaza loop: 3 loops from 0.6 m off (thesis 7.4)",
+        run_hybrid, _table,
+    ),
+}

@@ -1,0 +1,20 @@
+"""Hybrid navigation (thesis chapter 7) and path exploration (chapter 8's future work).
+
+:class:`HybridNavigator` replays a topological route: landmark replay across the open
+areas (nodes), path following along the paths (edges) for their odometric lengths.
+:class:`HybridTeacher` records such a route while the operator switches primitives;
+:class:`Explorer` measures a path by following it to where it opens into an open area.
+"""
+
+from pipeline.hybrid.explore import Explorer, open_distance, path_width
+from pipeline.hybrid.navigator import HybridNavigator
+from pipeline.hybrid.teach import HybridTeacher, ScriptedHybridOperator
+
+__all__ = [
+    "Explorer",
+    "HybridNavigator",
+    "HybridTeacher",
+    "ScriptedHybridOperator",
+    "open_distance",
+    "path_width",
+]

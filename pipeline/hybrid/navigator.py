@@ -1,0 +1,236 @@
+"""The hybrid navigator of thesis chapter 7: a topological route replayed primitive by primitive.
+
+The route is a walk through a :class:`~maps.topological.TopologicalMap`. At a node (an open
+area) the landmark replayer of chapter 5 (Algorithm 5) crosses it with the node's segment
+map and hands over when it reports ``done``; on an edge (a naturally delimited path) the
+path-following navigator of chapter 4 drives until the odometric distance travelled since
+the hand-over equals the edge's recorded length (7.2: "the robot will follow the navigable
+path until the estimated traveled distance is the same as the one recorded").
+
+A primitive that fails stops the robot for good: the replayer's ``stopped`` (landmark lock
+lost past its timeout) and the path navigator's ``failed`` (the path lost beyond the
+acquisition scan) become the hybrid status ``failed``, with ``info["failure"]`` naming the
+primitive, where it failed and why. It never drives on.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from maps.landmarks import Route
+from maps.topological import Step, TopologicalMap
+from pipeline.navigator import Navigator, NavigatorOutput
+from robot.types import Command, Pose2D
+
+__all__ = ["FINAL_FAILURES", "HybridNavigator", "Primitive"]
+
+_log = logging.getLogger(__name__)
+
+#: Statuses of a primitive's navigator after which it never moves again.
+FINAL_FAILURES = ("stopped", "failed")
+
+
+@dataclass
+class Primitive:
+    """The primitive being run: which route step, its navigator, and where it began."""
+
+    index: int
+    step: Step
+    navigator: Any
+    start: Pose2D | None = None
+    distance_m: float = 0.0
+    last: Pose2D | None = None
+    arriving: bool = False
+
+
+class HybridNavigator:
+    """Replay a topological route: landmark replay at nodes, path following on edges.
+
+    Parameters
+    ----------
+    tmap : TopologicalMap
+        Every node step of its route must have a landmark map (teach the open areas of an
+        explored map first).
+    make_replayer : callable
+        ``make_replayer(route) -> Navigator``: a landmark replayer for one node's segment
+        map, built afresh at every crossing (e.g. a
+        :class:`~pipeline.landmarks.replay.Replayer` with ``loops=1``).
+    path_navigator : Navigator
+        The path follower used on every edge (e.g.
+        :class:`~pipeline.path_following.navigator.PathNavigator`); its ``reset()`` is
+        called at each edge's start.
+    loops : int
+        Traverse the route this many times (> 1 needs a closed route).
+    clock : callable
+        Time [s] of the frames (the simulator's own clock in experiments): the edge's
+        last frame period, to stop exactly at the recorded length.
+
+    Notes
+    -----
+    ``info`` of every output carries ``primitive`` (``"node"`` or ``"edge"``), ``name``,
+    ``step`` (index in the route), ``loop``, the edge's ``edge_distance_m`` and
+    ``edge_length_m``, and ``handover`` (``"edge east -> node plaza"``) on the frame a
+    primitive ends; the primitive's own info is under ``inner``. Status is the primitive's
+    own while it runs, ``done`` after the last step of the last loop, ``failed`` when a
+    primitive failed.
+    """
+
+    def __init__(
+        self,
+        tmap: TopologicalMap,
+        make_replayer: Callable[[Route], Navigator],
+        path_navigator: Navigator,
+        *,
+        loops: int = 1,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        tmap.validate()
+        if int(loops) != loops or loops < 1:
+            raise ValueError(f"loops={loops!r} must be a positive integer")
+        if loops > 1 and not tmap.closed:
+            raise ValueError(
+                f"loops={loops}: map {tmap.name!r} is not a closed route (it ends at another "
+                "node than it starts); replay it once"
+            )
+        missing = tmap.untaught_nodes()
+        if missing:
+            raise ValueError(
+                f"map {tmap.name!r}: open area(s) {', '.join(missing)} have no landmark map; "
+                f"teach them with 'exanav teach --hybrid --map {tmap.name}'"
+            )
+        self.map = tmap
+        self.make_replayer = make_replayer
+        self.path_navigator = path_navigator
+        self.loops = int(loops)
+        self.clock = clock
+        self.loop = 0
+        self.phase = "run"  # "run", "done", "failed"
+        self.failure: str | None = None
+        self._current: Primitive | None = None
+        self._last_time: float | None = None
+        self.handovers: list[dict[str, Any]] = []
+
+    # ------------------------------------------------------------------ primitives
+    def _begin(self, index: int, odometry: Pose2D) -> Primitive:
+        step = self.map.route[index]
+        if step.kind == "node":
+            node = self.map.nodes[step.name]
+            assert node.landmarks is not None  # checked in __init__
+            nav = self.make_replayer(node.landmarks)
+        else:
+            nav = self.path_navigator
+            if hasattr(nav, "reset"):
+                nav.reset()
+        _log.info("hybrid: loop %d step %d: %s %s", self.loop, index, step.kind, step.name)
+        return Primitive(index, step, nav, start=odometry, last=odometry)
+
+    def _edge_length(self, prim: Primitive) -> float:
+        return self.map.edges[prim.step.name].length_m
+
+    def _next(self, prim: Primitive, odometry: Pose2D) -> Primitive | None:
+        """Hand over from ``prim``; None when the route (all loops) is done."""
+        index = prim.index + 1
+        if index >= len(self.map.route):
+            if self.loop + 1 >= self.loops:
+                return None
+            self.loop += 1
+            index = 0
+        nxt = self._begin(index, odometry)
+        self.handovers.append({
+            "loop": self.loop, "from": f"{prim.step.kind} {prim.step.name}",
+            "to": f"{nxt.step.kind} {nxt.step.name}",
+            "odometry": [odometry.x, odometry.y, odometry.theta],
+        })
+        return nxt
+
+    # ------------------------------------------------------------------ navigator
+    def step(self, frame: np.ndarray, odometry: Pose2D) -> NavigatorOutput:
+        """Run the current primitive on one frame; hand over when it ends."""
+        if odometry is None:
+            raise ValueError("odometry is None; the hybrid navigator measures edges by odometry")
+        if self.phase != "run":
+            return NavigatorOutput(Command.stop(), self.phase, {}, self._info(None))
+        now = self.clock()
+        period = None if self._last_time is None else now - self._last_time
+        self._last_time = now
+        if self._current is None:
+            self._current = self._begin(0, odometry)
+        handover: list[str] = []
+        for _ in range(len(self.map.route) + 1):  # at most one pass over the route per frame
+            prim = self._current
+            out = self._run(prim, frame, odometry, period)
+            if out is not None:
+                info = self._info(prim, out)
+                if handover:
+                    info["handover"] = "; ".join(handover)
+                return NavigatorOutput(out.command, out.status, dict(out.timings_ms), info)
+            nxt = self._next(prim, odometry)
+            handover.append(f"{prim.step.kind} {prim.step.name} -> "
+                            + ("end" if nxt is None else f"{nxt.step.kind} {nxt.step.name}"))
+            if nxt is None:
+                self.phase = "done"
+                info = self._info(prim)
+                info["handover"] = "; ".join(handover)
+                return NavigatorOutput(Command.stop(), "done", {}, info)
+            self._current = nxt
+        raise RuntimeError("hybrid route made no progress in one frame")  # pragma: no cover
+
+    def _run(self, prim: Primitive, frame: np.ndarray, odometry: Pose2D,
+             period: float | None) -> NavigatorOutput | None:
+        """Return the primitive's output for this frame, or None when it has ended."""
+        if prim.step.kind == "edge":
+            assert prim.last is not None
+            prim.distance_m += math.hypot(odometry.x - prim.last.x, odometry.y - prim.last.y)
+            prim.last = odometry
+            length = self._edge_length(prim)
+            if prim.distance_m >= length or prim.arriving:
+                return None
+        out = prim.navigator.step(frame, odometry)
+        if out.status in FINAL_FAILURES:
+            reason = out.info.get("failure") or out.status
+            where = (f"after {prim.distance_m:.2f} of {self._edge_length(prim):.2f} m"
+                     if prim.step.kind == "edge"
+                     else f"segment {out.info.get('segment', '?')}")
+            self.failure = (f"{prim.step.kind} {prim.step.name!r} (route step {prim.index}, "
+                            f"loop {self.loop + 1}) failed {where}: {reason}")
+            self.phase = "failed"
+            _log.warning("hybrid: %s", self.failure)
+            return NavigatorOutput(Command.stop(), "failed", dict(out.timings_ms),
+                                   {**out.info, "failure": self.failure})
+        if out.done:
+            return None
+        if prim.step.kind == "edge" and period is not None and period > 0:
+            # do not run past the recorded length in the coming period: reach it, end there
+            left = max(self._edge_length(prim) - prim.distance_m, 0.0)
+            if left / period < out.command.v:
+                prim.arriving = True
+                return NavigatorOutput(Command(left / period, out.command.w), out.status,
+                                       out.timings_ms, {**out.info, "arriving": True})
+        return out
+
+    def _info(self, prim: Primitive | None, out: NavigatorOutput | None = None) -> dict[str, Any]:
+        info: dict[str, Any] = {"loop": self.loop}
+        if prim is not None:
+            info.update(primitive=prim.step.kind, name=prim.step.name, step=prim.index)
+            if prim.step.kind == "edge":
+                info.update(edge_distance_m=prim.distance_m,
+                            edge_length_m=self._edge_length(prim))
+        if out is not None:
+            info["inner"] = out.info
+            if "failure" in out.info:
+                info["failure"] = out.info["failure"]
+        elif self.failure:
+            info["failure"] = self.failure
+        return info
+
+    @property
+    def current(self) -> Primitive | None:
+        """The primitive being run (None before the first frame)."""
+        return self._current

@@ -1,0 +1,359 @@
+"""Hybrid navigation (thesis ch. 7): hand-overs, failures, teaching and exploring, with fakes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from maps.landmarks import Route, Segment
+from maps.topological import Edge, Node, Step, TopologicalMap
+from pipeline.hybrid import (
+    Explorer,
+    HybridNavigator,
+    HybridTeacher,
+    ScriptedHybridOperator,
+    open_distance,
+    path_width,
+)
+from pipeline.navigator import NavigatorOutput
+from pipeline.path_following.acquisition import GroundCamera
+from pipeline.runner import run
+from robot.sim.world import RoutePrimitive
+from robot.types import Command, Pose2D
+
+FRAME = np.zeros((240, 320, 3), np.uint8)
+
+
+def _route(n=1, name="area") -> Route:
+    rng = np.random.default_rng(0)
+    segs = [Segment(0.5, 2.0, rng.integers(0, 256, (2, 32), dtype=np.uint8),
+                    np.array([3, 4]), rng.random((2, 2)) * 320, rng.random((2, 2)) * 240,
+                    np.array([0.0, 0.5]), np.array([1.0, 1.5])) for _ in range(n)]
+    return Route(segs, scheme="star-brief", image_size=(320, 240), name=name)
+
+
+def _loop_map(length=3.0, taught=True) -> TopologicalMap:
+    nodes = {"plaza": Node("plaza", _route() if taught else None)}
+    edges = {"path": Edge("path", "plaza", "plaza", length)}
+    return TopologicalMap("loop", "star-brief", nodes, edges,
+                          [Step("edge", "path"), Step("node", "plaza")])
+
+
+class UnicyclePlant:
+    """Odometry is the truth: x, y, theta integrated from the commands."""
+
+    def __init__(self) -> None:
+        self.pose = Pose2D(0.0, 0.0, 0.0)
+        self.t = 0.0
+        self.commands: list[Command] = []
+        self.halted = 0
+
+    def camera(self):
+        return FRAME
+
+    @property
+    def odometry_pose(self):
+        return self.pose
+
+    @property
+    def true_pose(self):
+        return self.pose
+
+    def halt(self):
+        self.halted += 1
+
+    def step(self, command, dt):
+        self.commands.append(command)
+        p = self.pose
+        th = p.theta + command.w * dt
+        d = command.v * dt
+        self.pose = Pose2D(p.x + d * math.cos(th), p.y + d * math.sin(th), th)
+        self.t += dt
+
+
+class FakePath:
+    """Drives forward at 0.3 m/s; fails after ``fail_after`` steps when given."""
+
+    def __init__(self, fail_after=None) -> None:
+        self.fail_after = fail_after
+        self.steps = 0
+        self.resets = 0
+
+    def reset(self):
+        self.resets += 1
+
+    def step(self, frame, odometry):
+        self.steps += 1
+        if self.fail_after is not None and self.steps > self.fail_after:
+            return NavigatorOutput(Command.stop(), "failed",
+                                   info={"failure": "no path in the scan"})
+        return NavigatorOutput(Command(0.3, 0.0), "ok")
+
+
+class FakeReplayer:
+    """Turns on the spot for ``n`` steps, then is done; or stops (lost) when told."""
+
+    def __init__(self, route, n=3, lost=False) -> None:
+        self.route, self.n, self.lost, self.k = route, n, lost, 0
+
+    def step(self, frame, odometry):
+        self.k += 1
+        if self.lost and self.k > 1:
+            return NavigatorOutput(Command.stop(), "stopped", info={"segment": 0})
+        if self.k > self.n:
+            return NavigatorOutput(Command.stop(), "done", info={"segment": 1})
+        return NavigatorOutput(Command(0.0, 0.5), "turning", info={"segment": 0})
+
+
+def _hybrid(tmap, path=None, loops=1, lost=False, plant=None):
+    plant = plant or UnicyclePlant()
+    made = []
+
+    def make(route):
+        made.append(FakeReplayer(route, lost=lost))
+        return made[-1]
+
+    nav = HybridNavigator(tmap, make, path or FakePath(), loops=loops, clock=lambda: plant.t)
+    return nav, plant, made
+
+
+def test_edge_ends_at_the_recorded_odometric_length_then_the_node_runs():
+    nav, plant, made = _hybrid(_loop_map(3.0))
+    outs = []
+
+    class Keep:
+        def on_step(self, record):
+            outs.append(record.output)
+
+        def close(self):
+            pass
+
+    log = run(nav, plant, rate_hz=5.0, max_time_s=60, sinks=[Keep()])
+    assert log.finished and log.stop_reason == "done"
+    # 3 m at 0.3 m/s and 5 Hz: the edge's distance never runs past its length
+    travelled = sum(c.v for c in plant.commands) / 5.0
+    assert travelled == pytest.approx(3.0, abs=1e-9)
+    handovers = [o.info["handover"] for o in outs if "handover" in o.info]
+    assert handovers == ["edge path -> node plaza", "node plaza -> end"]
+    assert len(made) == 1 and made[0].k == 4  # three turning steps, then done
+    assert outs[-1].status == "done"
+
+
+def test_loops_repeat_the_route_and_reset_the_path_navigator():
+    path = FakePath()
+    nav, plant, made = _hybrid(_loop_map(1.2), path=path, loops=3)
+    log = run(nav, plant, rate_hz=5.0, max_time_s=120)
+    assert log.finished
+    assert len(made) == 3 and path.resets == 3
+    assert [h["to"] for h in nav.handovers] == ["node plaza", "edge path", "node plaza",
+                                                "edge path", "node plaza"]
+    assert sum(c.v for c in plant.commands) / 5.0 == pytest.approx(3.6, abs=1e-9)
+
+
+def test_a_failed_edge_stops_the_robot_and_names_the_primitive():
+    nav, plant, _ = _hybrid(_loop_map(10.0), path=FakePath(fail_after=4))
+    log = run(nav, plant, rate_hz=5.0, max_time_s=60)
+    assert not log.finished and log.stop_reason == "failed"
+    assert plant.halted == 1
+    assert "edge 'path'" in nav.failure and "no path in the scan" in nav.failure
+    assert "after 0.24 of 10.00 m" in nav.failure
+    again = nav.step(FRAME, plant.pose)  # final: never drives on
+    assert again.status == "failed" and again.command == Command.stop()
+
+
+def test_a_lost_landmark_lock_fails_the_node():
+    nav, plant, _ = _hybrid(_loop_map(0.6), lost=True)
+    log = run(nav, plant, rate_hz=5.0, max_time_s=60)
+    assert log.stop_reason == "failed"
+    assert nav.failure.startswith("node 'plaza'") and "segment 0" in nav.failure
+
+
+def test_an_operator_abort_halts_between_primitives():
+    nav, plant, _ = _hybrid(_loop_map(2.0))
+    log = run(nav, plant, rate_hz=5.0, max_time_s=60,
+              stop_when=lambda log: len(log) >= 4)
+    assert not log.finished and log.stop_reason == "stop_when"
+    assert nav.current.step.kind == "edge"
+
+
+def test_maps_that_cannot_be_replayed_are_refused():
+    with pytest.raises(ValueError, match="have no landmark map"):
+        _hybrid(_loop_map(taught=False))
+    open_map = TopologicalMap("line", "star-brief",
+                              {"a": Node("a", _route()), "b": Node("b", _route())},
+                              {"p": Edge("p", "a", "b", 2.0)},
+                              [Step("node", "a"), Step("edge", "p"), Step("node", "b")])
+    with pytest.raises(ValueError, match="not a closed route"):
+        _hybrid(open_map, loops=2)
+    with pytest.raises(ValueError, match="loops=0"):
+        _hybrid(_loop_map(), loops=0)
+
+
+# ------------------------------------------------------------------------------ teaching
+class FakeTeacher:
+    def __init__(self, name):
+        self.name, self.steps = name, 0
+
+    def step(self, frame, odometry):
+        self.steps += 1
+        return NavigatorOutput(Command(0.2, 0.0), "teaching")
+
+    def finish(self):
+        return _route(name=self.name)
+
+
+def _teacher(path=None):
+    return HybridTeacher("taught", FakeTeacher, path or FakePath(), scheme="star-brief")
+
+
+def test_hybrid_teach_records_driven_and_typed_edges_and_node_maps():
+    teacher = _teacher()
+    plant = UnicyclePlant()
+    teacher.start_edge("east", "plaza", "yard")
+    run(teacher, plant, rate_hz=5.0, max_time_s=2.0)
+    assert teacher.distance_m == pytest.approx(0.54, abs=1e-9)  # 10 frames, 9 periods driven
+    teacher.start_node("yard")
+    run(teacher, plant, rate_hz=5.0, max_time_s=1.0)
+    teacher.typed_edge("west", "yard", "plaza", 12.5)
+    teacher.start_node("plaza")
+    tmap = teacher.finish()
+    assert [(s.kind, s.name) for s in tmap.route] == [
+        ("edge", "east"), ("node", "yard"), ("edge", "west"), ("node", "plaza")]
+    assert tmap.edges["east"].recorded == "driven"
+    assert tmap.edges["east"].length_m == pytest.approx(0.54, abs=1e-9)
+    assert tmap.edges["west"] == Edge("west", "yard", "plaza", 12.5, "typed")
+    assert tmap.closed and tmap.nodes["yard"].landmarks is not None
+
+
+def test_hybrid_teach_refuses_a_broken_walk_and_bad_lengths():
+    teacher = _teacher()
+    teacher.typed_edge("east", "plaza", "yard", 3.0)
+    with pytest.raises(ValueError, match="the route is at 'yard'"):
+        teacher.typed_edge("north", "plaza", "hall", 3.0)
+    with pytest.raises(ValueError, match="finite and > 0"):
+        teacher.typed_edge("north", "yard", "hall", float("nan"))
+    teacher.start_edge("back", "yard", "plaza")
+    with pytest.raises(ValueError, match="before the robot moved"):
+        teacher.end_primitive()
+
+
+def test_hybrid_teach_stops_when_path_following_fails():
+    teacher = _teacher(FakePath(fail_after=2))
+    teacher.start_edge("east", "plaza", "yard")
+    log = run(teacher, UnicyclePlant(), rate_hz=5.0, max_time_s=10.0)
+    assert log.stop_reason == "failed" and "edge 'east'" in teacher.failure
+
+
+def test_scripted_operator_plays_typed_edges_by_carrying_the_robot():
+    plant = UnicyclePlant()
+    carried = []
+
+    def carry(pose):
+        carried.append(pose)
+        plant.pose = pose
+
+    class NodeOp:
+        def __init__(self, teacher, waypoints):
+            self.teacher, self.k = teacher, 0
+
+        def step(self, frame, odometry):
+            self.k += 1
+            if self.k > 3:
+                return NavigatorOutput(Command.stop(), "done")
+            return self.teacher.step(frame, odometry)
+
+    prims = [RoutePrimitive("edge", "east", "loop path", "plaza", "plaza",
+                            end=np.array([5.0, 0.0])),
+             RoutePrimitive("node", "plaza", waypoints=np.array([[5.0, 0.0], [6.0, 0.0]]))]
+    teacher = _teacher()
+    op = ScriptedHybridOperator(teacher, prims, lambda: plant.pose, NodeOp,
+                                typed_lengths={"east": 5.0}, carry=carry,
+                                end_pose=lambda p: Pose2D(5.0, 0.0, 0.0))
+    log = run(op, plant, rate_hz=5.0, max_time_s=10.0)
+    assert log.finished and carried == [Pose2D(5.0, 0.0, 0.0)]
+    assert op.result.edges["east"].recorded == "typed"
+    assert [s.kind for s in op.result.route] == ["edge", "node"]
+    with pytest.raises(ValueError, match="not edges of the route"):
+        ScriptedHybridOperator(_teacher(), prims, lambda: plant.pose, NodeOp,
+                               typed_lengths={"north": 2.0}, carry=carry,
+                               end_pose=lambda p: plant.pose)
+
+
+def test_scripted_operator_ends_a_driven_edge_past_its_end_point():
+    plant = UnicyclePlant()
+    prims = [RoutePrimitive("edge", "east", "loop path", "a", "b", end=np.array([2.0, 0.0]))]
+    op = ScriptedHybridOperator(_teacher(), prims, lambda: plant.pose, lambda t, w: None)
+    log = run(op, plant, rate_hz=5.0, max_time_s=20.0)
+    assert log.finished
+    # ended on the first frame past x = 2 m: 34 periods of 6 cm
+    assert op.result.edges["east"].length_m == pytest.approx(2.04, abs=1e-9)
+
+
+# ----------------------------------------------------------------------------- exploring
+def _band_mask(width_m: float, open_from_m: float = math.inf, size=(320, 240)) -> np.ndarray:
+    """A path mask of ``width_m`` on the ground, the whole view beyond ``open_from_m``."""
+    w, h = size
+    edges, lateral = GroundCamera().rows(w, h)
+    mask = np.zeros((h, w), np.uint8)
+    for r in range(h):
+        if not np.isfinite(edges[r]) or not np.isfinite(lateral[r]).all():
+            continue
+        if edges[r + 1] >= open_from_m:
+            mask[r] = 1
+        else:
+            mask[r] = np.abs(lateral[r]) <= width_m / 2
+    return mask
+
+
+def test_open_distance_reads_where_the_region_widens():
+    camera = GroundCamera()
+    assert open_distance(_band_mask(2.0), 3.2, camera) == math.inf
+    d = open_distance(_band_mask(2.0, open_from_m=4.0), 3.2, camera)
+    assert 4.0 <= d < 4.2
+    # nearer than the view is wide enough to tell, it reads the first row that can
+    assert 2.4 < open_distance(_band_mask(2.0, open_from_m=0.5), 3.2, camera) < 2.6
+    assert path_width(_band_mask(2.0), camera) == pytest.approx(2.0, abs=0.05)
+    with pytest.raises(ValueError, match="threshold_m"):
+        open_distance(_band_mask(2.0), 0.0)
+
+
+class MaskPath(FakePath):
+    """A path navigator whose result's mask opens ``at_m`` metres along the run."""
+
+    def __init__(self, plant, at_m):
+        super().__init__()
+        self.plant, self.at_m, self.ground = plant, at_m, GroundCamera()
+        self.last_result = None
+
+    def step(self, frame, odometry):
+        out = super().step(frame, odometry)
+
+        class Result:
+            pass
+
+        self.last_result = Result()
+        self.last_result.mask = _band_mask(2.0, open_from_m=self.at_m - odometry.x)
+        return out
+
+
+def test_explorer_stops_where_the_path_opens_and_writes_the_edge():
+    plant = UnicyclePlant()
+    explorer = Explorer(MaskPath(plant, 9.0), source="plaza", target="plaza", edge="loop")
+    log = run(explorer, plant, rate_hz=5.0, max_time_s=120)
+    assert log.finished
+    assert explorer.length_m == pytest.approx(9.0, abs=0.25)
+    assert plant.pose.x == pytest.approx(explorer.length_m, abs=0.07)
+    assert explorer.width_m == pytest.approx(2.0, abs=0.05)
+    tmap = explorer.result("explored")
+    assert tmap.nodes["plaza"].landmarks is None
+    assert tmap.edges["loop"].recorded == "explored" and tmap.closed
+
+
+def test_explorer_without_an_open_area_saves_nothing():
+    plant = UnicyclePlant()
+    explorer = Explorer(MaskPath(plant, 1e9))
+    run(explorer, plant, rate_hz=5.0, max_time_s=5)
+    with pytest.raises(ValueError, match="no open area was reached"):
+        explorer.result("none")
