@@ -1,28 +1,60 @@
-"""``exanav follow``: run the chapter 4 path follower on images, a video or a camera.
+"""``exanav follow``: follow a path (thesis chapter 4) in frames, the simulator or on a robot.
 
-For every frame it prints the command (v, w), the status and the per-stage timings
-(one JSON object per frame with ``--json``), and optionally writes the figure 4.5
-overlay and the full-size path mask (255 = path, 0 = not path, rows above the horizon 0)
-as ``<frame stem>.png``. A frame that cannot be read or processed is reported on stderr
-and skipped; the run goes on. Exit status: 0 when every frame was processed, 1 when some
-were skipped, 2 when nothing could be read at all.
+Every mode runs the path-following navigator
+(:class:`~pipeline.path_following.navigator.PathNavigator`, ``acquire="auto"``): the
+segmentation follower, the control law of 4.8 on the look-ahead band with the robot
+profile's gains, and the acquisition scan when no path band is in view. For every
+frame it prints the command (v, w), the navigator's status (ok, acquiring, no_path,
+failed) and the per-stage timings (one JSON object per frame with ``--json``), and
+optionally writes the figure 4.5 overlay and the full-size path mask (255 = path, 0 = not
+path, rows above the horizon 0) as ``<frame stem>.png``.
+
+``--images``, ``--video`` or ``--camera`` alone process frames without a robot (no
+odometry: a frame without a path band is ``no_path``, no scan). A frame that cannot be
+read or processed is reported on stderr and skipped; the run goes on. Exit status: 0
+when every frame was processed, 1 when some were skipped, 2 when nothing could be read.
+
+``--sim WORLD`` (campus, corridor, square) drives the simulated ExaBot in closed loop
+through :func:`pipeline.runner.run` at ``--rate`` Hz for ``--max-time`` seconds of
+simulated time from the world's start pose; with ``--robot URL`` any frame source drives
+a real ExaBot the same way, in real time. ``--out DIR`` writes the run's
+``trajectory.csv``, ``trajectory.png`` and ``summary.json``. Exit status 0, or 1 when the
+navigator failed (no path found) or the input went stale.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
 
 from maps.atomic import atomic_write_bytes
-from pipeline.cli.common import add_device_argument, add_follower_arguments, print_json, progress
+from pipeline.cli.common import (
+    add_device_argument,
+    add_follower_arguments,
+    add_seed_argument,
+    print_json,
+    progress,
+)
+
+if TYPE_CHECKING:
+    from pipeline.navigator import NavigatorOutput
+    from pipeline.path_following import PathNavigator
+    from pipeline.runner import StepRecord
 
 __all__ = ["IMAGE_SUFFIXES", "iter_frames", "register"]
+
+#: Loop rate of ``--sim`` and ``--robot`` runs [Hz]: the thesis's 4 Hz for stable control.
+DEFAULT_RATE_HZ = 4.0
+#: Simulated time of a ``--sim`` run [s].
+DEFAULT_SIM_TIME_S = 60.0
 
 _log = logging.getLogger(__name__)
 
@@ -42,6 +74,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--images", type=Path, metavar="DIR", help="folder of RGB images")
     src.add_argument("--video", type=Path, metavar="FILE", help="video file")
     src.add_argument("--camera", type=int, metavar="INDEX", help="camera index (0, 1, ...)")
+    src.add_argument("--sim", metavar="WORLD",
+                     help="drive the simulated robot in closed loop (campus, corridor, square)")
+    parser.add_argument(
+        "--robot", metavar="URL",
+        help="drive the ExaBot at URL (/dev/ttyUSB0, socket://host:port, udp://host:port) "
+        "with the frames of --camera, --video or --images",
+    )
+    parser.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ, metavar="HZ",
+                        help=f"loop rate of --sim and --robot [Hz] (default {DEFAULT_RATE_HZ:g})")
+    parser.add_argument(
+        "--max-time", type=float, default=None, metavar="S",
+        help=f"end a --sim or --robot run after S seconds (default: {DEFAULT_SIM_TIME_S:g} "
+        "simulated, no limit on a robot)",
+    )
+    parser.add_argument("--out", type=Path, metavar="DIR",
+                        help="--sim/--robot: write trajectory.csv/png and summary.json here")
+    add_seed_argument(parser)
     add_follower_arguments(parser, default_method="thesis")
     parser.add_argument(
         "--temporal",
@@ -80,6 +129,7 @@ def iter_frames(
     limit = args.max_frames
     if limit is not None and limit < 1:
         raise ValueError(f"--max-frames {limit} must be >= 1")
+    _check_camera(args.camera)
     if args.images is not None:
         folder: Path = args.images
         if not folder.is_dir():
@@ -139,53 +189,167 @@ def _write_png(folder: Path, stem: str, image: np.ndarray) -> None:
     atomic_write_bytes(folder / f"{stem}.png", buf.tobytes())
 
 
-def _main(args: argparse.Namespace) -> int:
-    from pipeline.path_following import STAGES, PathFollower
-    from pipeline.path_following.config import method_config
+def _record(name: str | int, out: NavigatorOutput) -> dict[str, Any]:
+    """Return a frame's JSON record: the navigator's command and status, the follower's rest."""
+    from pipeline.path_following import STAGES
 
+    return {
+        "frame": name,
+        "v": round(out.command.v, 6),
+        "w": round(out.command.w, 6),
+        "status": out.status,
+        "horizon_row": out.info.get("horizon_row"),
+        "n_midpoints": out.info.get("n_midpoints", 0),
+        "timings_ms": {k: round(float(out.timings_ms.get(k, 0.0)), 4) for k in STAGES},
+    }
+
+
+def _line(name: str | int, out: NavigatorOutput) -> str:
+    total_ms = sum(out.timings_ms.values())
+    horizon = out.info.get("horizon_row", "-")
+    return (f"{name!s:<28} v={out.command.v:6.3f} m/s  w={out.command.w:+7.3f} rad/s  "
+            f"{out.status:<14} horizon={horizon!s:<4} "
+            f"midpoints={out.info.get('n_midpoints', 0):<4} {total_ms:7.1f} ms\n")
+
+
+class _Frames:
+    """Writes what a run's frames show: JSON lines or text, overlays and masks (a Sink)."""
+
+    def __init__(self, navigator: PathNavigator, args: argparse.Namespace) -> None:
+        self.navigator = navigator
+        self.json = args.json
+        self.overlay_dir = args.overlay_dir
+        self.mask_dir = args.mask_dir
+
+    def on_step(self, record: StepRecord) -> None:
+        """Report one cycle of the loop."""
+        out = record.output
+        self.show(record.index, f"{record.index:06d}", out)
+
+    def show(self, name: str | int, stem: str, out: NavigatorOutput) -> None:
+        """Print the frame's record and write its images (when the follower ran on it)."""
+        result = self.navigator.last_result if "horizon_row" in out.info else None
+        if result is not None and self.mask_dir is not None:
+            _write_png(self.mask_dir, stem, (result.mask * 255).astype(np.uint8))
+        if result is not None and self.overlay_dir is not None and result.frame is not None:
+            _write_png(self.overlay_dir, stem, result.overlay())
+        if self.json:
+            print_json(_record(name, out))
+        else:
+            sys.stdout.write(_line(name, out))
+
+    def close(self) -> None:
+        """Flush what was printed."""
+        sys.stdout.flush()
+
+
+def _check_camera(index: int | None) -> None:
+    if index is not None and index < 0:
+        # OpenCV crashes on some negative indices instead of failing: refuse them here
+        raise ValueError(f"--camera {index} must be a camera index >= 0 (0 is the first camera)")
+
+
+def _check_args(args: argparse.Namespace) -> None:
+    """Refuse bad arguments before any device, camera or link is opened."""
+    _check_camera(args.camera)
     if not 0.0 <= args.temporal <= 1.0:
         raise ValueError(f"--temporal {args.temporal} must be in [0, 1] (0 = off)")
-    config = method_config(
-        args.method, segmenter=args.segmenter or "auto", temporal_alpha=args.temporal
+    if args.robot is not None and args.sim is not None:
+        raise ValueError("--robot drives a real robot and --sim a simulated one; give one")
+    loop = args.sim is not None or args.robot is not None
+    if not loop:
+        for flag, value in (("--out", args.out), ("--max-time", args.max_time)):
+            if value is not None:
+                raise ValueError(f"{flag} needs a closed loop: add --sim WORLD or --robot URL")
+    if not (math.isfinite(args.rate) and args.rate > 0):
+        raise ValueError(f"--rate {args.rate} must be a positive loop rate in Hz (e.g. 4)")
+    if args.max_time is not None and not args.max_time > 0:
+        raise ValueError(f"--max-time {args.max_time} must be > 0 seconds")
+    if args.max_frames is not None and args.max_frames < 1:
+        raise ValueError(f"--max-frames {args.max_frames} must be >= 1")
+
+
+def _main(args: argparse.Namespace) -> int:
+    from pipeline.path_following import make_path_navigator
+
+    _check_args(args)
+    navigator = make_path_navigator(
+        args.method, args.segmenter or "auto", device=args.device, acquire="auto",
+        temporal_alpha=args.temporal,
     )
-    follower = PathFollower(config, device=args.device)
+    if args.sim is not None or args.robot is not None:
+        return _closed_loop(args, navigator)
+    return _frames(args, navigator)
+
+
+def _closed_loop(args: argparse.Namespace, navigator: PathNavigator) -> int:
+    """Drive the simulator or a robot through the runner, the navigator in the loop."""
+    from pipeline.cli.plants import open_plant
+    from pipeline.runner import run
+
+    plant = open_plant(args)
+    sink = _Frames(navigator, args)
+    limit = args.max_time
+    if limit is None:
+        limit = DEFAULT_SIM_TIME_S if args.sim is not None else math.inf
+    stop_when = None
+    if args.max_frames is not None:
+        def stop_when(log: Any) -> bool:
+            return len(log) >= args.max_frames
+    meta = {"mode": "follow", "method": args.method, "seed": args.seed,
+            "world": args.sim, "robot": args.robot}
+    try:
+        log = run(navigator, plant, rate_hz=args.rate, max_time_s=limit, stop_when=stop_when,
+                  meta=meta, sinks=[sink])
+    finally:
+        close = getattr(plant, "close", None)
+        if callable(close):
+            close()
+    if args.out is not None:
+        log.save(args.out)
+    summary = log.summary()
+    if not args.json:
+        sys.stdout.write(
+            f"{summary['frames']} frames in {summary['duration_s']:.2f} s "
+            f"({', '.join(f'{k}: {v}' for k, v in sorted(summary['statuses'].items()))}); "
+            f"stopped: {log.stop_reason}; {summary['distance_m']:.2f} m driven\n"
+        )
+    if navigator.failure:
+        print(f"exanav follow: {navigator.failure}", file=sys.stderr)
+    return 1 if log.stop_reason in ("failed", "stale") else 0
+
+
+def _frames(args: argparse.Namespace, navigator: PathNavigator) -> int:
+    """Process frames without a robot (no odometry), one navigator step each."""
+    from pipeline.path_following import STAGES
+
     frames, total = iter_frames(args)
     n_ok = n_bad = 0
     sums = dict.fromkeys(STAGES, 0.0)
     statuses: dict[str, int] = {}
     show = args.images is not None or args.video is not None
     items = progress(frames, total=total, label="follow") if show else frames
+    sink = _Frames(navigator, args)
     for name, stem, frame in items:
         if isinstance(frame, Exception):
             n_bad += 1
             print(f"exanav follow: skipped {name}: {frame}", file=sys.stderr)
             continue
         try:
-            result = follower.step(frame)
+            out = navigator.step(frame, None)
         except ValueError as exc:
             n_bad += 1
             print(f"exanav follow: skipped {name}: {exc}", file=sys.stderr)
             continue
         n_ok += 1
-        statuses[result.status] = statuses.get(result.status, 0) + 1
+        statuses[out.status] = statuses.get(out.status, 0) + 1
         for key in STAGES:
-            sums[key] += result.timings_ms[key]
-        if args.mask_dir is not None:
-            _write_png(args.mask_dir, stem, (result.mask * 255).astype(np.uint8))
-        if args.overlay_dir is not None:
-            _write_png(args.overlay_dir, stem, result.overlay())
-        if args.json:
-            print_json(result.to_json(name))
-        else:
-            total_ms = sum(result.timings_ms.values())
-            sys.stdout.write(
-                f"{name!s:<28} v={result.v:6.3f} m/s  w={result.w:+7.3f} rad/s  "
-                f"{result.status:<14} horizon={result.horizon_row:<4} "
-                f"midpoints={result.n_midpoints:<4} {total_ms:7.1f} ms\n"
-            )
+            sums[key] += out.timings_ms.get(key, 0.0)
+        sink.show(name, stem, out)
     if not args.json and n_ok:
         per = "  ".join(f"{k}={sums[k] / n_ok:.2f}" for k in STAGES)
         counts = ", ".join(f"{k}: {v}" for k, v in sorted(statuses.items()))
+        follower = navigator.follower
         sys.stdout.write(
             f"{n_ok} frames ({counts}), {follower.segmenter} on {follower.device}; "
             f"mean ms per stage: {per}\n"
