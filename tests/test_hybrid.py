@@ -235,8 +235,9 @@ def test_hybrid_teach_refuses_a_broken_walk_and_bad_lengths():
     with pytest.raises(ValueError, match="finite and > 0"):
         teacher.typed_edge("north", "yard", "hall", float("nan"))
     teacher.start_edge("back", "yard", "plaza")
-    with pytest.raises(ValueError, match="before the robot moved"):
-        teacher.end_primitive()
+    teacher.end_primitive()  # not moved: nothing recorded, the operator is told
+    assert "back" not in teacher.edges and "before the robot moved" in teacher.message
+    assert teacher.mode == "idle"
 
 
 def test_hybrid_teach_stops_when_path_following_fails():

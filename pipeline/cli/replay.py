@@ -1,5 +1,9 @@
 """``exanav replay --map NAME``: replay a taught route (thesis 5.3.4, Algorithm 5).
 
+The map's kind decides the navigator: a landmark map is replayed by Algorithm 5, a hybrid
+map (``exanav teach --hybrid``) by the hybrid navigator of chapter 7
+(:mod:`pipeline.cli.replay_hybrid`).
+
 Plants as in ``exanav teach``: ``--sim WORLD``, or ``--camera INDEX`` / ``--video FILE``
 / ``--images DIR`` with ``--robot URL``. A status line shows the segment, distance,
 matches, histogram mode and lock; ``--overlay DIR`` writes the figure 5.2 view of every
@@ -72,6 +76,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--overlay-every", type=int, default=5, metavar="N")
     parser.add_argument("--max-steps", type=int, default=100000, help="safety limit on frames")
+    parser.add_argument("--method", choices=("thesis", "robust"), default="robust",
+                        help="hybrid maps: the path follower's preset on the edges (robust)")
     parser.add_argument("--json", action="store_true", help="print a JSON summary")
     parser.set_defaults(func=_run)
 
@@ -94,7 +100,12 @@ def _run(args: argparse.Namespace) -> int:
     from pipeline.runner import run
     from pipeline.sinks import OverlaySink
 
-    route = MapStore(args.maps_dir).load(args.map)
+    store = MapStore(args.maps_dir)
+    if store.kind(args.map) == "hybrid":
+        from pipeline.cli.replay_hybrid import run_hybrid_replay
+
+        return run_hybrid_replay(args)
+    route = store.load(args.map)
     if args.start_right and not args.sim:
         raise ValueError("--start-right moves the simulated robot; use it with --sim WORLD")
     if args.max_steps < 1:

@@ -25,6 +25,7 @@ from typing import Any
 from pipeline.cli.common import add_device_argument, print_json
 from pipeline.cli.maps import add_maps_dir_argument
 from pipeline.cli.plants import add_plant_arguments, open_plant, rate_hz
+from pipeline.cli.teach_hybrid import add_hybrid_arguments
 
 __all__ = [
     "KeyboardTeleop",
@@ -121,6 +122,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--format", choices=("binary", "text"), default="binary", help="map file format (binary)"
     )
     parser.add_argument("--json", action="store_true", help="print a JSON summary")
+    add_hybrid_arguments(parser)
     parser.set_defaults(func=_run)
 
 
@@ -150,8 +152,12 @@ _KEYS = {
 }
 
 
-def read_keys(fd: int) -> list[str]:
-    """Return the operator actions typed since the last call (non-blocking)."""
+def read_keys(fd: int, keys: dict[str, str] | None = None) -> list[str]:
+    """Return the operator actions typed since the last call (non-blocking).
+
+    ``keys`` maps key sequences to action names (default: the landmark teach's keys).
+    """
+    keys = _KEYS if keys is None else keys
     data = ""
     while select.select([fd], [], [], 0)[0]:
         chunk = os.read(fd, 64).decode(errors="ignore")
@@ -161,7 +167,7 @@ def read_keys(fd: int) -> list[str]:
     actions = []
     i = 0
     while i < len(data):
-        for key, action in _KEYS.items():
+        for key, action in keys.items():
             if data.startswith(key, i):
                 actions.append(action)
                 i += len(key)
@@ -246,6 +252,12 @@ def _teach_status(record: Any) -> str:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.hybrid:
+        from pipeline.cli.teach_hybrid import run_hybrid_teach
+
+        return run_hybrid_teach(args)
+    if args.edge_length or args.nodes:
+        raise ValueError("--edge-length and --nodes describe a hybrid route; add --hybrid")
     from maps.store import MapStore
     from pipeline.landmarks.teach import TeachConfig, Teacher
     from pipeline.runner import run

@@ -192,7 +192,7 @@ def teach_hybrid(sim: Any, settings: HybridSettings, name: str, *, device: str |
                  extractor: FeatureExtractor, typed: dict[str, float] | None = None,
                  ) -> TopologicalMap:
     """Teach the world route's primitives with the scripted operator; return the map."""
-    from pipeline.hybrid.teach import HybridTeacher, ScriptedHybridOperator
+    from pipeline.hybrid.teach import HybridTeacher, ScriptedHybridOperator, edge_end_pose
     from pipeline.landmarks.operator import ScriptedOperator
     from pipeline.runner import run
 
@@ -209,7 +209,7 @@ def teach_hybrid(sim: Any, settings: HybridSettings, name: str, *, device: str |
     operator = ScriptedHybridOperator(
         teacher, route.primitives, lambda: sim.true_pose,
         lambda t, waypoints: ScriptedOperator(t, waypoints, lambda: sim.true_pose),
-        typed_lengths=typed, carry=sim.carry, end_pose=lambda p: _edge_end_pose(sim, p),
+        typed_lengths=typed, carry=sim.carry, end_pose=lambda p: edge_end_pose(sim.world, p),
     )
     log = run(operator, sim, rate_hz=settings.rate_hz, latency_s=settings.latency_s,
               max_time_s=settings.max_time_s)
@@ -219,19 +219,10 @@ def teach_hybrid(sim: Any, settings: HybridSettings, name: str, *, device: str |
     return operator.result
 
 
-def _edge_end_pose(sim: Any, prim: Any) -> Pose2D:
-    """Where a typed edge leaves the robot: its end point, heading along the path there."""
-    surface = next(s for s in sim.world.spec.surfaces if s.name == prim.path)
-    pts = surface.points
-    k = int(np.argmin(np.linalg.norm(pts - prim.end, axis=1)))
-    a, b = (pts[k - 1], pts[k]) if k > 0 else (pts[1], pts[0])
-    return Pose2D(float(prim.end[0]), float(prim.end[1]),
-                  math.atan2(float(b[1] - a[1]), float(b[0] - a[0])))
-
-
 def explore_edges(sim: Any, settings: HybridSettings, *, device: str | None) -> dict[str, float]:
     """Explore every edge of the route by path following; return the measured lengths."""
     from pipeline.hybrid.explore import Explorer
+    from pipeline.hybrid.teach import edge_end_pose
     from pipeline.runner import run
 
     lengths = {}
@@ -246,23 +237,21 @@ def explore_edges(sim: Any, settings: HybridSettings, *, device: str | None) -> 
             raise RuntimeError(f"exploring edge {prim.name!r} found no open area: "
                                f"{explorer.failure or 'time limit'}")
         lengths[prim.name] = explorer.length_m
-        sim.carry(_edge_end_pose(sim, prim))  # on to the next edge's start, by hand
+        sim.carry(edge_end_pose(sim.world, prim))  # on to the next edge's start, by hand
     return lengths
 
 
 def replay_hybrid(sim: Any, tmap: TopologicalMap, settings: HybridSettings, *,
                   device: str | None, extractor: FeatureExtractor) -> tuple[Any, _Trace]:
     """Replay ``tmap`` for ``settings.loops`` loops; return the run log and the trace."""
-    from pipeline.hybrid.navigator import HybridNavigator
+    from pipeline.hybrid.navigator import make_hybrid_navigator
     from pipeline.runner import run
 
     period = 1.0 / settings.rate_hz
-    nav = HybridNavigator(
-        tmap,
-        lambda route: Replayer(route, extractor, replay_config(settings.speed_m_s),
-                               device=device, clock=lambda: sim.time_s),
+    nav = make_hybrid_navigator(
+        tmap, extractor, replay_config(settings.speed_m_s),
         _path_navigator(settings.method, device, int(settings.latency_s // period)),
-        loops=settings.loops, clock=lambda: sim.time_s,
+        loops=settings.loops, clock=lambda: sim.time_s, device=device,
     )
     trace = _Trace(sim)
     log = run(nav, sim, rate_hz=settings.rate_hz, latency_s=settings.latency_s,

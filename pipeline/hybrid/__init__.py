@@ -7,7 +7,7 @@ areas (nodes), path following along the paths (edges) for their odometric length
 """
 
 from pipeline.hybrid.explore import Explorer, open_distance, path_width
-from pipeline.hybrid.navigator import HybridNavigator
+from pipeline.hybrid.navigator import HybridNavigator, make_hybrid_navigator
 from pipeline.hybrid.teach import HybridTeacher, ScriptedHybridOperator
 
 __all__ = [
@@ -15,6 +15,7 @@ __all__ = [
     "HybridNavigator",
     "HybridTeacher",
     "ScriptedHybridOperator",
+    "make_hybrid_navigator",
     "open_distance",
     "path_width",
 ]

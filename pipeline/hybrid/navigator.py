@@ -29,7 +29,7 @@ from maps.topological import Step, TopologicalMap
 from pipeline.navigator import Navigator, NavigatorOutput
 from robot.types import Command, Pose2D
 
-__all__ = ["FINAL_FAILURES", "HybridNavigator", "Primitive"]
+__all__ = ["FINAL_FAILURES", "HybridNavigator", "Primitive", "make_hybrid_navigator"]
 
 _log = logging.getLogger(__name__)
 
@@ -234,3 +234,39 @@ class HybridNavigator:
     def current(self) -> Primitive | None:
         """The primitive being run (None before the first frame)."""
         return self._current
+
+
+def make_hybrid_navigator(
+    tmap: TopologicalMap,
+    extractor: Any,
+    replay_config: Any,
+    path_navigator: Navigator,
+    *,
+    loops: int = 1,
+    clock: Callable[[], float] = time.monotonic,
+    device: str | None = None,
+) -> HybridNavigator:
+    """Build the hybrid navigator with chapter-5 replayers for the nodes.
+
+    Parameters
+    ----------
+    tmap : TopologicalMap
+    extractor : FeatureExtractor
+        The scheme the nodes were taught with.
+    replay_config : ReplayConfig
+        Of every node's :class:`~pipeline.landmarks.replay.Replayer`.
+    path_navigator : Navigator
+        The edges' path follower (:func:`~pipeline.path_following.navigator.make_path_navigator`).
+    loops, clock, device
+        As :class:`HybridNavigator`; ``device`` is the replayers' matching device.
+    """
+    from pipeline.landmarks.replay import Replayer
+
+    if extractor.scheme != tmap.scheme:
+        raise ValueError(f"map {tmap.name!r} was taught with --scheme {tmap.scheme}; replay "
+                         "with the same scheme")
+    return HybridNavigator(
+        tmap,
+        lambda route: Replayer(route, extractor, replay_config, device=device, clock=clock),
+        path_navigator, loops=loops, clock=clock,
+    )

@@ -27,7 +27,7 @@ from pipeline.hybrid.navigator import FINAL_FAILURES
 from pipeline.navigator import Navigator, NavigatorOutput
 from robot.types import Command, Pose2D
 
-__all__ = ["HybridTeacher", "ScriptedHybridOperator"]
+__all__ = ["HybridTeacher", "ScriptedHybridOperator", "edge_end_pose"]
 
 _log = logging.getLogger(__name__)
 
@@ -73,6 +73,7 @@ class HybridTeacher:
         self.teacher: Any = None
         self.mode = "idle"
         self.failure: str | None = None
+        self.message = ""
         self._edge: tuple[str, str, str] | None = None
         self._distance = 0.0
         self._last: Pose2D | None = None
@@ -124,14 +125,16 @@ class HybridTeacher:
             self.nodes[self.route[-1].name] = Node(self.route[-1].name, route)
         elif self.mode == "following" and self._edge is not None:
             name, source, target = self._edge
-            if not self._distance > 0:
-                raise ValueError(f"edge {name!r} was ended before the robot moved; drive it or "
-                                 "type its length (--edge-length)")
-            self.edges[name] = Edge(name, source, target, self._distance, "driven")
-            self.route.append(Step("edge", name))
-            self.nodes.setdefault(target, Node(target))
-            _log.info("hybrid teach: edge %s %.2f m", name, self._distance)
             self._edge = None
+            if self._distance > 0:
+                self.edges[name] = Edge(name, source, target, self._distance, "driven")
+                self.route.append(Step("edge", name))
+                self.nodes.setdefault(target, Node(target))
+                _log.info("hybrid teach: edge %s %.2f m", name, self._distance)
+            else:  # nothing to record: the operator changed their mind
+                self.message = (f"edge {name!r} was ended before the robot moved: not "
+                                "recorded (drive it, or type its length with --edge-length)")
+                _log.warning("hybrid teach: %s", self.message)
         self.teacher = None
         if self.mode != "failed":
             self.mode = "idle"
@@ -203,6 +206,27 @@ class HybridTeacher:
             info["failure"] = self.failure
             return NavigatorOutput(Command.stop(), "failed", {}, info)
         return NavigatorOutput(Command.stop(), "idle", {}, info)
+
+
+def edge_end_pose(world: Any, primitive: Any) -> Pose2D:
+    """Return where an edge primitive ends: its ``end`` point, heading along the path there.
+
+    Parameters
+    ----------
+    world : robot.sim.World
+        The world whose path surface ``primitive.path`` is.
+    primitive : robot.sim.world.RoutePrimitive
+        An edge primitive.
+    """
+    surface = next((s for s in world.spec.surfaces if s.name == primitive.path), None)
+    if surface is None:
+        raise ValueError(f"edge {primitive.name!r}: the world has no path {primitive.path!r}")
+    pts = np.asarray(surface.points, np.float64)
+    end = np.asarray(primitive.end, np.float64)
+    k = int(np.argmin(np.linalg.norm(pts - end, axis=1)))
+    a, b = (pts[k - 1], pts[k]) if k > 0 else (pts[1], pts[0])
+    return Pose2D(float(end[0]), float(end[1]),
+                  math.atan2(float(b[1] - a[1]), float(b[0] - a[0])))
 
 
 class ScriptedHybridOperator:

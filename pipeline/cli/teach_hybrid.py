@@ -1,0 +1,322 @@
+"""``exanav teach --hybrid --map NAME``: teach a hybrid route (thesis 7.2).
+
+The operator switches movement primitives: ``l`` starts landmark mapping of the next open
+area (then drive it as in ``exanav teach``: up forward, left/right turn, space stop and
+close the segment), ``p`` starts path following along the next path (the robot drives by
+itself; its odometric distance is recorded), ``e`` ends the running primitive, ``t`` types
+the next ``--edge-length`` in (the path is not driven: carry the robot to its end), ``q``
+saves and quits. Open areas are named by ``--nodes`` in the order they are reached
+(default ``area-1``, ``area-2``, ...); a path goes from the area the route is at to the
+next one. A path's length known in advance is given as ``--edge-length NAME=METRES`` and
+is not driven.
+
+With ``--sim WORLD --auto`` a scripted operator plays the world route's ``primitives``
+(:class:`~pipeline.hybrid.teach.ScriptedHybridOperator`): ``--edge-length`` names the
+route's edges it types in instead of driving, carrying the robot to their ends.
+
+A map made by ``exanav explore`` whose open areas are not taught yet is completed: its
+edges keep their explored lengths (they are not driven again) and the operator teaches
+only the open areas.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Callable, Iterator
+from typing import Any
+
+__all__ = ["HybridKeyboardTeleop", "add_hybrid_arguments", "parse_edge_lengths",
+           "run_hybrid_teach"]
+
+_HYBRID_KEYS = {
+    "\x1b[A": "forward",
+    "\x1b[B": "stop",
+    "\x1b[C": "right",
+    "\x1b[D": "left",
+    " ": "stop",
+    "l": "landmarks",
+    "p": "path",
+    "e": "end",
+    "t": "typed",
+    "q": "quit",
+    "Q": "quit",
+}
+
+
+def add_hybrid_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--hybrid``, ``--edge-length NAME=METRES`` and ``--nodes A,B,...``."""
+    parser.add_argument("--hybrid", action="store_true",
+                        help="teach a hybrid route: landmarks in open areas, path following "
+                             "on paths (thesis ch. 7)")
+    parser.add_argument("--edge-length", action="append", default=[], metavar="NAME=METRES",
+                        help="--hybrid: a path's length known in advance; it is not driven "
+                             "(repeatable)")
+    parser.add_argument("--nodes", default=None, metavar="A,B,...",
+                        help="--hybrid with the keyboard: names of the open areas in the "
+                             "order they are reached (default area-1, area-2, ...)")
+    parser.add_argument("--method", choices=("thesis", "robust"), default="robust",
+                        help="--hybrid: path follower preset (robust)")
+
+
+def parse_edge_lengths(items: list[str]) -> dict[str, float]:
+    """Parse ``NAME=METRES`` items; one-line errors name the item and the fix."""
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            metres = float(value)
+        except ValueError:
+            metres = math.nan
+        if not sep or not name or not (math.isfinite(metres) and metres > 0):
+            raise ValueError(f"--edge-length {item!r} must be NAME=METRES with a length > 0 "
+                             "(e.g. --edge-length east-path=31.5)")
+        if name in out:
+            raise ValueError(f"--edge-length names {name!r} twice; give each edge once")
+        out[name] = metres
+    return out
+
+
+def _names(spec: str | None) -> Iterator[str]:
+    given = [n.strip() for n in spec.split(",")] if spec else []
+    if any(not n for n in given):
+        raise ValueError(f"--nodes {spec!r} must be comma-separated names (e.g. plaza,yard)")
+    yield from given
+    k = 1
+    while True:
+        yield f"area-{k}"
+        k += 1
+
+
+class HybridKeyboardTeleop:
+    """Keyboard teleop of a hybrid teach, as the loop's ``before_step``.
+
+    Parameters
+    ----------
+    teacher : HybridTeacher
+    fd : int
+        File descriptor to read keys from (stdin in cbreak mode).
+    nodes : str or None
+        ``--nodes``: the open areas' names in order.
+    typed : dict of str to float
+        ``--edge-length`` entries, typed in order with ``t``.
+    read : callable
+        ``read(fd, keys) -> list of actions`` (:func:`pipeline.cli.teach.read_keys`).
+    pace_s : float, optional
+        Real seconds per cycle (the simulator driven by a person).
+    """
+
+    def __init__(self, teacher: Any, fd: int, *, nodes: str | None, typed: dict[str, float],
+                 read: Callable[[int, dict[str, str]], list[str]],
+                 pace_s: float | None = None) -> None:
+        import time
+
+        self.teacher = teacher
+        self.fd = fd
+        self._names = _names(nodes)
+        self._next_node: str | None = None
+        self._typed = list(typed.items())
+        self._edges = 0
+        self.read = read
+        self.pace_s = pace_s
+        self._clock, self._sleep = time.monotonic, time.sleep
+        self._due: float | None = None
+        self.quit = False
+        self.message = ""
+
+    def _peek(self) -> str:
+        if self._next_node is None:
+            self._next_node = next(self._names)
+        return self._next_node
+
+    def _take(self) -> str:
+        name = self._peek()
+        self._next_node = None
+        return name
+
+    def _at(self) -> str:
+        route = self.teacher.route
+        if not route:
+            return self._take()
+        last = route[-1]
+        return last.name if last.kind == "node" else self.teacher.edges[last.name].target
+
+    def __call__(self, log: Any) -> None:
+        """Pace, then apply the keys typed since the last cycle."""
+        del log
+        if self.pace_s is not None:
+            now = self._clock()
+            self._due = now if self._due is None else self._due + self.pace_s
+            if self._due > now:
+                self._sleep(self._due - now)
+        for action in self.read(self.fd, _HYBRID_KEYS):
+            self.teacher.message = ""
+            try:
+                self._apply(action)
+            except ValueError as exc:  # the operator's mistake: say so, keep teaching
+                self.message = str(exc)
+            else:
+                self.message = self.teacher.message or self.message
+
+    def _apply(self, action: str) -> None:
+        t = self.teacher
+        if action == "landmarks":
+            at = self._at() if t.route and t.route[-1].kind == "edge" else self._take()
+            t.start_node(at)
+        elif action == "path":
+            source = self._at()
+            self._edges += 1
+            t.start_edge(f"path-{self._edges}", source, self._peek())
+        elif action == "typed":
+            if not self._typed:
+                raise ValueError("no --edge-length left to type in")
+            name, metres = self._typed.pop(0)
+            t.typed_edge(name, self._at(), self._peek(), metres)
+        elif action == "end":
+            t.end_primitive()
+        elif action == "quit":
+            self.quit = True
+        elif t.teacher is not None:  # driving keys act on the open area's teacher
+            if action == "forward":
+                t.teacher.forward()
+            elif action in ("left", "right"):
+                t.teacher.turn(1.0 if action == "left" else -1.0)
+            elif action == "stop":
+                t.teacher.stop()
+
+    def stop_when(self, log: Any) -> bool:
+        """Return True once ``q`` was pressed."""
+        del log
+        return self.quit
+
+
+def _status(record: Any) -> str:
+    out, info = record.output, record.output.info
+    inner = info.get("inner", {})
+    if info.get("primitive") == "edge":
+        what = f"path {info.get('name')}: {info.get('edge_distance_m', 0.0):6.2f} m"
+    elif info.get("primitive") == "node":
+        what = (f"area {info.get('name')}: segment {inner.get('segment', -1) + 1} "
+                f"{inner.get('mode', ''):<8} d {inner.get('distance_m', 0.0):5.2f} m "
+                f"mapped {inner.get('mapped', 0):5d}")
+    else:
+        what = "idle: l=landmarks p=path t=typed edge e=end q=save"
+    return f"{out.status:<9} step {info.get('steps', 0)}  {what}"
+
+
+def _explored(store: Any, name: str) -> Any:
+    """Return the map ``name`` if it is a hybrid map with untaught open areas, else None."""
+    if name not in store.names() or store.kind(name) != "hybrid":
+        return None
+    tmap = store.load_topological(name)
+    untaught = [n for n, node in tmap.nodes.items() if node.landmarks is None]
+    return tmap if untaught else None
+
+
+def run_hybrid_teach(args: argparse.Namespace) -> int:
+    """Run ``exanav teach --hybrid`` (see the module notes); return the exit status."""
+    from maps.store import MapStore
+    from pipeline.cli.plants import rate_hz
+    from pipeline.cli.teach import (
+        build_plant,
+        build_sinks,
+        close_plant,
+        make_extractor,
+        raw_terminal,
+        read_keys,
+    )
+    from pipeline.hybrid.teach import HybridTeacher, ScriptedHybridOperator, edge_end_pose
+    from pipeline.landmarks.operator import ScriptedOperator
+    from pipeline.landmarks.teach import TeachConfig, Teacher
+    from pipeline.path_following.navigator import make_path_navigator
+    from pipeline.runner import run
+
+    store = MapStore(args.maps_dir)
+    store.check_name(args.map)
+    if args.format != "binary":
+        raise ValueError("--format text is for landmark maps; a hybrid map's node maps are "
+                         "binary (drop --format)")
+    if args.auto and not args.sim:
+        raise ValueError("--auto drives a simulator route; use it with --sim WORLD")
+    if not args.auto and not sys.stdin.isatty():
+        raise ValueError("keyboard teleop needs a terminal on stdin; with --sim pass --auto "
+                         "to let a scripted operator drive the world's route")
+    typed = parse_edge_lengths(args.edge_length)
+    explored = _explored(store, args.map)
+    recorded: dict[str, str] = {}
+    if explored is not None:
+        for edge in explored.edges.values():
+            typed.setdefault(edge.name, edge.length_m)
+            recorded[edge.name] = edge.recorded
+    hz = rate_hz(args)
+    plant = build_plant(args)
+    extractor = make_extractor(args)
+    device = args.device
+    teacher = HybridTeacher(
+        args.map,
+        lambda node: Teacher(extractor, TeachConfig(), name=node, device=None),
+        make_path_navigator(args.method, device=device, acquire="auto"),
+        scheme=extractor.scheme,
+    )
+    try:
+        if args.auto:
+            route = _hybrid_route(plant, args.route)
+            navigator: Any = ScriptedHybridOperator(
+                teacher, route.primitives, lambda: plant.true_pose,
+                lambda t, waypoints: ScriptedOperator(t, waypoints, lambda: plant.true_pose),
+                typed_lengths=typed, carry=plant.carry,
+                end_pose=lambda prim: edge_end_pose(plant.world, prim))
+            log = run(navigator, plant, rate_hz=hz, max_time_s=math.inf,
+                      sinks=build_sinks(args, _status), meta={"map": args.map})
+        else:
+            print("teach --hybrid: l=landmarks p=path t=typed edge e=end primitive  "
+                  "up/left/right/space drive  q=save and quit", file=sys.stderr)
+            teleop = HybridKeyboardTeleop(teacher, sys.stdin.fileno(), nodes=args.nodes,
+                                          typed=typed, read=read_keys,
+                                          pace_s=args.period if args.sim else None)
+            with raw_terminal():
+                log = run(teacher, plant, rate_hz=hz, max_time_s=math.inf,
+                          before_step=teleop, stop_when=teleop.stop_when,
+                          sinks=build_sinks(args, _status), meta={"map": args.map})
+    finally:
+        close_plant(plant)
+    if log.stop_reason == "interrupted":
+        print(f"teach interrupted after {len(log)} frames: map {args.map!r} not saved "
+              "(press q to save and quit)", file=sys.stderr)
+        return 130
+    if log.stop_reason == "failed":
+        print(f"exanav teach: {teacher.failure}; saving the route taught before it",
+              file=sys.stderr)
+    tmap = teacher.finish() if not args.auto else (navigator.result or teacher.finish())
+    if recorded:
+        from dataclasses import replace
+
+        tmap.edges = {k: replace(e, recorded=recorded.get(k, e.recorded))
+                      for k, e in tmap.edges.items()}
+    path = store.save_topological(args.map, tmap)
+    info = store.hybrid_info(args.map).as_dict()
+    if args.json:
+        from pipeline.cli.common import print_json
+
+        print_json(info)
+    else:
+        kinds = ", ".join(f"{s['kind']} {s['name']}" for s in info["route"])
+        print(f"saved hybrid map {args.map}: {kinds}; {info['path_length_m']:.2f} m of path, "
+              f"{info['landmark_length_m']:.2f} m of landmarks, {info['bytes']} bytes -> {path}")
+    return 0 if log.stop_reason != "failed" else 1
+
+
+def _hybrid_route(plant: Any, name: str | None) -> Any:
+    routes = plant.world.routes
+    if name is not None:
+        route = plant.route(name)
+        if not route.primitives:
+            raise ValueError(f"--route {name}: route has no hybrid primitives; choose one of "
+                             f"{[n for n, r in routes.items() if r.primitives]}")
+        return route
+    for route in routes.values():
+        if route.primitives:
+            return route
+    raise ValueError(f"world {plant.world.spec.name!r} has no route with hybrid primitives; "
+                     "teach by keyboard or add 'primitives' to a route")

@@ -1,0 +1,152 @@
+"""``exanav teach --hybrid``, ``exanav replay`` on a hybrid map, and ``exanav explore``."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import pytest
+
+from maps.store import MapStore
+from pipeline.cli import main
+from pipeline.cli.teach import read_keys
+from pipeline.cli.teach_hybrid import _HYBRID_KEYS, HybridKeyboardTeleop, parse_edge_lengths
+from pipeline.hybrid.teach import HybridTeacher
+
+pytestmark = pytest.mark.slow
+
+TEACH = ["teach", "--hybrid", "--sim", "plaza", "--auto", "--route", "spur"]
+
+
+def test_hybrid_teach_then_replay_from_an_offset_start(tmp_path, capsys):
+    d = str(tmp_path)
+    assert main([*TEACH, "--map", "spur", "--maps-dir", d, "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["kind"] == "hybrid"
+    assert [s["kind"] for s in info["route"]] == ["edge", "node"]
+    assert info["edges"][0]["length_m"] == pytest.approx(6.0, rel=0.05)
+    assert main(["maps", "show", "spur", "--maps-dir", d]) == 0
+    shown = capsys.readouterr().out
+    assert "east-straight" in shown and "lawn" in shown
+    jsonl = tmp_path / "replay.jsonl"
+    overlays = tmp_path / "overlays"
+    assert main(["replay", "--map", "spur", "--sim", "plaza", "--maps-dir", d, "--start-right",
+                 "0.3", "--json", "--jsonl", str(jsonl), "--overlay", str(overlays),
+                 "--overlay-every", "40"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["kind"] == "hybrid" and summary["status"] == "done"
+    assert [(h["from"], h["to"]) for h in summary["handovers"]] == [
+        ("edge east-straight", "node lawn")]
+    x, y, _ = summary["final_true_pose"]
+    assert abs(x - 9.0) < 0.15 and abs(y) < 0.1  # the node's taught end, 0.3 m start offset
+    lines = [json.loads(line) for line in jsonl.read_text().splitlines()]
+    assert any(line.get("info", {}).get("handover") == "edge east-straight -> node lawn"
+               for line in lines)
+    assert len(list(overlays.glob("hybrid_*.png"))) >= 2
+
+
+def test_typed_edge_length_is_not_driven(tmp_path, capsys):
+    d = str(tmp_path)
+    assert main([*TEACH, "--map", "typed", "--maps-dir", d, "--edge-length",
+                 "east-straight=6.25", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["edges"][0]["length_m"] == 6.25 and info["edges"][0]["recorded"] == "typed"
+
+
+def test_hybrid_teach_refuses_bad_options(tmp_path, capsys):
+    d = str(tmp_path)
+    assert main([*TEACH, "--map", "x", "--maps-dir", d, "--edge-length", "east=abc"]) == 2
+    assert "NAME=METRES" in capsys.readouterr().err
+    assert main([*TEACH, "--map", "x", "--maps-dir", d, "--edge-length", "north=3"]) == 2
+    assert "not edges of the route" in capsys.readouterr().err
+    assert main(["teach", "--map", "x", "--sim", "plaza", "--auto", "--maps-dir", d,
+                 "--edge-length", "a=1"]) == 2
+    assert "add --hybrid" in capsys.readouterr().err
+    assert main([*TEACH, "--map", "x", "--maps-dir", d, "--format", "text"]) == 2
+    assert "binary" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="twice"):
+        parse_edge_lengths(["a=1", "a=2"])
+
+
+def test_hybrid_keys_switch_primitives():
+    class Node:
+        def finish(self):
+            from maps.landmarks import Route
+
+            return Route([], scheme="star-brief")
+
+    class Path:
+        def reset(self):
+            pass
+
+    r, w = os.pipe()
+    try:
+        teacher = HybridTeacher("m", lambda name: Node(), Path(), scheme="star-brief")
+        teleop = HybridKeyboardTeleop(teacher, r, nodes="plaza,yard", typed={"west": 4.0},
+                                      read=read_keys)
+        os.write(w, b"lpetq")
+        teleop(None)
+        # the path was ended before it moved: refused, said, and not recorded
+        assert "before the robot moved" in teleop.message
+        assert [(s.kind, s.name) for s in teacher.route] == [("node", "plaza"), ("edge", "west")]
+        assert (teacher.edges["west"].source, teacher.edges["west"].target) == ("plaza", "yard")
+        assert teacher.edges["west"].recorded == "typed" and teleop.stop_when(None)
+    finally:
+        os.close(r)
+        os.close(w)
+    assert _HYBRID_KEYS["l"] == "landmarks"
+
+
+def test_hybrid_keys_on_a_real_teacher_keep_the_walk():
+    r, w = os.pipe()
+    try:
+        teacher = HybridTeacher("m", lambda n: None, object(), scheme="star-brief")
+        teleop = HybridKeyboardTeleop(teacher, r, nodes="plaza", typed={"east": 5.0,
+                                                                           "back": 5.0},
+                                      read=read_keys)
+        os.write(w, b"tt")
+        teleop(None)
+        assert [(s.kind, s.name) for s in teacher.route] == [("edge", "east"), ("edge", "back")]
+        assert teacher.edges["east"].source == "plaza"
+        assert teacher.edges["back"].source == teacher.edges["east"].target
+    finally:
+        os.close(r)
+        os.close(w)
+
+
+STRAIGHT_WORLD = {
+    "name": "yard",
+    "description": "an 8 m asphalt path into a tiled yard",
+    "seed": 1,
+    "extent": [-4, -8, 18, 8],
+    "resolution_m": 0.025,
+    "ground": "grass",
+    "surfaces": [
+        {"kind": "area", "name": "yard", "material": "tiles", "points": [[8, -6], [16, -6],
+                                                                         [16, 6], [8, 6]]},
+        {"kind": "path", "name": "lane", "material": "asphalt", "width_m": 2.0,
+         "points": [[0, 0], [8, 0]]},
+    ],
+    "objects": [{"type": "building", "footprint": [[17, -6], [18, -6], [18, 6], [17, 6]],
+                 "height_m": 6}],
+    "start": [0.5, 0, 0],
+    "routes": {"lane": {"waypoints": [[0.5, 0], [8, 0]]}},
+}
+
+
+def test_explore_measures_the_path_to_the_open_area(tmp_path, capsys):
+    world = tmp_path / "yard.json"
+    world.write_text(json.dumps(STRAIGHT_WORLD))
+    d = str(tmp_path / "maps")
+    args = ["explore", "--sim", str(world), "--map", "yard", "--maps-dir", d,
+            "--from", "gate", "--to", "yard", "--edge", "lane"]
+    assert main([*args, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["map"] == "yard" and out["untaught"] == ["gate", "yard"]
+    (edge,) = out["edges"]
+    assert (edge["from"], edge["to"]) == ("gate", "yard")
+    assert edge["length_m"] == pytest.approx(7.5, rel=0.05)  # 0.5 m to 8 m along the lane
+    tmap = MapStore(d).load_topological("yard")
+    assert tmap.edges["lane"].recorded == "explored"
+    assert main(args) == 2
+    assert "--force" in capsys.readouterr().err
