@@ -325,7 +325,7 @@ def _side_points(trace: _Trace) -> list[dict[str, Any]]:
         for i, text, seg in trace.events:
             if i != k:
                 continue
-            if isinstance(text, str) and "-> node" in text:
+            if isinstance(text, str) and text.startswith("edge"):
                 out.append({"loop": loop, "side": "straight back", "x": p1.x, "y": p1.y})
             elif text == "segment" and seg is not None:
                 out.append({"loop": loop, "side": f"plaza {side + 1}", "x": p1.x, "y": p1.y})
