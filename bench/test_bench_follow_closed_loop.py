@@ -1,14 +1,19 @@
-"""The closed-loop follower's frame latency and cycle cost on simulator frames (issue 8).
+"""The closed-loop path navigator's frame latency and cycle cost on simulator frames (issue 8).
 
 Run: ``.venv/bin/pytest bench/test_bench_follow_closed_loop.py --device all``.
 
-``exanav experiment follow`` applies the follower's median step time on the device as the
-frame-to-command latency in simulated time; this benchmark times that step (the
-experiment's navigator: :class:`PathFollower` with the look-ahead band) on 320x240
-frames rendered along the campus south path, and a whole closed-loop cycle (render,
-follower, 0.25 s of simulated drive), so the CPU and CUDA latencies the experiment uses
-can be compared in one table. Each case warms up (compilation, caches) before the timed
-rounds; the output is checked after timing.
+``exanav experiment follow`` applies the navigator's median step time on the device as
+the frame-to-command latency in simulated time. This benchmark times what the experiment
+and ``exanav follow --sim`` drive: the
+:class:`~pipeline.path_following.navigator.PathNavigator` built by
+:meth:`FollowSettings.make_navigator` (the segmentation follower behind the look-ahead
+law, with the robot profile's band and gains, and the acquisition scan). It times the
+navigator's step on 320x240 frames rendered along the campus south path, without the scan,
+as the experiment's latency probe does; and a whole closed-loop cycle (render, navigator,
+0.25 s of simulated drive) once the scan has handed over to following, so the CPU and
+CUDA latencies the experiment uses can be compared in one table. Each case warms up
+(compilation, caches, the scan) before the timed rounds; the output is checked after
+timing.
 """
 
 from __future__ import annotations
@@ -17,7 +22,11 @@ import numpy as np
 import pytest
 
 from pipeline.experiments.follow import FollowSettings, course_frames, path_line
-from robot.types import Command
+from robot.types import Pose2D
+
+# Cycles allowed for the acquisition scan before following: a full scan (90 degrees right,
+# 180 left, back to the best view at 0.8 rad/s) takes about 32 cycles at 4 Hz.
+_SCAN_CYCLES_MAX = 80
 
 
 @pytest.fixture(scope="module")
@@ -26,45 +35,51 @@ def settings() -> FollowSettings:
 
 
 def test_bench_follow_step(benchmark, device, settings):
-    """Median step time of the experiment's navigator: the latency it applies."""
+    """Median step time of the experiment's navigator following: the latency it applies."""
     frames = course_frames(settings, device, n=8)
-    nav = settings.make_follower(device)
+    nav = settings.make_navigator(device, acquire=False)  # the latency probe's navigator
     for frame in frames[:2]:  # compile and fill caches outside the timed region
-        nav.step(frame)
+        nav.step(frame, Pose2D())
     state = {"k": 0}
 
     def step():
         frame = frames[state["k"] % len(frames)]
         state["k"] += 1
-        return nav.step(frame)
+        return nav.step(frame, Pose2D())
 
     result = benchmark.pedantic(step, rounds=24, iterations=1, warmup_rounds=0)
     benchmark.extra_info["device"] = device
-    assert result.status in ("ok", "low_confidence")  # frames on the centre line
-    again = nav.step(frames[(state["k"] - 1) % len(frames)])
+    assert result.status == "ok"  # frames on the centre line: the look-ahead law steered
+    again = nav.step(frames[(state["k"] - 1) % len(frames)], Pose2D())
     assert again.command == result.command  # the timed steps computed the real thing
 
 
 def test_bench_closed_loop_cycle(benchmark, device, settings):
-    """Render + follower + 0.25 s of simulated drive: one 4 Hz cycle of the experiment."""
-    from robot.sim import CameraConfig, Simulation
+    """Render + navigator + 0.25 s of simulated drive: one 4 Hz cycle of the experiment."""
+    from robot.sim import Simulation
     from robot.sim.world import build_world
 
     world = build_world(settings.world)
     line = path_line(world, settings.path)
-    sim = Simulation(world, seed=0, device=device, start=line.pose_at(settings.start_s_m),
-                     camera=CameraConfig(width=settings.size[0], height=settings.size[1]))
-    nav = settings.make_follower(device)
-    nav.step(sim.camera())  # warm up
+    sim = Simulation(world, settings.robot_config(), seed=0, device=device,
+                     start=line.pose_at(settings.start_s_m), camera=settings.camera_config())
+    nav = settings.make_navigator(device)  # acquire=True: every run begins with the scan
 
-    def cycle() -> Command:
-        out = nav.step(sim.camera())
+    def cycle() -> str:
+        out = nav.step(sim.camera(), sim.odometry_pose)
         sim.step(out.command, 1.0 / settings.rate_hz)
-        return out.command
+        return out.status
 
-    benchmark.pedantic(cycle, rounds=16, iterations=1, warmup_rounds=0)
+    for _ in range(_SCAN_CYCLES_MAX):  # warm up through the scan, outside the timed region
+        if cycle() == "ok":
+            break
+    assert nav.phase == "follow", f"the scan did not hand over (phase {nav.phase!r})"
+    start_s, _ = line.project(sim.true_pose.x, sim.true_pose.y)
+
+    status = benchmark.pedantic(cycle, rounds=16, iterations=1, warmup_rounds=0)
     benchmark.extra_info["device"] = device
+    assert status == "ok"
     s, lateral = line.project(sim.true_pose.x, sim.true_pose.y)
-    assert s > settings.start_s_m  # it drove forward along the path
+    assert s > start_s  # it drove forward along the path while timed
     assert abs(lateral) < line.half_width_m
     assert np.isfinite(sim.true_pose.theta)
