@@ -9,7 +9,6 @@ import pytest
 
 from maps.store import MapStore
 from pipeline.cli import main
-from pipeline.cli.teach import read_keys
 from pipeline.cli.teach_hybrid import _HYBRID_KEYS, HybridKeyboardTeleop, parse_edge_lengths
 from pipeline.hybrid.teach import HybridTeacher
 
@@ -82,8 +81,7 @@ def test_hybrid_keys_switch_primitives():
     r, w = os.pipe()
     try:
         teacher = HybridTeacher("m", lambda name: Node(), Path(), scheme="star-brief")
-        teleop = HybridKeyboardTeleop(teacher, r, nodes="plaza,yard", typed={"west": 4.0},
-                                      read=read_keys)
+        teleop = HybridKeyboardTeleop(teacher, r, nodes="plaza,yard", typed={"west": 4.0})
         os.write(w, b"lpetq")
         teleop(None)
         # the path was ended before it moved: refused, said, and not recorded
@@ -102,8 +100,7 @@ def test_hybrid_keys_on_a_real_teacher_keep_the_walk():
     try:
         teacher = HybridTeacher("m", lambda n: None, object(), scheme="star-brief")
         teleop = HybridKeyboardTeleop(teacher, r, nodes="plaza", typed={"east": 5.0,
-                                                                           "back": 5.0},
-                                      read=read_keys)
+                                                                           "back": 5.0})
         os.write(w, b"tt")
         teleop(None)
         assert [(s.kind, s.name) for s in teacher.route] == [("edge", "east"), ("edge", "back")]

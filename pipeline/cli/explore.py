@@ -17,7 +17,7 @@ import sys
 
 from pipeline.cli.common import add_device_argument, print_json
 from pipeline.cli.maps import add_maps_dir_argument
-from pipeline.cli.plants import add_plant_arguments, open_plant, rate_hz
+from pipeline.cli.plants import add_plant_arguments, open_plant, rate_hz, run_and_close
 
 __all__ = ["register"]
 
@@ -53,7 +53,6 @@ def _run(args: argparse.Namespace) -> int:
     from maps.store import MapStore
     from pipeline.hybrid.explore import Explorer
     from pipeline.path_following.navigator import make_path_navigator
-    from pipeline.runner import run
     from pipeline.sinks import ProgressSink
 
     store = MapStore(args.maps_dir)
@@ -67,13 +66,8 @@ def _run(args: argparse.Namespace) -> int:
     plant = open_plant(args)
     nav = make_path_navigator(args.method, device=args.device, acquire="auto")
     explorer = Explorer(nav, source=args.source, target=args.target, edge=args.edge)
-    try:
-        log = run(explorer, plant, rate_hz=rate, max_time_s=args.max_time,
-                  sinks=[ProgressSink()])
-    finally:
-        close = getattr(plant, "close", None)
-        if close is not None:
-            close()
+    log, _ = run_and_close(explorer, plant, rate_hz=rate, max_time_s=args.max_time,
+                           sinks=[ProgressSink()])
     if explorer.length_m is None or explorer.phase != "done":
         why = explorer.failure or f"no open area reached ({log.stop_reason})"
         print(f"exanav explore: nothing saved: {why}", file=sys.stderr)

@@ -17,7 +17,7 @@ from typing import Any
 from pipeline.cli.common import add_seed_argument
 from pipeline.runner import Plant
 
-__all__ = ["add_plant_arguments", "open_plant", "rate_hz"]
+__all__ = ["add_plant_arguments", "open_plant", "rate_hz", "run_and_close"]
 
 
 def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
@@ -87,3 +87,20 @@ def open_plant(args: argparse.Namespace, **sim_options: Any) -> Plant:
 
     frames = open_frames(camera=args.camera, video=args.video, images=args.images)
     return RobotPlant.open(args.robot, frames)
+
+
+def run_and_close(navigator: Any, plant: Plant, **run_options: Any) -> tuple[Any, Any]:
+    """Drive ``navigator`` on ``plant`` with :func:`pipeline.runner.run`, then release the plant.
+
+    Returns the run log and the plant's true pose at the end (None on a real robot). A
+    real robot's devices are released however the run ends.
+    """
+    from pipeline.runner import run
+
+    try:
+        log = run(navigator, plant, **run_options)
+        return log, plant.true_pose
+    finally:
+        close = getattr(plant, "close", None)
+        if callable(close):
+            close()

@@ -20,12 +20,11 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.cli.common import print_json
-from pipeline.cli.plants import rate_hz
+from pipeline.cli.plants import rate_hz, run_and_close
 from pipeline.cli.teach import (
     add_source_arguments,
     build_plant,
     build_sinks,
-    close_plant,
     make_extractor,
 )
 
@@ -97,7 +96,6 @@ def _run(args: argparse.Namespace) -> int:
     from maps.store import MapStore
     from pipeline.landmarks.overlay import draw_overlay
     from pipeline.landmarks.replay import ReplayConfig, Replayer
-    from pipeline.runner import run
     from pipeline.sinks import OverlaySink
 
     store = MapStore(args.maps_dir)
@@ -136,12 +134,8 @@ def _run(args: argparse.Namespace) -> int:
 
         sinks.append(OverlaySink(args.overlay, draw, every=max(args.overlay_every, 1),
                                  prefix="replay"))
-    try:
-        log = run(rep, plant, rate_hz=hz, max_time_s=args.max_steps / hz, sinks=sinks,
-                  meta={"map": args.map})
-        final_true = plant.true_pose
-    finally:
-        close_plant(plant)
+    log, final_true = run_and_close(rep, plant, rate_hz=hz, max_time_s=args.max_steps / hz,
+                                    sinks=sinks, meta={"map": args.map})
     statuses: dict[str, int] = {}
     for status in log.status[: len(log) - (log.status[-1:] == ["end"])]:
         statuses[status] = statuses.get(status, 0) + 1

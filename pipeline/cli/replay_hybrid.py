@@ -34,13 +34,12 @@ def run_hybrid_replay(args: argparse.Namespace) -> int:
     """Replay the hybrid map ``args.map``; return the exit status."""
     from maps.store import MapStore
     from pipeline.cli.common import print_json
-    from pipeline.cli.plants import rate_hz
-    from pipeline.cli.teach import build_plant, build_sinks, close_plant, make_extractor
+    from pipeline.cli.plants import rate_hz, run_and_close
+    from pipeline.cli.teach import build_plant, build_sinks, make_extractor
     from pipeline.hybrid.navigator import make_hybrid_navigator
     from pipeline.hybrid.overlay import draw_hybrid_overlay
     from pipeline.landmarks.replay import ReplayConfig
     from pipeline.path_following.navigator import make_path_navigator
-    from pipeline.runner import run
     from pipeline.sinks import OverlaySink
 
     if args.no_correction:
@@ -73,12 +72,8 @@ def run_hybrid_replay(args: argparse.Namespace) -> int:
         sinks.append(OverlaySink(
             args.overlay, lambda r: draw_hybrid_overlay(r.frame, nav, r.output),
             every=max(args.overlay_every, 1), prefix="hybrid"))
-    try:
-        log = run(nav, plant, rate_hz=hz, max_time_s=args.max_steps / hz, sinks=sinks,
-                  meta={"map": args.map})
-        final_true = plant.true_pose
-    finally:
-        close_plant(plant)
+    log, final_true = run_and_close(nav, plant, rate_hz=hz, max_time_s=args.max_steps / hz,
+                                    sinks=sinks, meta={"map": args.map})
     summary: dict[str, Any] = {
         "map": args.map,
         "kind": "hybrid",

@@ -25,17 +25,20 @@ from typing import Any
 from pipeline.cli.common import add_device_argument, print_json
 from pipeline.cli.maps import add_maps_dir_argument
 from pipeline.cli.plants import add_plant_arguments, open_plant, rate_hz
-from pipeline.cli.teach_hybrid import add_hybrid_arguments
 
 __all__ = [
     "KeyboardTeleop",
+    "add_hybrid_arguments",
     "add_source_arguments",
+    "apply_drive_key",
     "build_plant",
     "build_sinks",
     "close_plant",
     "make_extractor",
     "read_keys",
     "register",
+    "report_interrupted",
+    "run_teleop",
 ]
 
 _log = logging.getLogger(__name__)
@@ -65,6 +68,21 @@ def add_source_arguments(parser: argparse.ArgumentParser) -> None:
     )
     add_maps_dir_argument(parser)
     add_device_argument(parser)
+
+
+def add_hybrid_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--hybrid``, ``--edge-length NAME=METRES`` and ``--nodes A,B,...``."""
+    parser.add_argument("--hybrid", action="store_true",
+                        help="teach a hybrid route: landmarks in open areas, path following "
+                             "on paths (thesis ch. 7)")
+    parser.add_argument("--edge-length", action="append", default=[], metavar="NAME=METRES",
+                        help="--hybrid: a path's length known in advance; it is not driven "
+                             "(repeatable)")
+    parser.add_argument("--nodes", default=None, metavar="A,B,...",
+                        help="--hybrid with the keyboard: names of the open areas in the "
+                             "order they are reached (default area-1, area-2, ...)")
+    parser.add_argument("--method", choices=("thesis", "robust"), default="robust",
+                        help="--hybrid: path follower preset (robust)")
 
 
 def build_plant(args: argparse.Namespace, **sim_options: Any):
@@ -205,6 +223,7 @@ class KeyboardTeleop:
         pace_s: float | None = None,
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
+        keys: dict[str, str] | None = None,
     ) -> None:
         if pace_s is not None and not (math.isfinite(pace_s) and pace_s > 0):
             raise ValueError(f"pace_s={pace_s!r} must be a positive number of seconds or None")
@@ -213,6 +232,7 @@ class KeyboardTeleop:
         self.pace_s = pace_s
         self.clock = clock
         self.sleep = sleep
+        self.keys = keys
         self.quit = False
         self._next: float | None = None
 
@@ -224,21 +244,56 @@ class KeyboardTeleop:
             self._next = now if self._next is None else self._next + self.pace_s
             if self._next > now:
                 self.sleep(self._next - now)
-        for action in read_keys(self.fd):
-            if action == "forward":
-                self.teacher.forward()
-            elif action in ("left", "right"):
-                self.teacher.turn(1.0 if action == "left" else -1.0)
-            elif action == "stop":
-                self.teacher.stop()
-            elif action == "quit":
-                self.teacher.stop()
-                self.quit = True
+        for action in read_keys(self.fd, self.keys):
+            self.apply(action)
+
+    def apply(self, action: str) -> None:
+        """Apply one operator action: drive the teacher, or quit."""
+        if action == "quit":
+            self.teacher.stop()
+            self.quit = True
+        else:
+            apply_drive_key(self.teacher, action)
 
     def stop_when(self, log: Any) -> bool:
         """Return True once ``q`` was pressed (after its cycle, whose frame closes the segment)."""
         del log
         return self.quit
+
+
+def apply_drive_key(teacher: Any, action: str) -> bool:
+    """Apply a driving action (forward, left, right, stop) to a chapter-5 teacher.
+
+    Returns False when ``action`` is not a driving action (nothing done).
+    """
+    if action == "forward":
+        teacher.forward()
+    elif action in ("left", "right"):
+        teacher.turn(1.0 if action == "left" else -1.0)
+    elif action == "stop":
+        teacher.stop()
+    else:
+        return False
+    return True
+
+
+def run_teleop(navigator: Any, plant: Any, hz: float, teleop: KeyboardTeleop, sinks: list,
+               meta: dict) -> Any:
+    """Run ``navigator`` in the loop with keyboard ``teleop``, stdin in cbreak mode."""
+    from pipeline.runner import run
+
+    with raw_terminal():
+        return run(navigator, plant, rate_hz=hz, max_time_s=math.inf, before_step=teleop,
+                   stop_when=teleop.stop_when, sinks=sinks, meta=meta)
+
+
+def report_interrupted(log: Any, what: str) -> bool:
+    """Say so on stderr when the run was interrupted (Ctrl-C); return whether it was."""
+    if log.stop_reason != "interrupted":
+        return False
+    print(f"{what} interrupted after {len(log)} frames: not saved (press q to save and quit)",
+          file=sys.stderr)
+    return True
 
 
 def _teach_status(record: Any) -> str:
@@ -289,15 +344,11 @@ def _run(args: argparse.Namespace) -> int:
                   file=sys.stderr)
             teleop = KeyboardTeleop(teacher, sys.stdin.fileno(),
                                     pace_s=args.period if args.sim else None)
-            with raw_terminal():
-                log = run(teacher, plant, rate_hz=hz, max_time_s=math.inf,
-                          before_step=teleop, stop_when=teleop.stop_when,
-                          sinks=build_sinks(args, _teach_status), meta={"map": args.map})
+            log = run_teleop(teacher, plant, hz, teleop, build_sinks(args, _teach_status),
+                             {"map": args.map})
     finally:
         close_plant(plant)
-    if log.stop_reason == "interrupted":
-        print(f"teach interrupted after {len(log)} frames: map {args.map!r} not saved "
-              "(press q to save and quit)", file=sys.stderr)
+    if report_interrupted(log, f"teach of map {args.map!r}"):
         return 130
     if log.stop_reason == "stale":
         print(f"teach: no frames or telemetry for a while; saving map {args.map!r} as taught "

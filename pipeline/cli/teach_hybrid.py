@@ -24,11 +24,12 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
-__all__ = ["HybridKeyboardTeleop", "add_hybrid_arguments", "parse_edge_lengths",
-           "run_hybrid_teach"]
+from pipeline.cli.teach import KeyboardTeleop, apply_drive_key
+
+__all__ = ["HybridKeyboardTeleop", "parse_edge_lengths", "run_hybrid_teach"]
 
 _HYBRID_KEYS = {
     "\x1b[A": "forward",
@@ -43,21 +44,6 @@ _HYBRID_KEYS = {
     "q": "quit",
     "Q": "quit",
 }
-
-
-def add_hybrid_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add ``--hybrid``, ``--edge-length NAME=METRES`` and ``--nodes A,B,...``."""
-    parser.add_argument("--hybrid", action="store_true",
-                        help="teach a hybrid route: landmarks in open areas, path following "
-                             "on paths (thesis ch. 7)")
-    parser.add_argument("--edge-length", action="append", default=[], metavar="NAME=METRES",
-                        help="--hybrid: a path's length known in advance; it is not driven "
-                             "(repeatable)")
-    parser.add_argument("--nodes", default=None, metavar="A,B,...",
-                        help="--hybrid with the keyboard: names of the open areas in the "
-                             "order they are reached (default area-1, area-2, ...)")
-    parser.add_argument("--method", choices=("thesis", "robust"), default="robust",
-                        help="--hybrid: path follower preset (robust)")
 
 
 def parse_edge_lengths(items: list[str]) -> dict[str, float]:
@@ -89,7 +75,7 @@ def _names(spec: str | None) -> Iterator[str]:
         k += 1
 
 
-class HybridKeyboardTeleop:
+class HybridKeyboardTeleop(KeyboardTeleop):
     """Keyboard teleop of a hybrid teach, as the loop's ``before_step``.
 
     Parameters
@@ -101,28 +87,22 @@ class HybridKeyboardTeleop:
         ``--nodes``: the open areas' names in order.
     typed : dict of str to float
         ``--edge-length`` entries, typed in order with ``t``.
-    read : callable
-        ``read(fd, keys) -> list of actions`` (:func:`pipeline.cli.teach.read_keys`).
     pace_s : float, optional
         Real seconds per cycle (the simulator driven by a person).
+
+    Notes
+    -----
+    A key the teacher refuses (a path from the wrong place) does not stop the teach:
+    :attr:`message` says why.
     """
 
     def __init__(self, teacher: Any, fd: int, *, nodes: str | None, typed: dict[str, float],
-                 read: Callable[[int, dict[str, str]], list[str]],
                  pace_s: float | None = None) -> None:
-        import time
-
-        self.teacher = teacher
-        self.fd = fd
+        super().__init__(teacher, fd, pace_s=pace_s, keys=_HYBRID_KEYS)
         self._names = _names(nodes)
         self._next_node: str | None = None
         self._typed = list(typed.items())
         self._edges = 0
-        self.read = read
-        self.pace_s = pace_s
-        self._clock, self._sleep = time.monotonic, time.sleep
-        self._due: float | None = None
-        self.quit = False
         self.message = ""
 
     def _peek(self) -> str:
@@ -142,22 +122,15 @@ class HybridKeyboardTeleop:
         last = route[-1]
         return last.name if last.kind == "node" else self.teacher.edges[last.name].target
 
-    def __call__(self, log: Any) -> None:
-        """Pace, then apply the keys typed since the last cycle."""
-        del log
-        if self.pace_s is not None:
-            now = self._clock()
-            self._due = now if self._due is None else self._due + self.pace_s
-            if self._due > now:
-                self._sleep(self._due - now)
-        for action in self.read(self.fd, _HYBRID_KEYS):
-            self.teacher.message = ""
-            try:
-                self._apply(action)
-            except ValueError as exc:  # the operator's mistake: say so, keep teaching
-                self.message = str(exc)
-            else:
-                self.message = self.teacher.message or self.message
+    def apply(self, action: str) -> None:
+        """Apply one operator action; a refused one is kept in :attr:`message`."""
+        self.teacher.message = ""
+        try:
+            self._apply(action)
+        except ValueError as exc:  # the operator's mistake: say so, keep teaching
+            self.message = str(exc)
+        else:
+            self.message = self.teacher.message or self.message
 
     def _apply(self, action: str) -> None:
         t = self.teacher
@@ -178,17 +151,7 @@ class HybridKeyboardTeleop:
         elif action == "quit":
             self.quit = True
         elif t.teacher is not None:  # driving keys act on the open area's teacher
-            if action == "forward":
-                t.teacher.forward()
-            elif action in ("left", "right"):
-                t.teacher.turn(1.0 if action == "left" else -1.0)
-            elif action == "stop":
-                t.teacher.stop()
-
-    def stop_when(self, log: Any) -> bool:
-        """Return True once ``q`` was pressed."""
-        del log
-        return self.quit
+            apply_drive_key(t.teacher, action)
 
 
 def _status(record: Any) -> str:
@@ -223,8 +186,8 @@ def run_hybrid_teach(args: argparse.Namespace) -> int:
         build_sinks,
         close_plant,
         make_extractor,
-        raw_terminal,
-        read_keys,
+        report_interrupted,
+        run_teleop,
     )
     from pipeline.hybrid.teach import HybridTeacher, ScriptedHybridOperator, edge_end_pose
     from pipeline.landmarks.operator import ScriptedOperator
@@ -273,17 +236,12 @@ def run_hybrid_teach(args: argparse.Namespace) -> int:
             print("teach --hybrid: l=landmarks p=path t=typed edge e=end primitive  "
                   "up/left/right/space drive  q=save and quit", file=sys.stderr)
             teleop = HybridKeyboardTeleop(teacher, sys.stdin.fileno(), nodes=args.nodes,
-                                          typed=typed, read=read_keys,
-                                          pace_s=args.period if args.sim else None)
-            with raw_terminal():
-                log = run(teacher, plant, rate_hz=hz, max_time_s=math.inf,
-                          before_step=teleop, stop_when=teleop.stop_when,
-                          sinks=build_sinks(args, _status), meta={"map": args.map})
+                                          typed=typed, pace_s=args.period if args.sim else None)
+            log = run_teleop(teacher, plant, hz, teleop, build_sinks(args, _status),
+                             {"map": args.map})
     finally:
         close_plant(plant)
-    if log.stop_reason == "interrupted":
-        print(f"teach interrupted after {len(log)} frames: map {args.map!r} not saved "
-              "(press q to save and quit)", file=sys.stderr)
+    if report_interrupted(log, f"teach of hybrid map {args.map!r}"):
         return 130
     if log.stop_reason == "failed":
         print(f"exanav teach: {teacher.failure}; saving the route taught before it",
