@@ -14,7 +14,7 @@ odometry: a frame without a path band is ``no_path``, no scan). A frame that can
 read or processed is reported on stderr and skipped; the run goes on. Exit status: 0
 when every frame was processed, 1 when some were skipped, 2 when nothing could be read.
 
-``--sim WORLD`` (campus, corridor, square) drives the simulated ExaBot in closed loop
+``--sim WORLD`` (campus, corridor, plaza, square) drives the simulated ExaBot in closed loop
 through :func:`pipeline.runner.run` at ``--rate`` Hz for ``--max-time`` seconds of
 simulated time from the world's start pose; with ``--robot URL`` any frame source drives
 a real ExaBot the same way, in real time. ``--out DIR`` writes the run's
@@ -75,7 +75,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--video", type=Path, metavar="FILE", help="video file")
     src.add_argument("--camera", type=int, metavar="INDEX", help="camera index (0, 1, ...)")
     src.add_argument("--sim", metavar="WORLD",
-                     help="drive the simulated robot in closed loop (campus, corridor, square)")
+                     help="drive the simulated robot in closed loop (campus, corridor, plaza, "
+                          "square)")
     parser.add_argument(
         "--robot", metavar="URL",
         help="drive the ExaBot at URL (/dev/ttyUSB0, socket://host:port, udp://host:port) "

@@ -23,7 +23,8 @@ __all__ = ["add_plant_arguments", "open_plant", "rate_hz", "run_and_close"]
 def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
     """Add ``--sim | --camera | --video | --images``, ``--robot``, ``--period``, ``--seed``."""
     src = parser.add_mutually_exclusive_group(required=True)
-    src.add_argument("--sim", metavar="WORLD", help="simulator world (campus, corridor, square)")
+    src.add_argument("--sim", metavar="WORLD",
+                     help="simulator world (campus, corridor, plaza, square)")
     src.add_argument("--camera", type=int, metavar="INDEX", help="camera index (with --robot)")
     src.add_argument(
         "--video", type=Path, metavar="FILE", help="frames from a video file (with --robot)"

@@ -26,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
         "sim",
         help="simulated worlds: render camera frames",
-        description="Simulated worlds (robot/sim/worlds): campus, corridor, square.",
+        description="Simulated worlds (robot/sim/worlds): campus, corridor, plaza, square.",
     )
     actions = parser.add_subparsers(dest="sim_command", metavar="ACTION")
     view = actions.add_parser(
@@ -34,7 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="render one camera frame of a world to a PNG",
         description="Render one camera frame of WORLD (a bundled name or a .json path).",
     )
-    view.add_argument("world", metavar="WORLD", help="campus, corridor, square or a .json file")
+    view.add_argument("world", metavar="WORLD", help="campus, corridor, plaza, square or a .json")
     view.add_argument(
         "--pose", nargs=3, type=float, metavar=("X", "Y", "THETA"),
         help="robot pose: x, y [m] and heading THETA [deg, CCW from +x] "
@@ -53,7 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "odometry, camera ignored) and write trajectory.csv, summary.json and "
         "trajectory.png to --out.",
     )
-    drive.add_argument("world", metavar="WORLD", help="campus, corridor, square or a .json file")
+    drive.add_argument("world", metavar="WORLD", help="campus, corridor, plaza, square or a .json")
     drive.add_argument("--route", default=None, help="route name (default: the world's first)")
     drive.add_argument("--out", required=True, metavar="DIR", help="output directory")
     drive.add_argument("--rate", type=float, default=15.0, help="camera/control rate [Hz] (15)")
