@@ -13,6 +13,7 @@ Sources as in ``exanav teach``: ``--sim WORLD`` or a frame source with ``--robot
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 from pipeline.cli.common import add_device_argument, print_json
@@ -38,6 +39,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="name of the open area it reaches (end; the --from name for a "
                              "loop back to the same area)")
     parser.add_argument("--edge", default="path-1", metavar="NAME", help="the edge's name")
+    parser.add_argument("--pose", nargs=3, type=float, default=None,
+                        metavar=("X", "Y", "THETA_DEG"),
+                        help="--sim only: start here [m, m, deg] instead of the world's start "
+                             "(on the path, facing along it)")
     parser.add_argument("--method", choices=("thesis", "robust"), default="robust",
                         help="path follower preset (robust)")
     parser.add_argument("--max-time", type=float, default=1200.0, metavar="S",
@@ -47,6 +52,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_device_argument(parser)
     parser.add_argument("--json", action="store_true", help="print a JSON summary")
     parser.set_defaults(func=_run)
+
+
+def _start(args: argparse.Namespace) -> dict:
+    """Return ``open_plant``'s start option for ``--pose`` (checked), or nothing."""
+    if args.pose is None:
+        return {}
+    if not args.sim:
+        raise ValueError("--pose puts the simulated robot down; use it with --sim WORLD")
+    x, y, theta = args.pose
+    if not all(math.isfinite(v) for v in args.pose):
+        raise ValueError(f"--pose {x} {y} {theta} must be finite numbers (metres, degrees)")
+    from robot.types import Pose2D
+
+    return {"start": Pose2D(x, y, math.radians(theta))}
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -63,7 +82,7 @@ def _run(args: argparse.Namespace) -> int:
         raise ValueError(f"map {args.map!r} exists in {store.root}; pick another --map name "
                          "or pass --force to replace it")
     rate = rate_hz(args)
-    plant = open_plant(args)
+    plant = open_plant(args, **_start(args))
     nav = make_path_navigator(args.method, device=args.device, acquire="auto")
     explorer = Explorer(nav, source=args.source, target=args.target, edge=args.edge)
     log, _ = run_and_close(explorer, plant, rate_hz=rate, max_time_s=args.max_time,

@@ -57,7 +57,8 @@ def open_plant(args: argparse.Namespace, **sim_options: Any) -> Plant:
         From a parser with :func:`add_plant_arguments` (and ``--device``).
     **sim_options
         ``--sim`` only: ``start_right_m`` (start this far right of the world's start
-        [m]) and ``appearance`` (keyword arguments of :class:`robot.sim.Appearance`).
+        [m]), ``start`` (a :class:`robot.types.Pose2D` instead of the world's start) and
+        ``appearance`` (keyword arguments of :class:`robot.sim.Appearance`).
 
     Returns
     -------
@@ -68,14 +69,16 @@ def open_plant(args: argparse.Namespace, **sim_options: Any) -> Plant:
     if args.sim:
         from robot.sim import Appearance, Simulation
 
-        unknown = set(sim_options) - {"start_right_m", "appearance"}
+        unknown = set(sim_options) - {"start_right_m", "appearance", "start"}
         if unknown:
-            raise ValueError(f"sim_options {sorted(unknown)} are not start_right_m, appearance")
+            raise ValueError(f"sim_options {sorted(unknown)} are not start_right_m, appearance, "
+                             "start")
         appearance = sim_options.get("appearance")
         return Simulation.at_offset(
             args.sim,
             sim_options.get("start_right_m", 0.0),
             appearance=Appearance(**appearance) if appearance else None,
+            start=sim_options.get("start"),
             seed=args.seed,
             device=getattr(args, "device", None),
         )
