@@ -44,9 +44,11 @@ from maps.io import dumps_binary
 from maps.landmarks import Route
 from maps.topological import TopologicalMap
 from pipeline.experiments import Experiment
-from pipeline.landmarks.features import FeatureExtractor, create
-from pipeline.landmarks.replay import ReplayConfig, Replayer
+from pipeline.experiments.landmarks import default_extractor, make_sim, replay_config
+from pipeline.landmarks.features import FeatureExtractor
+from pipeline.landmarks.replay import Replayer
 from pipeline.landmarks.teach import TeachConfig, Teacher
+from robot.sim.offset import pose_right_of
 from robot.types import Command, Pose2D
 
 __all__ = ["EXPERIMENTS", "HybridSettings", "run_hybrid"]
@@ -123,28 +125,8 @@ class HybridSettings:
 
 
 # ------------------------------------------------------------------------- building blocks
-def default_extractor() -> FeatureExtractor:
-    """STAR + BRIEF on the 2x enlarged simulator frame (as the chapter-5 experiments)."""
-    return create("star-brief", 600, threshold=10, upsample=2)
-
-
-def replay_config(speed_m_s: float) -> ReplayConfig:
-    """Algorithm 5 with the visual distance correction (as the chapter-5 experiments)."""
-    return ReplayConfig(speed_m_s=speed_m_s, lost_speed_m_s=0.15,
-                        hfov_rad=math.radians(66.0), visual_distance=True)
-
-
-def _sim(world: str, seed: int, device: str | None, start: Pose2D | None = None,
-         appearance: dict | None = None):
-    from robot.sim import Appearance, Simulation
-
-    return Simulation(world, seed=seed, device=device, start=start,
-                      appearance=Appearance(**(appearance or {})))
-
-
-def _right_of(pose: Pose2D, metres: float) -> Pose2D:
-    return Pose2D(pose.x + metres * math.sin(pose.theta),
-                  pose.y - metres * math.cos(pose.theta), pose.theta)
+def _sim(world: str, seed: int, device: str | None, start: Pose2D | None = None):
+    return make_sim(world, seed, device, start=start)
 
 
 def _path_navigator(method: str, device: str | None, latency_frames: int):
@@ -403,7 +385,7 @@ def run_hybrid(seed: int = 0, device: str | None = None, **options: Any) -> dict
         "teach_end": [teach_end.x, teach_end.y],
     }
     sim = _sim(settings.world, 1000 * seed + 2, device,
-               start=_right_of(start, settings.start_right_m))
+               start=pose_right_of(start, settings.start_right_m))
     log, trace = replay_hybrid(sim, tmap, settings, device=device, extractor=extractor)
     final = _rest(sim, 1.0 / settings.rate_hz)
     ends = _loop_ends(trace, settings.loops, final)
@@ -436,7 +418,7 @@ def _landmark_only(settings: HybridSettings, seed: int, device: str | None,
     route = teach_route(sim, world_route.waypoints, teacher, dt=1.0 / settings.rate_hz)
     end = _rest(sim, 1.0 / settings.rate_hz)
     replay_sim = _sim(settings.world, 1000 * seed + 4, device,
-                      start=_right_of(start, settings.start_right_m))
+                      start=pose_right_of(start, settings.start_right_m))
     log, trace = replay_landmarks(replay_sim, route, settings, 1, device=device,
                                   extractor=extractor)
     final = _rest(replay_sim, 1.0 / settings.rate_hz)

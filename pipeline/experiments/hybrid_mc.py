@@ -37,10 +37,10 @@ from pipeline.experiments.hybrid import (
     HybridSettings,
     _side_points,
     _sim,
-    default_extractor,
     replay_hybrid,
     teach_hybrid,
 )
+from pipeline.experiments.landmarks import default_extractor
 from robot.types import Pose2D
 
 __all__ = ["EXPERIMENTS", "MonteCarloSettings", "run_hybrid_mc", "spread"]

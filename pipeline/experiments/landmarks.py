@@ -38,7 +38,16 @@ from pipeline.runner import StepRecord, run
 from robot.sim.offset import pose_right_of
 from robot.types import Command, Pose2D
 
-__all__ = ["EXPERIMENTS", "Scenario", "replay_route", "run_scenario", "teach_route"]
+__all__ = [
+    "EXPERIMENTS",
+    "Scenario",
+    "default_extractor",
+    "make_sim",
+    "replay_config",
+    "replay_route",
+    "run_scenario",
+    "teach_route",
+]
 
 _log = logging.getLogger(__name__)
 
@@ -205,11 +214,23 @@ def _segment_errors(
     return out
 
 
-def _make_sim(world: str, seed: int, device: str | None, appearance: dict, start=None):
+def make_sim(world: str, seed: int, device: str | None, appearance: dict | None = None,
+             start: Pose2D | None = None):
+    """Return a seeded simulation of ``world`` under ``appearance``, from ``start``."""
     from robot.sim import Appearance, Simulation
 
     return Simulation(
-        world, seed=seed, device=device, appearance=Appearance(**appearance), start=start
+        world, seed=seed, device=device, appearance=Appearance(**(appearance or {})), start=start
+    )
+
+
+def replay_config(speed_m_s: float = REPLAY_SPEED_M_S) -> ReplayConfig:
+    """Return the experiments' replay setting: Algorithm 5 plus the visual distance correction."""
+    return ReplayConfig(
+        speed_m_s=speed_m_s,
+        lost_speed_m_s=0.15,
+        hfov_rad=math.radians(66.0),
+        visual_distance=True,
     )
 
 
@@ -232,13 +253,8 @@ def run_scenario(
     turns the heading correction off as well.
     """
     extractor = extractor or default_extractor()
-    config = config or ReplayConfig(
-        speed_m_s=REPLAY_SPEED_M_S,
-        lost_speed_m_s=0.15,
-        hfov_rad=math.radians(66.0),
-        visual_distance=True,
-    )
-    teach_sim = _make_sim(scenario.world, 1000 * seed + 1, device, scenario.teach_appearance)
+    config = config or replay_config()
+    teach_sim = make_sim(scenario.world, 1000 * seed + 1, device, scenario.teach_appearance)
     world_route = (
         teach_sim.route(scenario.route)
         if scenario.route
@@ -273,7 +289,7 @@ def run_scenario(
     def replays(cfg: ReplayConfig) -> list[dict[str, Any]]:
         entries = []
         for i, right in enumerate(scenario.starts_right_m):
-            sim = _make_sim(
+            sim = make_sim(
                 scenario.world,
                 1000 * seed + 2 + i,
                 device,
@@ -308,7 +324,7 @@ def run_scenario(
         if "segment_errors_m" in a5[0]:
             result["algorithm5_only"]["segment_errors_m"] = a5[0]["segment_errors_m"]
     if odometry_only:
-        sim = _make_sim(
+        sim = make_sim(
             scenario.world,
             1000 * seed + 2,
             device,
