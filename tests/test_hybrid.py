@@ -115,7 +115,8 @@ def _hybrid(tmap, path=None, loops=1, lost=False, plant=None):
         made.append(FakeReplayer(route, lost=lost))
         return made[-1]
 
-    nav = HybridNavigator(tmap, make, path or FakePath(), loops=loops, clock=lambda: plant.t)
+    nav = HybridNavigator(tmap, make, path or FakePath(), loops=loops, clock=lambda: plant.t,
+                          edge_end="odometry")
     return nav, plant, made
 
 

@@ -77,6 +77,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--max-steps", type=int, default=100000, help="safety limit on frames")
     parser.add_argument("--method", choices=("thesis", "robust"), default="robust",
                         help="hybrid maps: the path follower's preset on the edges (robust)")
+    parser.add_argument("--edge-end", choices=("open-area", "odometry"), default="open-area",
+                        help="hybrid maps: end an edge at the open area seen near its recorded "
+                             "length (open-area), or by odometry alone as the thesis does")
     parser.add_argument("--json", action="store_true", help="print a JSON summary")
     parser.set_defaults(func=_run)
 

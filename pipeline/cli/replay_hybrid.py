@@ -65,7 +65,7 @@ def run_hybrid_replay(args: argparse.Namespace) -> int:
     nav = make_hybrid_navigator(
         tmap, extractor, config,
         make_path_navigator(args.method, device=args.device, acquire="auto"),
-        loops=args.loops, clock=clock,
+        loops=args.loops, clock=clock, edge_end=args.edge_end,
     )
     sinks = build_sinks(args, _status)
     if args.overlay is not None:

@@ -85,6 +85,10 @@ class HybridSettings:
         Also teach and replay the route with landmarks alone (map size, straight edge).
     explore : bool
         Measure the edges by exploring instead of teaching them.
+    edge_end : {"open-area", "odometry"}
+        How the replay ends an edge (:class:`~pipeline.hybrid.navigator.HybridNavigator`):
+        at the open area when it is in sight near the recorded length, or by odometry
+        alone (the thesis).
     max_time_s : float
         Simulated time limit of each run [s].
     """
@@ -101,6 +105,7 @@ class HybridSettings:
     settle_m: float = 5.0
     landmark_only: bool = True
     explore: bool = False
+    edge_end: str = "open-area"
     max_time_s: float = 3000.0
 
     def __post_init__(self) -> None:
@@ -119,6 +124,8 @@ class HybridSettings:
                 and math.isfinite(self.start_right_m) and abs(self.start_right_m) <= 0.9):
             raise ValueError(f"start_right_m={self.start_right_m!r} must be within the 2 m "
                              "path: a number in [-0.9, 0.9] m")
+        if self.edge_end not in ("open-area", "odometry"):
+            raise ValueError(f"edge_end={self.edge_end!r} must be 'open-area' or 'odometry'")
         a, b = self.straight
         if not b > a:
             raise ValueError(f"straight={self.straight!r} must be (x_from, x_to), x_to > x_from")
@@ -234,6 +241,7 @@ def replay_hybrid(sim: Any, tmap: TopologicalMap, settings: HybridSettings, *,
         tmap, extractor, replay_config(settings.speed_m_s),
         _path_navigator(settings.method, device, int(settings.latency_s // period)),
         loops=settings.loops, clock=lambda: sim.time_s, device=device,
+        edge_end=settings.edge_end,
     )
     trace = _Trace(sim)
     log = run(nav, sim, rate_hz=settings.rate_hz, latency_s=settings.latency_s,
@@ -382,6 +390,7 @@ def run_hybrid(seed: int = 0, device: str | None = None, **options: Any) -> dict
         "edges": [{"name": e.name, "from": e.source, "to": e.target, "length_m": e.length_m,
                    "recorded": e.recorded} for e in tmap.edges.values()],
         "map_bytes": map_bytes,
+        "edge_end": settings.edge_end,
         "teach_end": [teach_end.x, teach_end.y],
     }
     sim = _sim(settings.world, 1000 * seed + 2, device,

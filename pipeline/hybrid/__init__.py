@@ -6,14 +6,16 @@ areas (nodes), path following along the paths (edges) for their odometric length
 :class:`Explorer` measures a path by following it to where it opens into an open area.
 """
 
-from pipeline.hybrid.explore import Explorer, open_distance, path_width
+from pipeline.hybrid.explore import Explorer
 from pipeline.hybrid.navigator import HybridNavigator, make_hybrid_navigator
+from pipeline.hybrid.open_area import OpenAreaCue, open_distance, path_width
 from pipeline.hybrid.teach import HybridTeacher, ScriptedHybridOperator
 
 __all__ = [
     "Explorer",
     "HybridNavigator",
     "HybridTeacher",
+    "OpenAreaCue",
     "ScriptedHybridOperator",
     "make_hybrid_navigator",
     "open_distance",

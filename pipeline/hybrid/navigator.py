@@ -7,6 +7,14 @@ path-following navigator of chapter 4 drives until the odometric distance travel
 the hand-over equals the edge's recorded length (7.2: "the robot will follow the navigable
 path until the estimated traveled distance is the same as the one recorded").
 
+By default (``edge_end="open-area"``) an edge that ends where its path opens into an open
+area ends there: the :class:`~pipeline.hybrid.open_area.OpenAreaCue` reads the area ahead
+from the follower's region, and when it places the area within ``window`` of the recorded
+length, the edge ends at the area instead. Odometry is off by about 1 % of the distance
+(more in the simulator's rougher draws): over a 65 m edge that is most of a metre, more
+than the node's first landmark segment can take back. ``edge_end="odometry"`` is the
+thesis's rule alone.
+
 A primitive that fails stops the robot for good: the replayer's ``stopped`` (landmark lock
 lost past its timeout) and the path navigator's ``failed`` (the path lost beyond the
 acquisition scan) become the hybrid status ``failed``, with ``info["failure"]`` naming the
@@ -26,6 +34,7 @@ import numpy as np
 
 from maps.landmarks import Route
 from maps.topological import Step, TopologicalMap
+from pipeline.hybrid.open_area import OpenAreaCue
 from pipeline.navigator import Navigator, NavigatorOutput
 from robot.types import Command, Pose2D
 
@@ -48,6 +57,8 @@ class Primitive:
     distance_m: float = 0.0
     last: Pose2D | None = None
     arriving: bool = False
+    target_m: float | None = None
+    cue: OpenAreaCue | None = None
 
 
 class HybridNavigator:
@@ -71,6 +82,12 @@ class HybridNavigator:
     clock : callable
         Time [s] of the frames (the simulator's own clock in experiments): the edge's
         last frame period, to stop exactly at the recorded length.
+    edge_end : {"open-area", "odometry"}
+        How an edge ends (see the module notes); ``"open-area"`` needs a path navigator
+        with ``ground`` (its camera mounting) and ``last_result`` (its region).
+    window_m : float
+        ``"open-area"``: the area must be within ``max(window_m, 5 % of the length)`` of
+        the recorded length for the edge to end there [m].
 
     Notes
     -----
@@ -90,8 +107,19 @@ class HybridNavigator:
         *,
         loops: int = 1,
         clock: Callable[[], float] = time.monotonic,
+        edge_end: str = "open-area",
+        window_m: float = 3.0,
     ) -> None:
         tmap.validate()
+        if edge_end not in ("open-area", "odometry"):
+            raise ValueError(f"edge_end={edge_end!r} must be 'open-area' or 'odometry'")
+        if edge_end == "open-area" and not hasattr(path_navigator, "ground"):
+            raise ValueError("edge_end='open-area' reads the path navigator's ground camera; "
+                             f"{type(path_navigator).__name__} has none (use 'odometry')")
+        if not (math.isfinite(window_m) and window_m >= 0):
+            raise ValueError(f"window_m={window_m!r} must be >= 0 metres")
+        self.edge_end = edge_end
+        self.window_m = float(window_m)
         if int(loops) != loops or loops < 1:
             raise ValueError(f"loops={loops!r} must be a positive integer")
         if loops > 1 and not tmap.closed:
@@ -129,10 +157,28 @@ class HybridNavigator:
             if hasattr(nav, "reset"):
                 nav.reset()
         _log.info("hybrid: loop %d step %d: %s %s", self.loop, index, step.kind, step.name)
-        return Primitive(index, step, nav, start=odometry, last=odometry)
+        prim = Primitive(index, step, nav, start=odometry, last=odometry)
+        if step.kind == "edge":
+            prim.target_m = self.map.edges[step.name].length_m
+            if self.edge_end == "open-area":
+                prim.cue = OpenAreaCue(nav.ground)
+        return prim
 
     def _edge_length(self, prim: Primitive) -> float:
-        return self.map.edges[prim.step.name].length_m
+        """Where the edge ends now [m]: the recorded length, or the open area's estimate."""
+        assert prim.target_m is not None
+        return prim.target_m
+
+    def _watch(self, prim: Primitive, out: NavigatorOutput) -> None:
+        """Move the edge's end to the open area ahead when it is near the recorded length."""
+        result = getattr(prim.navigator, "last_result", None)
+        if prim.cue is None or out.status != "ok" or result is None:
+            return
+        estimate = prim.cue.update(result.mask, prim.distance_m)
+        recorded = self.map.edges[prim.step.name].length_m
+        window = max(self.window_m, 0.05 * recorded)
+        if estimate is not None and abs(estimate - recorded) <= window:
+            prim.target_m = estimate
 
     def _next(self, prim: Primitive, odometry: Pose2D) -> Primitive | None:
         """Hand over from ``prim``; None when the route (all loops) is done."""
@@ -206,6 +252,8 @@ class HybridNavigator:
                                    {**out.info, "failure": self.failure})
         if out.done:
             return None
+        if prim.step.kind == "edge":
+            self._watch(prim, out)
         if prim.step.kind == "edge" and period is not None and period > 0:
             # do not run past the recorded length in the coming period: reach it, end there
             left = max(self._edge_length(prim) - prim.distance_m, 0.0)
@@ -221,7 +269,8 @@ class HybridNavigator:
             info.update(primitive=prim.step.kind, name=prim.step.name, step=prim.index)
             if prim.step.kind == "edge":
                 info.update(edge_distance_m=prim.distance_m,
-                            edge_length_m=self._edge_length(prim))
+                            edge_length_m=self._edge_length(prim),
+                            edge_recorded_m=self.map.edges[prim.step.name].length_m)
         if out is not None:
             info["inner"] = out.info
             if "failure" in out.info:
@@ -245,6 +294,7 @@ def make_hybrid_navigator(
     loops: int = 1,
     clock: Callable[[], float] = time.monotonic,
     device: str | None = None,
+    edge_end: str = "open-area",
 ) -> HybridNavigator:
     """Build the hybrid navigator with chapter-5 replayers for the nodes.
 
@@ -257,8 +307,10 @@ def make_hybrid_navigator(
         Of every node's :class:`~pipeline.landmarks.replay.Replayer`.
     path_navigator : Navigator
         The edges' path follower (:func:`~pipeline.path_following.navigator.make_path_navigator`).
-    loops, clock, device
-        As :class:`HybridNavigator`; ``device`` is the replayers' matching device.
+    loops, clock, edge_end
+        As :class:`HybridNavigator`.
+    device : str, optional
+        The replayers' matching device.
     """
     from pipeline.landmarks.replay import Replayer
 
@@ -268,5 +320,5 @@ def make_hybrid_navigator(
     return HybridNavigator(
         tmap,
         lambda route: Replayer(route, extractor, replay_config, device=device, clock=clock),
-        path_navigator, loops=loops, clock=clock,
+        path_navigator, loops=loops, clock=clock, edge_end=edge_end,
     )
