@@ -359,3 +359,57 @@ def test_explorer_without_an_open_area_saves_nothing():
     run(explorer, plant, rate_hz=5.0, max_time_s=5)
     with pytest.raises(ValueError, match="no open area was reached"):
         explorer.result("none")
+
+
+class OpeningPath(MaskPath):
+    """Drives on; the region opens into an open area ``at_m`` metres along the path."""
+
+
+def _open_nav(recorded_m, at_m):
+    plant = UnicyclePlant()
+    tmap = TopologicalMap("line", "star-brief", {"a": Node("a"), "b": Node("b", _route())},
+                          {"p": Edge("p", "a", "b", recorded_m)},
+                          [Step("edge", "p"), Step("node", "b")])
+    nav = HybridNavigator(tmap, lambda route: FakeReplayer(route), OpeningPath(plant, at_m),
+                          clock=lambda: plant.t)
+    return nav, plant
+
+
+@pytest.mark.parametrize(("recorded", "expected"), [(8.0, 9.0), (10.5, 9.0), (14.0, 14.0)])
+def test_an_edge_ends_at_the_open_area_near_its_recorded_length(recorded, expected):
+    nav, plant = _open_nav(recorded, 9.0)
+    log = run(nav, plant, rate_hz=5.0, max_time_s=120)
+    assert log.finished
+    # the area is taken when within max(3 m, 5 %) of the recorded length, else odometry
+    x_end = nav.handovers[0]["odometry"][0]  # the fake drives straight along x
+    assert x_end == pytest.approx(expected, abs=0.2)
+
+
+def test_the_thesis_rule_ends_edges_by_odometry_alone():
+    nav, plant = _open_nav(8.0, 9.0)
+    nav2 = HybridNavigator(nav.map, nav.make_replayer, nav.path_navigator,
+                           clock=lambda: plant.t, edge_end="odometry")
+    run(nav2, plant, rate_hz=5.0, max_time_s=120)
+    assert nav2.handovers[0]["odometry"][0] == pytest.approx(8.0, abs=1e-6)
+    with pytest.raises(ValueError, match="has none"):
+        HybridNavigator(nav.map, nav.make_replayer, FakePath(), clock=lambda: 0.0)
+    with pytest.raises(ValueError, match="edge_end"):
+        HybridNavigator(nav.map, nav.make_replayer, FakePath(), edge_end="vision")
+
+
+def test_open_area_cue_needs_depth_and_keeps_its_estimate_up_close():
+    from pipeline.hybrid import OpenAreaCue
+
+    camera = GroundCamera()
+    bend = _band_mask(2.0)
+    edges, _ = camera.rows(320, 240)
+    rows = np.flatnonzero(np.isfinite(edges[:-1]) & (edges[1:] > 4.0) & (edges[1:] < 5.0))
+    bend[rows] = 1  # a 1 m deep crossing band, as a bend shows: not an open area
+    assert open_distance(bend, 3.2, camera) == math.inf
+    cue = OpenAreaCue(camera)
+    for k in range(3):
+        assert (cue.update(_band_mask(2.0, open_from_m=6.0 - 0.2 * k), 0.2 * k) is None) == (k < 2)
+    first = cue.estimate_m
+    assert first == pytest.approx(6.0, abs=0.3)
+    # within the nearest readable row the view only says "no farther": kept
+    assert cue.update(_band_mask(2.0, open_from_m=0.5), 5.5) == first
