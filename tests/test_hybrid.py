@@ -413,3 +413,18 @@ def test_open_area_cue_needs_depth_and_keeps_its_estimate_up_close():
     assert first == pytest.approx(6.0, abs=0.3)
     # within the nearest readable row the view only says "no farther": kept
     assert cue.update(_band_mask(2.0, open_from_m=0.5), 5.5) == first
+
+
+def test_explorer_ends_the_edge_where_the_path_is_lost():
+    class Ending(MaskPath):
+        def step(self, frame, odometry):
+            out = super().step(frame, odometry)
+            if odometry.x > 4.0:
+                return NavigatorOutput(Command(0.0, 0.5), "acquiring")
+            return out
+
+    plant = UnicyclePlant()
+    explorer = Explorer(Ending(plant, 1e9))
+    log = run(explorer, plant, rate_hz=5.0, max_time_s=60)
+    assert log.finished and explorer.length_m == pytest.approx(4.02, abs=0.07)
+    assert plant.commands[-1].w == 0.0  # it stopped instead of scanning

@@ -7,7 +7,10 @@ open area; the operator then teaches only the open areas (``exanav teach --hybri
 The cue is :class:`~pipeline.hybrid.open_area.OpenAreaCue`: the path follower's region,
 seen on the ground, widens past ``widen_ratio`` times the path's own width over metres of
 depth. The edge's length is the odometric distance travelled plus the distance ahead to
-where the area begins; the robot follows on to that point and stops.
+where the area begins; the robot follows on to that point and stops. A path can also just
+end, into ground the follower does not take for path: when the follower loses the path
+(``no_path``, or its acquisition scan starts) after ``min_edge_m`` of following, the edge
+ends there, at the odometric distance of the first frame without a path.
 """
 
 from __future__ import annotations
@@ -43,6 +46,8 @@ class Explorer:
         The edge's name.
     widen_ratio, default_width_m, confirm_frames, max_range_m
         Of the :class:`~pipeline.hybrid.open_area.OpenAreaCue`.
+    min_edge_m : float
+        Losing the path before this much following is not an end [m] (the start).
 
     Notes
     -----
@@ -63,7 +68,12 @@ class Explorer:
         default_width_m: float = 2.0,
         confirm_frames: int = 3,
         max_range_m: float = 12.0,
+        min_edge_m: float = 2.0,
     ) -> None:
+        if not (math.isfinite(min_edge_m) and min_edge_m >= 0):
+            raise ValueError(f"min_edge_m={min_edge_m!r} must be >= 0 metres")
+        self.min_edge_m = float(min_edge_m)
+        self._ended_m: float | None = None
         self.nav = path_navigator
         self.source, self.target, self.edge = source, target, edge
         self.cue = OpenAreaCue(path_navigator.ground, widen_ratio=widen_ratio,
@@ -82,7 +92,7 @@ class Explorer:
     @property
     def length_m(self) -> float | None:
         """The edge's length [m] once the open area is in sight (refined as it nears)."""
-        return self.cue.estimate_m
+        return self._ended_m if self._ended_m is not None else self.cue.estimate_m
 
     def step(self, frame: np.ndarray, odometry: Pose2D) -> NavigatorOutput:
         """Follow the path for one frame, watching for the open area."""
@@ -103,6 +113,12 @@ class Explorer:
             self.failure = (f"path following failed after {self.distance_m:.2f} m: "
                             f"{out.info.get('failure', out.status)}")
             return NavigatorOutput(Command.stop(), "failed", out.timings_ms, self._info())
+        if out.status in ("no_path", "acquiring") and self.distance_m >= self.min_edge_m:
+            self._ended_m = self.distance_m  # the path ended here, into what is not path
+            self.phase = "done"
+            _log.info("explore: path %s lost after %.2f m: it ends there", self.edge,
+                      self.distance_m)
+            return NavigatorOutput(Command.stop(), "done", out.timings_ms, self._info())
         result = getattr(self.nav, "last_result", None)
         if out.status == "ok" and result is not None:
             self.cue.update(result.mask, self.distance_m)
