@@ -31,3 +31,20 @@ def test_failure_leaves_old_file_and_no_temporaries(tmp_path, monkeypatch):
         atomic_write_bytes(target, b"half")
     assert target.read_bytes() == b"precious"
     assert sorted(os.listdir(tmp_path)) == ["map.bin"]
+
+
+def test_new_files_get_the_umask_mode_and_rewrites_keep_theirs(tmp_path):
+    import os
+    import stat
+
+    from maps.atomic import atomic_write_bytes
+
+    old = os.umask(0o022)
+    try:
+        path = atomic_write_bytes(tmp_path / "map.lmap", b"x")
+        assert stat.S_IMODE(path.stat().st_mode) == 0o644
+        path.chmod(0o600)
+        atomic_write_bytes(path, b"y")
+        assert stat.S_IMODE(path.stat().st_mode) == 0o600
+    finally:
+        os.umask(old)
