@@ -169,7 +169,7 @@ _COLOURS = {"start": (90, 90, 90), "path": (30, 110, 220), "landmarks": (230, 12
 
 def _plot(result: dict[str, Any], world: Any, magnify: float = 10.0) -> np.ndarray:
     """Draw figure 7.1: the loop from above with each side's 2-sigma ellipse, magnified."""
-    top, mpp = world.top_view(max_size=1400)
+    top, mpp = world.top_view(max_size=1000)
     x0, y0 = world.spec.extent[0], world.spec.extent[1]
     h = top.shape[0]
     lo, hi = np.array([-4.0, -3.0]), np.array([36.0, 8.0])
@@ -210,7 +210,7 @@ def _plot(result: dict[str, Any], world: Any, magnify: float = 10.0) -> np.ndarr
 def _chart(rows: list[dict[str, Any]], width: int, height: int = 220) -> np.ndarray:
     """Lateral (solid) and longitudinal (dashed) spread per side, in cm, with axes."""
     img = np.full((height, width, 3), 255, np.uint8)
-    left, right, top, bottom = 70, 20, 20, 50
+    left, right, top, bottom = 70, 30, 34, 50
     vals = [v for r in rows for v in (r["lateral_sd_m"], r["longitudinal_sd_m"])
             if v is not None]
     vmax = max(0.05, 1.15 * max(vals)) * 100.0
@@ -228,11 +228,12 @@ def _chart(rows: list[dict[str, Any]], width: int, height: int = 220) -> np.ndar
         cv2.line(img, (left - 4, y), (left, y), (0, 0, 0), 1)
         cv2.putText(img, f"{t:.0f}", (left - 34, y + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
                     (0, 0, 0), 1, cv2.LINE_AA)
-    cv2.putText(img, "sd [cm]", (4, top + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1,
+    cv2.putText(img, "sd [cm]", (4, top - 18), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1,
                 cv2.LINE_AA)
     for i, row in enumerate(rows):
         x, _ = xy(i, 0.0)
-        cv2.putText(img, row["side"], (x - 30, height - bottom + 18 + 14 * (i % 2)),
+        label_at = (min(x - 30, width - 100), height - bottom + 18 + 14 * (i % 2))
+        cv2.putText(img, row["side"], label_at,
                     cv2.FONT_HERSHEY_SIMPLEX, 0.38, _COLOURS[row["primitive"]], 1, cv2.LINE_AA)
     for key, dashed in (("lateral_sd_m", False), ("longitudinal_sd_m", True)):
         pts = [xy(i, 100.0 * r[key]) for i, r in enumerate(rows) if r[key] is not None]
@@ -247,7 +248,7 @@ def _chart(rows: list[dict[str, Any]], width: int, height: int = 220) -> np.ndar
                 cv2.line(img, a, b, (0, 0, 0), 2, cv2.LINE_AA)
         for (x, y), r in zip(pts, rows, strict=False):
             cv2.circle(img, (x, y), 4, _COLOURS[r["primitive"]], -1, cv2.LINE_AA)
-    cv2.putText(img, "solid: lateral sd   dashed: longitudinal sd", (width - 330, top + 4),
+    cv2.putText(img, "solid: lateral sd   dashed: longitudinal sd", (width - 330, top - 18),
                 cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 1, cv2.LINE_AA)
     return img
 
