@@ -38,7 +38,8 @@ def table(results: list[dict[str, Any]]) -> str:
         shrinks = all(b < a for a, b in itertools.pairwise(errs))
         out.append(f"| {r['seed']} | {r['status']} | " + " | ".join(_cm(e) for e in errs)
                    + f" | {'yes' if shrinks else 'no'} | {r['map_bytes']} | "
-                   f"{r.get('landmark_only_map_bytes', '-')} | {r.get('map_ratio', 0):.1f} |")
+                   f"{r.get('landmark_only_map_bytes', '-')} | "
+                   + (f"{r['map_ratio']:.1f} |" if "map_ratio" in r else "- |"))
     means = []
     for k in range(loops):
         col = [r["loops"][k]["final_error_m"] for r in rows if len(r["loops"]) > k]
