@@ -147,3 +147,22 @@ def test_explore_measures_the_path_to_the_open_area(tmp_path, capsys):
     assert tmap.edges["lane"].recorded == "explored"
     assert main(args) == 2
     assert "--force" in capsys.readouterr().err
+
+
+def test_teaching_an_explored_map_keeps_its_edges_and_teaches_only_the_areas(tmp_path, capsys):
+    from maps.topological import Edge, Node, Step, TopologicalMap
+
+    d = str(tmp_path)
+    explored = TopologicalMap("yard", "star-brief", {"plaza": Node("plaza"), "lawn": Node("lawn")},
+                              {"east-straight": Edge("east-straight", "plaza", "lawn", 6.1,
+                                                     "explored")},
+                              [Step("edge", "east-straight")])
+    MapStore(d).save_topological("yard", explored)
+    assert main([*TEACH, "--map", "yard", "--maps-dir", d, "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["edges"] == [{"name": "east-straight", "from": "plaza", "to": "lawn",
+                              "length_m": 6.1, "recorded": "explored"}]
+    assert [(s["kind"], s["name"]) for s in info["route"]] == [("edge", "east-straight"),
+                                                               ("node", "lawn")]
+    lawn = next(n for n in info["nodes"] if n["name"] == "lawn")
+    assert lawn["taught"] and lawn["landmarks"] > 0
