@@ -428,3 +428,20 @@ def test_explorer_ends_the_edge_where_the_path_is_lost():
     log = run(explorer, plant, rate_hz=5.0, max_time_s=60)
     assert log.finished and explorer.length_m == pytest.approx(4.02, abs=0.07)
     assert plant.commands[-1].w == 0.0  # it stopped instead of scanning
+
+
+def test_open_area_estimate_resists_two_misread_frames_before_it_is_kept():
+    from pipeline.hybrid import OpenAreaCue
+
+    cue = OpenAreaCue(GroundCamera())
+    travelled = 0.0
+    for _ in range(10):  # the area 6 m ahead, read well
+        cue.update(_band_mask(2.0, open_from_m=6.0 - travelled), travelled)
+        travelled += 0.06
+    good = cue.estimate_m
+    for _ in range(2):  # two frames that see it a metre farther
+        cue.update(_band_mask(2.0, open_from_m=7.0 - travelled), travelled)
+        travelled += 0.06
+    assert cue.estimate_m == pytest.approx(good, abs=0.1)
+    cue.update(_band_mask(2.0, open_from_m=0.3), 5.8)  # too near to read: kept
+    assert cue.estimate_m == pytest.approx(good, abs=0.1)

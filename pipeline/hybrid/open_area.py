@@ -139,9 +139,9 @@ class OpenAreaCue:
     Notes
     -----
     :meth:`update` takes each frame's region and the odometric distance travelled so far;
-    once confirmed, :attr:`estimate_m` is the median of the last ``confirm_frames``
-    estimates (travelled plus distance ahead) and keeps being refined while the area is
-    in view (nearer views read it better).
+    once confirmed, :attr:`estimate_m` is the median of the last 9 estimates (travelled
+    plus distance ahead), refined while the area is in view, and kept from the frame the
+    area starts at the nearest readable row.
     """
 
     def __init__(self, camera: GroundCamera, *, widen_ratio: float = 1.6,
@@ -156,6 +156,7 @@ class OpenAreaCue:
         self.camera = camera
         self.widen_ratio = float(widen_ratio)
         self.confirm_frames = int(confirm_frames)
+        self.median_frames = max(9, self.confirm_frames)
         self.depth_m = float(depth_m)
         self.max_range_m = float(max_range_m)
         self._default = float(default_width_m)
@@ -181,8 +182,13 @@ class OpenAreaCue:
                 return self.estimate_m
             self._run.append(travelled_m + d)
             if len(self._run) >= self.confirm_frames:
-                self.estimate_m = float(np.median(self._run[-self.confirm_frames:]))
+                # a median over the last few frames: one or two frames that misread the
+                # area's edge (seen as farther) must not move the end, which is kept
+                # once the robot is too near to read it again
+                self.estimate_m = float(np.median(self._run[-self.median_frames:]))
             return self.estimate_m
+        if self.estimate_m is not None:
+            return self.estimate_m  # a frame that misses a confirmed area says nothing new
         self._run.clear()
         if self.estimate_m is None:
             w = path_width(mask, self.camera)
