@@ -40,7 +40,7 @@ def add_follower_arguments(parser: argparse.ArgumentParser, default_method: str)
     other = "robust" if default_method == "thesis" else "thesis"
     text = {
         "thesis": "thesis: chapter 4 as written",
-        "robust": "robust: with the issue 6 changes",
+        "robust": "robust: chapter 4 with the changes that held up on real photos",
     }
     parser.add_argument(
         "--method",

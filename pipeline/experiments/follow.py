@@ -188,7 +188,7 @@ class Start:
 
 
 def standard_starts(half_width_m: float, margin_m: float = 0.1) -> tuple[Start, ...]:
-    """Return the starts of issue 8 for a path of half-width ``half_width_m`` [m].
+    """Return the closed-loop starts for a path of half-width ``half_width_m`` [m].
 
     The edge starts stand literally at the path's edge, the robot's centre ``margin_m``
     inside the edge line (``half_width_m - margin_m`` from the centre line: 0.9 m on the
@@ -246,7 +246,8 @@ class FollowSettings:
     size : tuple of int
         Frame (width, height) [px]: 320x240 as the thesis.
     rate_hz : float
-        Camera and control rate [Hz] of simulated time (>= 4 in issue 8).
+        Camera and control rate [Hz] of simulated time (the runs are measured at 4 Hz
+        and above).
     alpha, beta : float or None
         Control gains of 4.8 at 320x240 [rad/s per px] and [m/s per middle point]
         (the navigator scales them to ``size``); None: the robot profile's
@@ -277,7 +278,8 @@ class FollowSettings:
         :data:`pipeline.path_following.acquisition.OPTIONS`).
     method : str
         The follower's named configuration (:func:`~pipeline.path_following.config.method_config`):
-        ``"thesis"`` (chapter 4 as written) or ``"robust"`` (issue 6).
+        ``"thesis"`` (chapter 4 as written) or ``"robust"`` (with the changes measured on
+        real photos, docs/PATHS.md).
     follower : dict
         Other :class:`PathFollowerConfig` fields, set on top of ``method``.
     robot : dict
