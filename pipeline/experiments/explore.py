@@ -30,11 +30,10 @@ __all__ = ["CASES", "ExploreCase", "area_entry_m", "run_explore"]
 
 @dataclass(frozen=True)
 class ExploreCase:
-    """One path to explore: the world, the path surface, and its direction of travel."""
+    """One path to explore: the world and the path surface, driven in its points' order."""
 
     world: str
     path: str
-    reverse: bool = False
 
 
 #: The paths between open areas of the bundled worlds.
@@ -73,12 +72,6 @@ def area_entry_m(world: Any, line: Any, step_m: float = 0.02) -> tuple[float, fl
     return float(s_values[k]), end
 
 
-def _reversed(line: Any) -> Any:
-    from pipeline.experiments.follow import CentreLine
-
-    return CentreLine(line.points[::-1].copy(), line.half_width_m)
-
-
 def run_explore(seed: int = 0, device: str | None = None, **options: Any) -> dict[str, Any]:
     """Explore every case's path and compare the lengths (``exanav experiment explore``).
 
@@ -111,7 +104,6 @@ def run_explore(seed: int = 0, device: str | None = None, **options: Any) -> dic
     for k, case in enumerate(cases):
         world = build_world(case.world)
         line = path_line(world, case.path)
-        line = _reversed(line) if case.reverse else line
         s0, s1 = area_entry_m(world, line)
         start = line.pose_at(min(s0 + margin, s1))
         sim = Simulation(world, seed=1000 * seed + 10 + k, device=device, start=start)

@@ -132,10 +132,6 @@ class HybridSettings:
 
 
 # ------------------------------------------------------------------------- building blocks
-def _sim(world: str, seed: int, device: str | None, start: Pose2D | None = None):
-    return make_sim(world, seed, device, start=start)
-
-
 def _path_navigator(method: str, device: str | None, latency_frames: int):
     from pipeline.path_following.navigator import make_path_navigator
 
@@ -271,12 +267,6 @@ def _loop_ends(trace: _Trace, loops: int, final: Pose2D) -> list[Pose2D]:
     return [*ends, final][:loops]
 
 
-def _landmark_loop_ends(trace: _Trace, loops: int, final: Pose2D) -> list[Pose2D]:
-    ends = [trace.poses[i] for i, text, seg in trace.events
-            if text == "segment" and seg[1] == 0 and seg[0] > 0]
-    return [*ends, final][:loops]
-
-
 def straight_errors(poses: list[Pose2D], straight: tuple[float, float], settle_m: float,
                     y_line: float = 0.0) -> dict[str, float | None]:
     """Lateral error [m] on the straight ``x_from + settle_m <= x <= x_to`` at y = y_line.
@@ -361,12 +351,12 @@ def run_hybrid(seed: int = 0, device: str | None = None, **options: Any) -> dict
 
     settings = _options(dict(options))
     extractor = default_extractor()
-    teach_sim = _sim(settings.world, 1000 * seed + 1, device)
+    teach_sim = make_sim(settings.world, 1000 * seed + 1, device)
     start = teach_sim.true_pose
     world_route = teach_sim.route(settings.route)
     typed = None
     if settings.explore:
-        typed = explore_edges(_sim(settings.world, 1000 * seed + 5, device), settings,
+        typed = explore_edges(make_sim(settings.world, 1000 * seed + 5, device), settings,
                               device=device)
     tmap = teach_hybrid(teach_sim, settings, "hybrid", device=device, extractor=extractor,
                         typed=typed)
@@ -393,7 +383,7 @@ def run_hybrid(seed: int = 0, device: str | None = None, **options: Any) -> dict
         "edge_end": settings.edge_end,
         "teach_end": [teach_end.x, teach_end.y],
     }
-    sim = _sim(settings.world, 1000 * seed + 2, device,
+    sim = make_sim(settings.world, 1000 * seed + 2, device,
                start=pose_right_of(start, settings.start_right_m))
     log, trace = replay_hybrid(sim, tmap, settings, device=device, extractor=extractor)
     final = _rest(sim, 1.0 / settings.rate_hz)
@@ -421,12 +411,12 @@ def _landmark_only(settings: HybridSettings, seed: int, device: str | None,
     """Teach the same route with landmarks alone and replay one loop of it."""
     from pipeline.experiments.landmarks import teach_route
 
-    sim = _sim(settings.world, 1000 * seed + 3, device)
+    sim = make_sim(settings.world, 1000 * seed + 3, device)
     teacher = Teacher(extractor, TeachConfig(forward_speed_m_s=settings.speed_m_s),
                       name="landmarks", device=device)
     route = teach_route(sim, world_route.waypoints, teacher, dt=1.0 / settings.rate_hz)
     end = _rest(sim, 1.0 / settings.rate_hz)
-    replay_sim = _sim(settings.world, 1000 * seed + 4, device,
+    replay_sim = make_sim(settings.world, 1000 * seed + 4, device,
                       start=pose_right_of(start, settings.start_right_m))
     log, trace = replay_landmarks(replay_sim, route, settings, 1, device=device,
                                   extractor=extractor)

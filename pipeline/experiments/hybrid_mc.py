@@ -36,11 +36,10 @@ from pipeline.experiments import Experiment
 from pipeline.experiments.hybrid import (
     HybridSettings,
     _side_points,
-    _sim,
     replay_hybrid,
     teach_hybrid,
 )
-from pipeline.experiments.landmarks import default_extractor
+from pipeline.experiments.landmarks import default_extractor, make_sim
 from robot.types import Pose2D
 
 __all__ = ["EXPERIMENTS", "MonteCarloSettings", "run_hybrid_mc", "spread"]
@@ -125,7 +124,7 @@ def run_hybrid_mc(seed: int = 0, device: str | None = None, **options: Any) -> d
 
     mc, settings = _options(dict(options))
     extractor = default_extractor()
-    teach_sim = _sim(settings.world, 1000 * seed + 1, device)
+    teach_sim = make_sim(settings.world, 1000 * seed + 1, device)
     tmap = teach_hybrid(teach_sim, settings, "hybrid", device=device, extractor=extractor)
     edge_prim = next(p for p in teach_sim.route(settings.route).primitives if p.kind == "edge")
     starts = {"path-first": (teach_sim.world.start, tmap),
@@ -140,7 +139,7 @@ def run_hybrid_mc(seed: int = 0, device: str | None = None, **options: Any) -> d
         for k in range(mc.runs):
             dx, dy = rng.normal(0.0, mc.sigma_m, 2)
             pose = Pose2D(start.x + dx, start.y + dy, start.theta)
-            sim = _sim(settings.world, 1000 * seed + 100 + k, device, start=pose)
+            sim = make_sim(settings.world, 1000 * seed + 100 + k, device, start=pose)
             _, trace = replay_hybrid(sim, walk, settings, device=device, extractor=extractor)
             sides["start"].append([pose.x, pose.y])
             for s in _side_points(trace):

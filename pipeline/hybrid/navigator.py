@@ -48,12 +48,11 @@ FINAL_FAILURES = ("stopped", "failed")
 
 @dataclass
 class Primitive:
-    """The primitive being run: which route step, its navigator, and where it began."""
+    """The primitive being run: which route step, its navigator, its odometric progress."""
 
     index: int
     step: Step
     navigator: Any
-    start: Pose2D | None = None
     distance_m: float = 0.0
     last: Pose2D | None = None
     arriving: bool = False
@@ -157,7 +156,7 @@ class HybridNavigator:
             if hasattr(nav, "reset"):
                 nav.reset()
         _log.info("hybrid: loop %d step %d: %s %s", self.loop, index, step.kind, step.name)
-        prim = Primitive(index, step, nav, start=odometry, last=odometry)
+        prim = Primitive(index, step, nav, last=odometry)
         if step.kind == "edge":
             prim.target_m = self.map.edges[step.name].length_m
             if self.edge_end == "open-area":

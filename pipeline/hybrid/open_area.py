@@ -20,12 +20,22 @@ edge at the area when the odometric length alone would end it short or long.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
 from pipeline.path_following.acquisition import GroundCamera
 
 __all__ = ["OpenAreaCue", "open_distance", "path_width"]
+
+
+@lru_cache(maxsize=8)
+def _ground(camera: GroundCamera, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """Return the camera's row distances and lateral offsets, once per frame size (read-only)."""
+    edges, lateral = camera.rows(width, height)
+    edges.flags.writeable = False
+    lateral.flags.writeable = False
+    return edges, lateral
 
 
 def _row_widths(mask: np.ndarray, camera: GroundCamera, max_range_m: float
@@ -39,7 +49,7 @@ def _row_widths(mask: np.ndarray, camera: GroundCamera, max_range_m: float
     if m.ndim != 2 or min(m.shape) < 2:
         raise ValueError(f"mask has shape {m.shape}; pass an (H, W) path mask, H, W >= 2")
     h, w = m.shape
-    edges, lateral = camera.rows(w, h)
+    edges, lateral = _ground(camera, w, h)
     rows = np.flatnonzero(np.isfinite(edges[:-1]) & (edges[1:] <= max_range_m))[::-1]
     if rows.size == 0:
         z = np.zeros(0)
