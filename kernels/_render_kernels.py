@@ -34,7 +34,8 @@ def wrap_pair(f: float, n: int) -> wp.vec2i:
     """Texel indices (floor(f) mod n, floor(f) + 1 mod n), both in [0, n)."""
     nf = float(n)
     u = f - nf * wp.floor(f / nf)  # in [0, n), one float division instead of two int mods
-    a = wp.min(int(u), n - 1)
+    # clamped both ways: float32 rounding can put u just below 0 for large |f|
+    a = wp.clamp(int(u), 0, n - 1)
     b = a + 1
     if b >= n:
         b = 0

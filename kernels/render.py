@@ -215,8 +215,10 @@ class GroundMaps:
                 raise ValueError(
                     f"{name} has shape {arr.shape} dtype {arr.dtype}; it must be ({h}, {w}) uint8"
                 )
-        if not self.res_m > 0:
-            raise ValueError(f"res_m={self.res_m} must be > 0")
+        if not (self.res_m > 0 and np.isfinite(self.res_m)):
+            raise ValueError(f"res_m={self.res_m} must be a finite number > 0")
+        if not np.all(np.isfinite(np.asarray(self.origin_xy, np.float64))):
+            raise ValueError(f"origin_xy={self.origin_xy} must be finite (x, y) [m]")
 
 
 @dataclass
@@ -275,6 +277,20 @@ class SceneArrays:
         if np.any(mats[:, 6:9] <= 0):
             raise ValueError("materials[:, 6:9] (detail mean colour) must be > 0")
         self.materials = mats
+        _check_region(self.sky_region, self.atlas.shape, "sky_region")
+        if self.ceiling_z > 0:
+            _check_region(self.ceiling_region, self.atlas.shape, "ceiling_region")
+            if not self.ceiling_texel_m > 0:
+                raise ValueError(f"ceiling_texel_m={self.ceiling_texel_m} must be > 0")
+        for i, region in enumerate(mats[:, 0:4]):
+            _check_region(tuple(region), self.atlas.shape, f"materials[{i}, 0:4]")
+        if not all(np.isfinite(v) for v in (self.fog_m, self.ceiling_z, self.ceiling_texel_m)):
+            raise ValueError(
+                f"fog_m={self.fog_m}, ceiling_z={self.ceiling_z}, ceiling_texel_m="
+                f"{self.ceiling_texel_m} must be finite"
+            )
+        if not np.all(np.isfinite(mats)):
+            raise ValueError("materials has a NaN or infinite entry; every entry must be finite")
         if self.ceiling_z > 0:
             c0, r0, w, h = self.ceiling_region
             tex = self.atlas[r0:r0 + h, c0:c0 + w, :3].reshape(-1, 3)
@@ -395,6 +411,78 @@ def bin_rectangles(
     if dropped:
         _log.debug("bin_rectangles: %d tile entries over capacity %d dropped", dropped, capacity)
     return counts, items, n_visible, dist.astype(np.float32)
+
+
+MAX_OUTSIDE_M = 1000.0
+"""How far outside the ground map [m] the camera may stand: the kernel turns world
+coordinates into float32 texel indices, and beyond this they lose the precision that keeps
+them in range."""
+
+
+def ground_bounds(ground: GroundMaps, margin_m: float = MAX_OUTSIDE_M) -> tuple[float, ...]:
+    """Return (x_min, y_min, x_max, y_max) [m]: the ground map grown by ``margin_m``."""
+    h, w = ground.color.shape[:2]
+    x0, y0 = (float(v) for v in ground.origin_xy)
+    return (x0 - margin_m, y0 - margin_m, x0 + w * ground.res_m + margin_m,
+            y0 + h * ground.res_m + margin_m)
+
+
+def _check_origin(origin: np.ndarray, ground: GroundMaps) -> None:
+    """Refuse a camera centre the kernel cannot index from (NaN, inf, far outside)."""
+    if origin.shape != (3,) or not np.all(np.isfinite(origin)) or not origin[2] > 0:
+        raise ValueError(
+            f"origin={origin} must be 3 finite numbers (x, y, z) [m] with z > 0 "
+            "(above the ground)"
+        )
+    x_min, y_min, x_max, y_max = ground_bounds(ground)
+    if not (x_min <= origin[0] <= x_max and y_min <= origin[1] <= y_max):
+        raise ValueError(
+            f"origin=({origin[0]:g}, {origin[1]:g}) [m] is outside the world: the camera "
+            f"must stand within x in [{x_min:g}, {x_max:g}], y in [{y_min:g}, {y_max:g}] "
+            f"(the ground map and {MAX_OUTSIDE_M:g} m around it)"
+        )
+    if not origin[2] <= MAX_OUTSIDE_M:
+        raise ValueError(f"origin z={origin[2]:g} [m] must be at most {MAX_OUTSIDE_M:g}")
+
+
+def _check_rects(rects: np.ndarray, atlas_shape: tuple[int, ...]) -> None:
+    """Refuse rectangle records whose numbers the kernel would index the atlas from."""
+    if rects.ndim != 2 or rects.shape[1] != RECT_FIELDS:
+        raise ValueError(f"rects has shape {rects.shape}; it must be (N, {RECT_FIELDS})")
+    if rects.shape[0] == 0:
+        return
+    if not np.all(np.isfinite(rects)):
+        bad = int(np.nonzero(~np.isfinite(rects).all(axis=1))[0][0])
+        raise ValueError(f"rects[{bad}] has a NaN or infinite field; every field must be finite")
+    size = rects[:, 5:7]
+    col0, row0, tex_w, tex_h = (rects[:, 7 + k] for k in range(4))
+    inside = (
+        (size > 0).all(axis=1)
+        & (col0 >= 0) & (row0 >= 0) & (tex_w >= 1) & (tex_h >= 1)
+        & (col0 + tex_w <= atlas_shape[1]) & (row0 + tex_h <= atlas_shape[0])
+        & (col0 == np.floor(col0)) & (row0 == np.floor(row0))
+        & (tex_w == np.floor(tex_w)) & (tex_h == np.floor(tex_h))
+    )
+    if not inside.all():
+        bad = int(np.nonzero(~inside)[0][0])
+        raise ValueError(
+            f"rects[{bad}]: width/height {size[bad].tolist()} must be > 0 and the texture "
+            f"region (col0, row0, w, h)={rects[bad, 7:11].tolist()} must be whole texels "
+            f"inside the {atlas_shape[1]}x{atlas_shape[0]} atlas"
+        )
+
+
+def _check_region(region: tuple, atlas_shape: tuple[int, ...], name: str) -> None:
+    c0, r0, w, h = (float(v) for v in region)
+    if not (
+        all(v == int(v) for v in (c0, r0, w, h))
+        and c0 >= 0 and r0 >= 0 and w >= 1 and h >= 1
+        and c0 + w <= atlas_shape[1] and r0 + h <= atlas_shape[0]
+    ):
+        raise ValueError(
+            f"{name}={tuple(region)} must be whole texels (col0, row0, w, h) inside the "
+            f"{atlas_shape[1]}x{atlas_shape[0]} atlas"
+        )
 
 
 def rectangle_distance(rects: np.ndarray, point: np.ndarray) -> np.ndarray:
@@ -603,11 +691,9 @@ class Renderer:
         origin = np.asarray(origin, np.float64).reshape(-1)
         if rot.shape != (3, 3) or not np.allclose(rot.T @ rot, np.eye(3), atol=1e-6):
             raise ValueError(f"rot must be a (3, 3) rotation matrix; got {rot!r}")
-        if origin.shape != (3,) or not origin[2] > 0:
-            raise ValueError(f"origin={origin} must be (x, y, z) with z > 0 (above the ground)")
+        _check_origin(origin, self.scene.ground)
         rects = np.ascontiguousarray(rects, dtype=np.float32)
-        if rects.ndim != 2 or rects.shape[1] != RECT_FIELDS:
-            raise ValueError(f"rects has shape {rects.shape}; it must be (N, {RECT_FIELDS})")
+        _check_rects(rects, self.scene.atlas.shape)
         ill = illumination or Illumination()
         if ill != self._tone_for:
             self._tone.assign(ill.tone_table())

@@ -82,6 +82,7 @@ def _view(args: argparse.Namespace) -> int:
     else:
         x, y, theta_deg = args.pose
         pose = Pose2D(x, y, math.radians(theta_deg))
+        sim.check_pose(pose, "--pose")
     rgb, mask = sim.render(pose)
     ok, png = cv2.imencode(".png", rgb[:, :, ::-1])
     if not ok:

@@ -143,7 +143,18 @@ class CameraConfig:
         return np.array([x_cam, y_cam, z_cam]).T
 
     def pose_matrices(self, pose: Pose2D) -> tuple[np.ndarray, np.ndarray]:
-        """World-from-camera rotation (3, 3) and optical centre (3,) for a robot pose."""
+        """World-from-camera rotation (3, 3) and optical centre (3,) for a robot pose.
+
+        Raises
+        ------
+        ValueError
+            If the pose has a NaN or infinite coordinate.
+        """
+        if not all(math.isfinite(v) for v in (pose.x, pose.y, pose.theta)):
+            raise ValueError(
+                f"pose=({pose.x}, {pose.y}, {pose.theta}) must be finite x, y [m] and "
+                "theta [rad]"
+            )
         c, s = math.cos(pose.theta), math.sin(pose.theta)
         yaw = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         rot = yaw @ self.mount_rotation()

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kernels.render import RECT_FIELDS
+from kernels.render import MAX_OUTSIDE_M, RECT_FIELDS, ground_bounds
 from robot.config import RobotConfig
 from robot.drive import DriveTrain
 from robot.odometry import Odometry, integrate, velocity_to_pulse_rates
@@ -179,6 +179,7 @@ class Simulation:
                                         np.random.default_rng(ped_seq))
         self.drive = DriveTrain(self.config)
         start = start or self.world.start
+        self.check_pose(start, "start")
         self._true = start
         self.odometry = Odometry(self.config, pose=start, counts=self.drive.encoder_counts)
         self._last_travel = self.drive.wheel_travel_m
@@ -226,7 +227,22 @@ class Simulation:
             baked = world if appearance is None else build_world(world.spec, appearance)
         else:
             baked = build_world(world, appearance)
-        return cls(baked, start=pose_right_of(start or baked.start, right_m), **options)
+        if not math.isfinite(right_m):
+            raise ValueError(f"right_m={right_m!r} must be a finite sideways offset [m]")
+        moved = pose_right_of(start or baked.start, right_m)
+        try:
+            _check_pose_in(baked, moved, "start")
+        except ValueError as exc:
+            raise ValueError(f"right_m={right_m:g} [m] moves the start too far: {exc}") from None
+        return cls(baked, start=moved, **options)
+
+    def check_pose(self, pose: Pose2D, what: str = "pose") -> None:
+        """Raise ValueError unless the camera can render ``pose`` in this world.
+
+        A pose needs finite coordinates within the world's ground map or
+        :data:`kernels.render.MAX_OUTSIDE_M` around it; ``what`` names it in the message.
+        """
+        _check_pose_in(self.world, pose, what)
 
     # ------------------------------------------------------------------ state
     @property
@@ -442,3 +458,18 @@ class Simulation:
         """Return True if the true pose (or ``pose``) stands on a path or plaza."""
         p = pose or self._true
         return self.world.on_path(p.x, p.y)
+
+
+def _check_pose_in(world: World, pose: Pose2D, what: str = "pose") -> None:
+    """Raise ValueError unless ``pose`` is finite and within ``world`` (see check_pose)."""
+    if not all(math.isfinite(v) for v in (pose.x, pose.y, pose.theta)):
+        raise ValueError(
+            f"{what}=({pose.x}, {pose.y}, {pose.theta}) must be finite x, y [m] and theta [rad]"
+        )
+    x_min, y_min, x_max, y_max = ground_bounds(world.scene.ground)
+    if not (x_min <= pose.x <= x_max and y_min <= pose.y <= y_max):
+        raise ValueError(
+            f"{what}=({pose.x:g}, {pose.y:g}) [m] is outside world {world.name!r}: keep x in "
+            f"[{x_min:g}, {x_max:g}] and y in [{y_min:g}, {y_max:g}] (its ground map and "
+            f"{MAX_OUTSIDE_M:g} m around it)"
+        )

@@ -512,6 +512,8 @@ class World:
     def traversable_at(self, x: float, y: float) -> float:
         """Traversable weight in [0, 1] of the ground at (x, y) (0 outside the map)."""
         g = self.scene.ground
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return 0.0
         c = math.floor((x - g.origin_xy[0]) / g.res_m)
         r = math.floor((y - g.origin_xy[1]) / g.res_m)
         h, w = g.traversable.shape
