@@ -15,8 +15,8 @@ import pytest
 import warp as wp
 
 from bench._info import git_commit as _commit
+from kernels import _quickshift as qs
 from kernels import _quickshift_kernels as _k
-from kernels import quickshift as qs
 from kernels.device import init
 
 SIZES = {"320x240": (240, 320), "640x480": (480, 640)}

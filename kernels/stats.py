@@ -23,6 +23,7 @@ from kernels._image_checks import check_device_array, check_rgb, output_array
 from kernels.device import init, resolve_device
 
 __all__ = [
+    "TABLE_COLUMNS",
     "SegmentStats",
     "StatsBuffers",
     "lookup_labels_launch",
@@ -32,6 +33,10 @@ __all__ = [
     "segment_stats_device",
     "segment_stats_launch",
 ]
+
+#: Columns of the (K, 18) float64 statistics table: count, mean R, G, B (1-3), mean H, S,
+#: V (4-6), the HSV covariance row-major (7-15), the ROI count (16) and its fraction (17).
+TABLE_COLUMNS = _k.N_OUT
 
 # int32 sums of 0-255 values must not overflow: 255 * pixels < 2**31
 MAX_PIXELS = (2**31 - 1) // 255
@@ -238,7 +243,7 @@ def segment_stats_counted_launch(
     rgb_dev, labels_dev, roi
         As in :func:`segment_stats_device`; labels must be ``< buffers.capacity``.
     n_labels_dev : wp.array of shape (1,), int32
-        K on the same device (e.g. from :func:`kernels.quickshift.quickshift_launch`).
+        K on the same device (e.g. from :func:`kernels.quickshift_launch`).
     buffers : StatsBuffers
         Zeroed buffers (from :meth:`StatsBuffers.allocate`; they stay zero between calls).
 

@@ -1,3 +1,4 @@
+import numpy as np
 import pytest
 
 from kernels import device as kdev
@@ -50,3 +51,19 @@ def test_cache_dir_is_inside_the_virtualenv(monkeypatch):
     if sys.prefix == sys.base_prefix:
         pytest.skip("not running inside a virtual environment")
     assert str(kdev.cache_dir()).startswith(sys.prefix)
+
+
+def test_package_level_kernels_are_the_callables(rng):
+    """``kernels.quickshift(img)`` works whichever submodules were imported first."""
+    import importlib
+
+    import kernels
+
+    for name in kernels.__all__:
+        importlib.import_module(kernels._LAZY.get(name, "kernels.device"))
+    img = rng.integers(0, 256, (24, 32, 3), dtype=np.uint8)
+    labels = kernels.quickshift(img, device="cpu")
+    assert labels.shape == (24, 32) and labels.min() == 0
+    for name in ("quickshift", "median_blur", "rgb_to_hsv", "segment_stats", "detect_horizon"):
+        value = getattr(kernels, name)
+        assert callable(value) and not isinstance(value, type(kernels)), name

@@ -12,7 +12,7 @@ import warp as wp
 
 from kernels import stats
 from kernels.device import init
-from kernels.quickshift import quickshift_device, quickshift_launch
+from kernels import quickshift_device, quickshift_launch
 from pipeline.path_following import PathFollower
 from pipeline.path_following.config import method_config
 from pipeline.path_following.distance import (

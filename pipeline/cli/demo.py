@@ -86,10 +86,10 @@ def run_demo(
     import warp as wp
 
     import kernels
+    from kernels import quickshift
     from kernels.color import rgb_to_hsv
     from kernels.filters import median_blur
     from kernels.horizon import detect_horizon
-    from kernels.quickshift import quickshift
     from kernels.stats import segment_stats
     from pipeline.path_following import PathFollower
     from pipeline.path_following.config import method_config

@@ -201,7 +201,7 @@ class FusedFrames:
         frame_host, frame_view = self._host((h, w, 3), wp.uint8)
         counts_host, counts_view = self._host((h,), wp.int32)
         n_host, n_view = self._host((1,), wp.int32)
-        table_host, table_view = self._host((h * w * stats._k.N_OUT,), wp.float64)
+        table_host, table_view = self._host((h * w * stats.TABLE_COLUMNS,), wp.float64)
         labels_host, labels_view = self._host((h * w,), wp.int32)
         values_host, values_view = self._host((h * w,), wp.uint8)
         mask_host, mask_view = self._host((h * w,), wp.uint8)
@@ -324,7 +324,7 @@ class FusedFrames:
             self._launch_crop(size, entry, key)
         size.speculated, size.last_key = None, key
         self._wait()
-        n_out = stats._k.N_OUT
+        n_out = stats.TABLE_COLUMNS
         prefix = min(TABLE_PREFIX_ROWS, size.stats_buffers.capacity)
         r0, _, r1, _ = roi
         k = int(size.n_labels_view[0])
@@ -343,7 +343,7 @@ class FusedFrames:
         def record() -> None:  # (called only to run eagerly or to capture the graph)
             row, roi, roi_labels = key
             w = size.frame_dev.shape[1]
-            n_out = stats._k.N_OUT
+            n_out = stats.TABLE_COLUMNS
             table_flat = size.stats_buffers.table.flatten()
             prefix = min(TABLE_PREFIX_ROWS, size.stats_buffers.capacity)
             r0, _, r1, _ = roi
