@@ -1,23 +1,149 @@
-"""Helpers shared by the subcommands: common options, progress, JSON output."""
+"""Helpers shared by the subcommands: common options, checked option types, progress, JSON.
+
+The option types (:func:`positive_float`, :func:`int_in`, ...) are argparse ``type=``
+callables: a bad value is refused while the command line is parsed, before any device,
+camera, link or file is opened, with one line naming the option, the value and the rule
+(:class:`ArgumentParser` prints it without the usage block).
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
-from collections.abc import Iterable, Iterator
-from typing import Any, TextIO, TypeVar
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any, NoReturn, TextIO, TypeVar
 
 __all__ = [
+    "ArgumentParser",
+    "UsageError",
     "add_device_argument",
     "add_follower_arguments",
     "add_seed_argument",
+    "finite_float",
+    "float_in",
+    "int_in",
+    "nonnegative_float",
+    "nonnegative_int",
+    "port",
+    "positive_float",
+    "positive_int",
     "print_json",
     "progress",
 ]
 
 T = TypeVar("T")
+
+#: The largest integer an option accepts unless it says otherwise: bigger counts are typos,
+#: and they would overflow the C integers of OpenCV and Warp.
+MAX_INT = 2**31 - 1
+
+
+class UsageError(ValueError):
+    """The command line asks for something that cannot be done; the message says the fix.
+
+    ``exanav``'s ``main`` prints it as one line and exits with status 2.
+    """
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """An argparse parser whose errors are one line: ``exanav CMD: error: ... (see --help)``.
+
+    argparse's usage block before the message runs to many lines for the big subcommands;
+    ``--help`` still prints it in full.
+    """
+
+    def error(self, message: str) -> NoReturn:
+        """Print ``message`` as one line on stderr and exit with status 2."""
+        text = " ".join(message.split())
+        self.exit(2, f"{self.prog}: error: {text} (see '{self.prog} --help')\n")
+
+
+def _number(text: str, kind: type, what: str) -> Any:
+    try:
+        value = kind(text)
+    except (TypeError, ValueError):
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+    if kind is float and not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number")
+    if kind is int and abs(value) > MAX_INT:
+        raise argparse.ArgumentTypeError(f"{text!r} is too large (at most {MAX_INT})")
+    return value
+
+
+def finite_float(text: str) -> float:
+    """Parse a finite number (no nan, no inf)."""
+    return _number(text, float, "a number")
+
+
+def positive_float(text: str) -> float:
+    """Parse a finite number > 0."""
+    value = _number(text, float, "a number")
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text} must be > 0")
+    return value
+
+
+def nonnegative_float(text: str) -> float:
+    """Parse a finite number >= 0."""
+    value = _number(text, float, "a number")
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text} must be >= 0")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """Parse an integer >= 1."""
+    value = _number(text, int, "an integer")
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text} must be an integer >= 1")
+    return value
+
+
+def nonnegative_int(text: str) -> int:
+    """Parse an integer >= 0."""
+    value = _number(text, int, "an integer")
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text} must be an integer >= 0")
+    return value
+
+
+def float_in(low: float, high: float, unit: str = "") -> Callable[[str], float]:
+    """Return a parser of finite numbers in ``[low, high]`` (``unit`` for the message)."""
+    suffix = f" {unit}" if unit else ""
+
+    def parse(text: str) -> float:
+        value = _number(text, float, "a number")
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"{text} must be in [{low:g}, {high:g}]{suffix}")
+        return value
+
+    parse.__name__ = f"number in [{low:g}, {high:g}]"
+    return parse
+
+
+def int_in(low: int, high: int, unit: str = "") -> Callable[[str], int]:
+    """Return a parser of integers in ``low..high`` (``unit`` for the message)."""
+    suffix = f" {unit}" if unit else ""
+
+    def parse(text: str) -> int:
+        value = _number(text, int, "an integer")
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"{text} must be an integer in {low}..{high}{suffix}")
+        return value
+
+    parse.__name__ = f"integer in {low}..{high}"
+    return parse
+
+
+def port(text: str) -> int:
+    """Parse a TCP/UDP port: 0 (any free port) to 65535."""
+    value = _number(text, int, "a port number")
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"{text} must be a port in 0..65535 (0: any free port)")
+    return value
 
 
 def add_device_argument(parser: argparse.ArgumentParser) -> None:
@@ -52,7 +178,9 @@ def add_follower_arguments(parser: argparse.ArgumentParser, default_method: str)
 
 def add_seed_argument(parser: argparse.ArgumentParser, default: int = 0) -> None:
     """Add ``--seed N`` for deterministic runs."""
-    parser.add_argument("--seed", type=int, default=default, help=f"random seed ({default})")
+    parser.add_argument(
+        "--seed", type=int_in(0, 2**32 - 1), default=default, help=f"random seed ({default})"
+    )
 
 
 def print_json(obj: Any, stream: TextIO | None = None) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from pipeline.cli.common import add_device_argument, add_seed_argument, print_json
+from pipeline.cli.common import UsageError, add_device_argument, add_seed_argument, print_json
 
 __all__ = ["register"]
 
@@ -31,34 +31,24 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="experiment option (repeatable; VALUE is read as JSON, else as text), "
-        "e.g. --set beta=0.004 --set report_dir=out/follow",
+        help="experiment option, typed (repeatable; numbers, true/false, a,b lists, "
+        "160x120 sizes, JSON objects; an unknown key or a wrong type is refused and the "
+        "valid keys named), e.g. --set beta=0.004 --set report_dir=out/follow",
     )
     parser.set_defaults(func=_run, _experiments=experiments)
 
 
-def _options(items: list[str]) -> dict[str, object]:
-    """Parse ``KEY=VALUE`` items; VALUE is JSON when it parses, else the text itself."""
-    options: dict[str, object] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise ValueError(f"--set {item!r} must look like KEY=VALUE, e.g. --set beta=0.004")
-        try:
-            options[key.strip()] = json.loads(value)
-        except json.JSONDecodeError:
-            options[key.strip()] = value
-    return options
-
-
 def _run(args: argparse.Namespace) -> int:
+    from pipeline.experiments.params import parse_options
+
     experiments = args._experiments
     exp = experiments.get(args.name)
     if exp is None:
-        raise ValueError(
+        raise UsageError(
             f"experiment {args.name!r} is unknown; choose one of {', '.join(sorted(experiments))}"
         )
-    result = exp.run(seed=args.seed, device=args.device, **_options(args.options))
+    options = parse_options(args.options, exp.parameters, experiment=f"experiment {exp.name}")
+    result = exp.run(seed=args.seed, device=args.device, **options)
     if args.json:
         print_json(result)
     elif exp.format_table is not None:

@@ -14,7 +14,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from pipeline.cli.common import add_seed_argument
+from pipeline.cli.common import add_seed_argument, float_in, nonnegative_int
 from pipeline.runner import Plant
 
 __all__ = ["add_plant_arguments", "open_plant", "rate_hz", "run_and_close"]
@@ -25,7 +25,8 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--sim", metavar="WORLD",
                      help="simulator world (campus, corridor, plaza, square)")
-    src.add_argument("--camera", type=int, metavar="INDEX", help="camera index (with --robot)")
+    src.add_argument("--camera", type=nonnegative_int, metavar="INDEX",
+                     help="camera index (with --robot)")
     src.add_argument(
         "--video", type=Path, metavar="FILE", help="frames from a video file (with --robot)"
     )
@@ -37,7 +38,9 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="URL",
         help="ExaBot link URL, e.g. /dev/ttyUSB0, socket://host:port, udp://host:port",
     )
-    parser.add_argument("--period", type=float, default=0.2, help="control period [s] (0.2 = 5 Hz)")
+    # a shorter period only makes a simulated run crawl (100 steps per simulated second)
+    parser.add_argument("--period", type=float_in(0.01, 5.0, "s"), default=0.2,
+                        help="control period [s], 0.01 to 5 (0.2 = 5 Hz)")
     add_seed_argument(parser)
 
 

@@ -13,6 +13,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from pipeline.experiments.params import Parameter
+
 __all__ = ["Experiment", "registry"]
 
 
@@ -31,12 +33,17 @@ class Experiment:
         object printed by ``--json`` and must contain ``"experiment": name``.
     format_table : callable or None
         Turns that dict into human-readable text; None prints indented JSON.
+    parameters : tuple of Parameter
+        The options ``run`` takes from ``--set KEY=VALUE``, with their types
+        (:mod:`pipeline.experiments.params`); the CLI refuses any other key and any value
+        of the wrong type before the experiment starts.
     """
 
     name: str
     summary: str
     run: Callable[..., dict[str, Any]]
     format_table: Callable[[dict[str, Any]], str] | None = None
+    parameters: tuple[Parameter, ...] = ()
 
 
 def registry() -> dict[str, Experiment]:

@@ -24,6 +24,7 @@ import numpy as np
 
 from pipeline.experiments import Experiment
 from pipeline.experiments.follow import path_line
+from pipeline.experiments.params import Parameter, parser_for
 
 __all__ = ["CASES", "ExploreCase", "area_entry_m", "run_explore"]
 
@@ -139,5 +140,7 @@ EXPERIMENTS = {
     "explore": Experiment(
         "explore", "explore each path to the next open area; lengths vs the world's (ch. 8)",
         run_explore, _table,
+        (Parameter("start_margin_m", *parser_for(float)), Parameter("rate_hz", *parser_for(float)),
+         Parameter("cases", *parser_for(str))),
     ),
 }

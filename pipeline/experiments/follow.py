@@ -52,6 +52,7 @@ import numpy as np
 
 from maps.atomic import atomic_write_text
 from pipeline.experiments import Experiment
+from pipeline.experiments.params import Parameter, parameters_of, parser_for
 from pipeline.path_following.acquisition import OPTIONS as ACQUISITION_OPTIONS
 from pipeline.path_following.config import METHODS, PathFollowerConfig, method_config
 from pipeline.path_following.follower import PathFollower
@@ -997,17 +998,40 @@ def format_beta_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _rate_or_device(text: str) -> float | str:
+    """``rate_hz`` of ``follow-beta``: a rate [Hz], or ``device`` (frames back to back)."""
+    if text.strip().lower() == "device":
+        return "device"
+    return parser_for(float)[1](text)
+
+
+#: The ``--set`` options of ``follow``: the settings' fields, ``report_dir`` and ``starts``.
+FOLLOW_PARAMETERS = (
+    *parameters_of(FollowSettings),
+    Parameter("report_dir", *parser_for(str | None)),
+    Parameter("starts", *parser_for(tuple[str, ...])),
+)
+#: ``follow-beta`` adds ``betas`` and ``camera_hz``; its ``rate_hz`` may be ``device``.
+BETA_PARAMETERS = (
+    *(p for p in FOLLOW_PARAMETERS if p.name != "rate_hz"),
+    Parameter("rate_hz", "number or device", _rate_or_device),
+    Parameter("betas", *parser_for(tuple[float, ...])),
+    Parameter("camera_hz", *parser_for(float)),
+)
+
 EXPERIMENTS = {
     "follow": Experiment(
         name="follow",
         summary="closed-loop path following from bad starts in campus (thesis 4.9.2)",
         run=run_follow,
         format_table=format_table,
+        parameters=FOLLOW_PARAMETERS,
     ),
     "follow-beta": Experiment(
         name="follow-beta",
         summary="largest speed gain beta at which every follow run still completes",
         run=run_beta_sweep,
         format_table=format_beta_table,
+        parameters=BETA_PARAMETERS,
     ),
 }

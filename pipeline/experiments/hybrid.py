@@ -45,6 +45,7 @@ from maps.landmarks import Route
 from maps.topological import TopologicalMap
 from pipeline.experiments import Experiment
 from pipeline.experiments.landmarks import default_extractor, make_sim, replay_config
+from pipeline.experiments.params import parameters_of
 from pipeline.landmarks.features import FeatureExtractor
 from pipeline.landmarks.replay import Replayer
 from pipeline.landmarks.teach import TeachConfig, Teacher
@@ -456,6 +457,6 @@ EXPERIMENTS = {
     "hybrid": Experiment(
         "hybrid",
         "hybrid teach and replay of the plaza loop: 3 loops from 0.6 m off (thesis 7.4)",
-        run_hybrid, _table,
+        run_hybrid, _table, parameters_of(HybridSettings),
     ),
 }

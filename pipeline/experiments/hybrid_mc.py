@@ -40,6 +40,7 @@ from pipeline.experiments.hybrid import (
     teach_hybrid,
 )
 from pipeline.experiments.landmarks import default_extractor, make_sim
+from pipeline.experiments.params import parameters_of
 from robot.types import Pose2D
 
 __all__ = ["EXPERIMENTS", "MonteCarloSettings", "run_hybrid_mc", "spread"]
@@ -281,5 +282,8 @@ EXPERIMENTS = {
         "hybrid-mc",
         "position spread side by side over random starts (thesis 7.3, figure 7.1)",
         run_hybrid_mc, _table,
+        # landmark_only is off here: the Monte Carlo replays only the hybrid map
+        (*parameters_of(MonteCarloSettings),
+         *parameters_of(HybridSettings, exclude=("landmark_only",))),
     ),
 }

@@ -29,6 +29,7 @@ import numpy as np
 
 from maps.landmarks import Route
 from pipeline.experiments import Experiment
+from pipeline.experiments.params import Parameter, parser_for
 from pipeline.landmarks.features import FeatureExtractor, create
 from pipeline.landmarks.operator import ScriptedOperator
 from pipeline.landmarks.replay import ReplayConfig, Replayer
@@ -470,23 +471,32 @@ def _table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+#: The ``--set`` options of the chapter-5 experiments (:func:`run_scenario`'s switches).
+PARAMETERS = (
+    Parameter("odometry_only", *parser_for(bool)),
+    Parameter("algorithm5_only", *parser_for(bool)),
+)
+
 EXPERIMENTS = {
     "indoor": Experiment(
         "indoor",
         "corridor route (5.5.1): taught start and 0.3 m to the right",
         _run("indoor", INDOOR),
         _table,
+        PARAMETERS,
     ),
     "outdoor": Experiment(
         "outdoor",
         "campus route with pedestrians (5.5.2)",
         _run("outdoor", OUTDOOR),
         _table,
+        PARAMETERS,
     ),
     "convergence": Experiment(
         "convergence",
         "5 m square from 1 m to the right, 3 loops (5.5.3)",
         run_convergence,
         _table,
+        PARAMETERS,
     ),
 }
