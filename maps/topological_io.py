@@ -527,7 +527,7 @@ def _load_node(node_path: Path, record: str, manifest: str, size: int, crc: int)
             f"CRC-32 {zlib.crc32(data):08x} but the manifest recorded {crc:08x}: the file is "
             "damaged, or was changed or swapped with another node's",
         )
-    return loads_binary(data, str(node_path))
+    return loads_binary(data, str(node_path), checked=True)
 
 
 def load_topological(path: str | os.PathLike[str]) -> TopologicalMap:

@@ -1,3 +1,5 @@
+import zlib
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -114,14 +116,14 @@ def test_newer_version_is_refused_with_a_clear_message(tmp_path):
     (tmp_path / "new.txt").write_text(text)
     with pytest.raises(
         MapFormatError,
-        match=r"new\.txt: format version: written by format "
-        r"version 2.*upgrade exanav",
+        match=rf"new\.txt: format version: written by format "
+        rf"version {FORMAT_VERSION + 1}.*upgrade exanav",
     ):
         load_map(tmp_path / "new.txt")
     data = bytearray(dumps_binary(_route()))
     data[8] = FORMAT_VERSION + 1
     (tmp_path / "new.lmap").write_bytes(bytes(data))
-    with pytest.raises(MapFormatError, match="format version 2"):
+    with pytest.raises(MapFormatError, match=f"format version {FORMAT_VERSION + 1}"):
         load_map(tmp_path / "new.lmap")
 
 
@@ -131,6 +133,12 @@ def test_damaged_text_names_line_record_and_problem(tmp_path):
     i = [n for n, line in enumerate(lines) if line.startswith("Last position")][1]
     lines[i] = "Last position:\t12.5, oops\tv"
     (tmp_path / "bad.txt").write_text("\n".join(lines))
+    with pytest.raises(MapFormatError, match=r"bad\.txt: body: checksum mismatch"):
+        load_map(tmp_path / "bad.txt")
+    # with the CRC put right (a deliberate edit), the parser names the line and record
+    body = "\n".join(lines[3:]) + "\n"
+    lines[2] = f"Body CRC-32:\t{zlib.crc32(body.encode()):08x}"
+    (tmp_path / "bad.txt").write_text("\n".join(lines) + "\n")
     with pytest.raises(
         MapFormatError,
         match=rf"bad\.txt: line {i + 1} \(segment 0, landmark 1\)"
@@ -138,7 +146,7 @@ def test_damaged_text_names_line_record_and_problem(tmp_path):
     ):
         load_map(tmp_path / "bad.txt")
     cut = "\n".join(text.splitlines()[:20])
-    with pytest.raises(MapFormatError, match="truncated"):
+    with pytest.raises(MapFormatError, match="checksum mismatch.*truncated"):
         loads_text(cut, "cut.txt")
     with pytest.raises(MapFormatError, match="not an exanav landmark map"):
         loads_text("hello\n", "x.txt")
