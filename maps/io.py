@@ -79,6 +79,7 @@ __all__ = [
     "dumps_text",
     "load_map",
     "loads_binary",
+    "loads_map",
     "loads_text",
     "save_map",
 ]
@@ -659,12 +660,22 @@ def load_map(path: str | os.PathLike[str], *, format: str | None = None) -> Rout
         If the file is damaged or from a newer format version.
     """
     source = Path(path)
-    data = source.read_bytes()
-    fmt = format or ("binary" if data.startswith(_MAGIC) else "text")
+    return loads_map(source.read_bytes(), str(source), format=format)
+
+
+def loads_map(data: bytes, path: str = "<bytes>", *, format: str | None = None) -> Route:
+    """Parse a map file's bytes, text or binary (detected from the first bytes).
+
+    Raises
+    ------
+    MapFormatError
+        As :func:`load_map`; ``path`` names the file in messages.
+    """
+    fmt = format or ("binary" if bytes(data[: len(_MAGIC)]) == _MAGIC else "text")
     if fmt == "binary":
-        return loads_binary(data, str(source))
+        return loads_binary(data, path)
     try:
-        text = data.decode("utf-8")
+        text = bytes(data).decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise MapFormatError(source, f"byte {exc.start}", "not UTF-8 text") from None
-    return loads_text(text, str(source))
+        raise MapFormatError(path, f"byte {exc.start}", "not UTF-8 text") from None
+    return loads_text(text, path)
