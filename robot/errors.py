@@ -14,6 +14,7 @@ if TYPE_CHECKING:
     from robot.protocol import Message, NackReason
 
 __all__ = [
+    "AuthenticationError",
     "ChecksumError",
     "ExaBotError",
     "FrameError",
@@ -44,6 +45,13 @@ class FrameError(LinkError):
     """Only malformed replies (bad framing, length, type or version) arrived."""
 
 
+class AuthenticationError(LinkError):
+    """Only replies that failed authentication arrived (``robot/PROTOCOL.md``, 2.1).
+
+    They were unsigned on a signed link, signed with another key, or replayed.
+    """
+
+
 class LinkLostError(NoResponseError):
     """The heartbeat failed repeatedly: the driver has stopped driving (see ExaBot)."""
 
@@ -60,6 +68,15 @@ class RobotReportedError(ExaBotError):
     """
 
     def __init__(self, reason: NackReason, request: Message) -> None:
-        super().__init__(f"robot refused {type(request).__name__}: {reason.name}")
+        hint = _HINTS.get(reason.name, "")
+        super().__init__(f"robot refused {type(request).__name__}: {reason.name}{hint}")
         self.reason = reason
         self.request = request
+
+
+_HINTS = {
+    "SIGNING_MISMATCH": (
+        " (the robot requires signed frames and this end has no key, or this end signs "
+        "and the robot has none: give both ends the same key file)"
+    ),
+}

@@ -21,6 +21,11 @@ Safety rules (host side):
   sends best-effort ``Stop`` frames, calls ``on_link_lost`` and refuses speed commands
   (:class:`~robot.errors.LinkLostError`) until a heartbeat succeeds again; speeds are
   never restored automatically.
+
+Authentication: with ``key=`` every frame is signed (a fresh timestamp per frame, retries
+included) and only replies signed by the board, newer than the last one, are accepted
+(``robot/PROTOCOL.md``, section 2.1). :meth:`ExaBot.open` refuses a ``udp://`` URL
+without a key unless ``insecure=True``: on a network anyone can send frames.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ from dataclasses import dataclass, fields
 
 from robot.config import RobotConfig
 from robot.errors import (
+    AuthenticationError,
     ChecksumError,
     FrameError,
     LinkError,
@@ -50,6 +56,8 @@ from robot.protocol import (
     EmergencyStop,
     Flags,
     Heartbeat,
+    LinkStats,
+    LinkStatsRequest,
     Message,
     Nack,
     ProtocolError,
@@ -60,12 +68,35 @@ from robot.protocol import (
     TelemetryRequest,
     encode,
 )
+from robot.signing import Role, Signing
 
-__all__ = ["DriverStats", "ExaBot"]
+__all__ = ["DriverStats", "ExaBot", "check_link_security"]
 
 _log = logging.getLogger(__name__)
 
 _WAIT_SLICE_S = 0.005  # real-time granularity of waits (the deadline uses ``clock``)
+_KEY_HELP = "create one with `exanav keygen FILE` and give the same file to both ends"
+_AUTH_KINDS = ("unsigned", "nokey", "signature", "replay")
+
+
+def check_link_security(url: str, key: bytes | None, insecure: bool = False) -> None:
+    """Refuse an unsigned UDP link unless ``insecure`` says so.
+
+    Over UDP anyone who can reach the robot's port can send it frames, so a ``udp://``
+    link needs a key; serial and TCP-to-emulator links may run unsigned.
+
+    Raises
+    ------
+    ValueError
+        For ``udp://`` with ``key=None`` and ``insecure=False`` (the message says how to
+        create a key).
+    """
+    if url.startswith("udp://") and key is None and not insecure:
+        raise ValueError(
+            f"{url} is a network link and has no key, so anyone could drive the robot: "
+            f"{_KEY_HELP} (--robot-key FILE here, --key FILE on the robot), or pass "
+            "--robot-insecure (insecure=True) to accept that risk"
+        )
 
 
 @dataclass
@@ -80,6 +111,9 @@ class DriverStats:
     heartbeats: int = 0
     heartbeat_failures: int = 0
     link_losses: int = 0
+    unsigned_replies: int = 0  # refused: no signature on a signed link
+    bad_signatures: int = 0  # refused: another key, a forgery, or signed on an unsigned link
+    replayed_replies: int = 0  # refused: a signed reply that is not newer than the last
 
 
 class _Pending:
@@ -115,10 +149,18 @@ class ExaBot:
         ``clock() -> seconds`` for deadlines and the TTL (default ``time.monotonic``).
     on_link_lost : callable, optional
         Called with the :class:`~robot.errors.LinkLostError` when the link is declared lost.
+    key : bytes, optional
+        The link's 32-byte key (:func:`robot.signing.load_key`): frames are signed and
+        only replies signed by the board are accepted. None: unsigned (a serial link
+        with signing off; see :meth:`open` for UDP).
+    wall_clock : callable
+        ``wall_clock() -> Unix seconds`` for signature timestamps and the replay window
+        (default ``time.time``); unused without a key.
 
     Examples
     --------
-    >>> bot = ExaBot.open("udp://192.168.0.10:5005")  # doctest: +SKIP
+    >>> from robot.signing import load_key
+    >>> bot = ExaBot.open("udp://192.168.0.10:5005", key=load_key("robot.key"))  # doctest: +SKIP
     >>> bot.set_velocity(0.3, 0.0)  # doctest: +SKIP
     >>> bot.telemetry().sonar_mm  # doctest: +SKIP
     """
@@ -135,6 +177,8 @@ class ExaBot:
         command_ttl_s: float | None = None,
         clock: Callable[[], float] = time.monotonic,
         on_link_lost: Callable[[LinkLostError], None] | None = None,
+        key: bytes | None = None,
+        wall_clock: Callable[[], float] = time.time,
     ) -> None:
         self.config = config or RobotConfig()
         if not (math.isfinite(timeout_s) and timeout_s > 0):
@@ -150,6 +194,7 @@ class ExaBot:
             raise ValueError(f"link_loss_after={link_loss_after!r} must be an integer >= 1")
         if command_ttl_s is not None and not command_ttl_s > 0:
             raise ValueError(f"command_ttl_s={command_ttl_s!r} must be > 0 seconds or None")
+        self.signing = None if key is None else Signing(key, Role.CONTROLLER, clock=wall_clock)
         self.transport = as_transport(transport)
         self.timeout_s = float(timeout_s)
         self.retries = retries
@@ -161,7 +206,7 @@ class ExaBot:
         self.stats = DriverStats()
         self.last_telemetry: Telemetry | None = None
         self.watchdog_tripped = False
-        self._decoder = Decoder(on_error=self._on_decode_error)
+        self._decoder = Decoder(on_error=self._on_decode_error, signing=self.signing)
         self._error_kinds: dict[str, int] = {}
         self._write_lock = threading.Lock()
         self._state_lock = threading.Lock()
@@ -183,13 +228,28 @@ class ExaBot:
             self._heartbeat_thread.start()
 
     @classmethod
-    def open(cls, url: str, *, baudrate: int = 115200, **kwargs: object) -> ExaBot:
+    def open(
+        cls,
+        url: str,
+        *,
+        baudrate: int = 115200,
+        key: bytes | None = None,
+        insecure: bool = False,
+        **kwargs: object,
+    ) -> ExaBot:
         """Open ``url`` (see :func:`robot.link.open_transport`) and return a driver on it.
 
-        ``kwargs`` go to the constructor (``timeout_s``, ``retries``, ``heartbeat_s``, ...).
+        ``key`` signs the link; a ``udp://`` URL without one is refused unless
+        ``insecure`` (:func:`check_link_security`). ``kwargs`` go to the constructor
+        (``timeout_s``, ``retries``, ``heartbeat_s``, ...).
         """
+        check_link_security(url, key, insecure)
         transport = open_transport(url, baudrate=baudrate)
-        return cls(transport, **kwargs)  # type: ignore[arg-type]
+        try:
+            return cls(transport, key=key, **kwargs)  # type: ignore[arg-type]
+        except BaseException:
+            transport.close()
+            raise
 
     # ------------------------------------------------------------------- state
     @property
@@ -210,6 +270,12 @@ class ExaBot:
     def _on_decode_error(self, error: ProtocolError) -> None:
         with self._state_lock:
             self._error_kinds[error.kind] = self._error_kinds.get(error.kind, 0) + 1
+        if error.kind == "unsigned":
+            self.stats.unsigned_replies += 1
+        elif error.kind in ("signature", "nokey"):
+            self.stats.bad_signatures += 1
+        elif error.kind == "replay":
+            self.stats.replayed_replies += 1
 
     def _read_loop(self) -> None:
         while not self._closed.is_set():
@@ -246,9 +312,15 @@ class ExaBot:
             self._seq = (self._seq + 1) & 0xFFFF
             return self._seq
 
-    def _write(self, frame: bytes) -> None:
+    def _send(self, message: Message, copies: int = 1) -> None:
+        """Write ``copies`` frames of ``message``, each signed anew (a timestamp is used once).
+
+        Signing happens under the write lock so timestamps reach the wire in order: the
+        board refuses a timestamp older than one it has accepted.
+        """
         with self._write_lock:
-            self.transport.write(frame)
+            for _ in range(copies):
+                self.transport.write(encode(message, self.signing))
 
     def _wait(self, slot: _Pending, deadline: float) -> bool:
         while True:
@@ -290,7 +362,7 @@ class ExaBot:
         timeout = self.timeout_s if timeout_s is None else timeout_s
         seq = self._next_seq()
         msg = type(message)(**{**_fields(message), "seq": seq})
-        frame = encode(msg)
+        encode(msg)  # a bad field raises here, before anything is sent
         slot = _Pending()
         with self._state_lock:
             self._pending[seq] = slot
@@ -300,8 +372,7 @@ class ExaBot:
             for attempt in range(retries + 1):
                 if attempt:
                     self.stats.retries += 1
-                for _ in range(copies):
-                    self._write(frame)
+                self._send(msg, copies)
                 if self._wait(slot, self.clock() + timeout):
                     break
             else:
@@ -314,11 +385,7 @@ class ExaBot:
                     }
                 what = f"{type(msg).__name__} seq={seq}"
                 tries = f"{retries + 1} attempt(s) of {timeout * 1e3:.0f} ms"
-                if seen.get("crc"):
-                    raise ChecksumError(f"{what}: only corrupt (CRC) replies in {tries}")
-                if seen:
-                    raise FrameError(f"{what}: only malformed replies {seen} in {tries}")
-                raise NoResponseError(f"{what}: no reply in {tries}")
+                raise self._timeout_error(what, tries, seen)
         finally:
             with self._state_lock:
                 self._pending.pop(seq, None)
@@ -328,6 +395,33 @@ class ExaBot:
             self.stats.nacks += 1
             raise RobotReportedError(reply.reason, msg)
         return reply
+
+    def _timeout_error(self, what: str, tries: str, seen: dict[str, int]) -> LinkError:
+        """Return the error for a request without a valid reply, from what came instead."""
+        if seen.get("unsigned"):
+            return AuthenticationError(
+                f"{what}: only unsigned replies in {tries}: the robot has no key; start it "
+                "with the same key file (firmware-sim --key FILE)"
+            )
+        if seen.get("signature") or seen.get("nokey"):
+            fix = ("give both ends the same key file" if self.signing is not None
+                   else "it signs its frames: pass its key file (--robot-key FILE)")
+            return AuthenticationError(
+                f"{what}: only replies that fail the signature check in {tries}: {fix}"
+            )
+        if seen.get("replay"):
+            return AuthenticationError(
+                f"{what}: only replayed or stale replies in {tries}: a recorded reply, or the "
+                "robot's clock is more than a minute behind this one"
+            )
+        if seen.get("crc"):
+            return ChecksumError(f"{what}: only corrupt (CRC) replies in {tries}")
+        if seen:
+            return FrameError(f"{what}: only malformed replies {seen} in {tries}")
+        hint = ("" if self.signing is None else
+                " (a robot with another key stays silent: check both ends use the same key "
+                "file)")
+        return NoResponseError(f"{what}: no reply in {tries}{hint}")
 
     # ---------------------------------------------------------------- commands
     def set_wheel_speeds(self, left: float, right: float) -> None:
@@ -396,9 +490,7 @@ class ExaBot:
             self._speed_confirmed = False
             self._commanded = (0.0, 0.0)
         if not wait:
-            frame = encode(EmergencyStop(seq=self._next_seq()))
-            for _ in range(3):
-                self._write(frame)
+            self._send(EmergencyStop(seq=self._next_seq()), copies=3)
             return False
         self.request(EmergencyStop(), copies=3)
         return True
@@ -420,7 +512,15 @@ class ExaBot:
         reply = self.request(TelemetryRequest())
         if not isinstance(reply, Telemetry):
             raise FrameError(f"expected Telemetry, got {type(reply).__name__}")
+        previous = self.last_telemetry
         self.last_telemetry = reply
+        if reply.flags & Flags.AUTH_REFUSED and not (
+            previous is not None and previous.flags & Flags.AUTH_REFUSED
+        ):
+            _log.warning(
+                "ExaBot board refused unauthenticated frames (another sender on the link?); "
+                "link_stats() has the counts"
+            )
         if reply.flags & Flags.WATCHDOG_TRIPPED:
             with self._state_lock:
                 first = not self.watchdog_tripped
@@ -429,6 +529,17 @@ class ExaBot:
                 self._commanded = (0.0, 0.0)
             if first:
                 _log.warning("ExaBot firmware watchdog tripped: motors were stopped")
+        return reply
+
+    def link_stats(self) -> LinkStats:
+        """Request and return the board's frame counters (:class:`~robot.protocol.LinkStats`).
+
+        They count frames accepted, and refused as unsigned, badly signed, replayed or
+        corrupt.
+        """
+        reply = self.request(LinkStatsRequest())
+        if not isinstance(reply, LinkStats):
+            raise FrameError(f"expected LinkStats, got {type(reply).__name__}")
         return reply
 
     def heartbeat(self) -> bool:
@@ -472,9 +583,7 @@ class ExaBot:
         _log.error("ExaBot %s", error)
         self._link_lost.set()
         try:
-            frame = encode(Stop(seq=self._next_seq()))
-            for _ in range(3):
-                self._write(frame)
+            self._send(Stop(seq=self._next_seq()), copies=3)
         except Exception as exc:  # the link is gone; the firmware watchdog stops it
             _log.debug("best-effort stop failed: %s", exc)
         if self.on_link_lost is not None:
@@ -489,7 +598,7 @@ class ExaBot:
         if self._closed.is_set():
             return
         try:
-            self._write(encode(Stop(seq=self._next_seq())))
+            self._send(Stop(seq=self._next_seq()))
         except Exception as exc:
             _log.debug("stop on close failed: %s", exc)
         self._closed.set()

@@ -11,6 +11,12 @@ PID period it
    (over-current for 0.25 s cuts the motors and latches) and the low-battery flag,
 3. runs each wheel's encoder + PID + motor model (:class:`robot.drive.DriveTrain`).
 
+With a key (``FirmwareEmulator(key=...)``) the board obeys only frames signed with it
+(``robot/PROTOCOL.md``, section 2.1) and signs its replies; unsigned, badly signed and
+replayed frames are refused, never executed and never feed the watchdog. They are counted
+(:class:`~robot.protocol.LinkStats`, answered to ``LinkStatsRequest``) and raise the
+telemetry flag ``AUTH_REFUSED`` for :data:`AUTH_FLAG_S`.
+
 :class:`FirmwareServer` connects an emulator to a transport: it reads frames, writes the
 replies and, in real-time mode, advances the emulator to the wall clock. The
 ``exanav firmware-sim`` command runs one.
@@ -21,6 +27,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -34,6 +41,8 @@ from robot.protocol import (
     EmergencyStop,
     Flags,
     Heartbeat,
+    LinkStats,
+    LinkStatsRequest,
     Message,
     MessageType,
     Nack,
@@ -46,6 +55,7 @@ from robot.protocol import (
     TelemetryRequest,
     encode,
 )
+from robot.signing import Role, Signing
 
 __all__ = ["FirmwareEmulator", "FirmwareServer", "SensorReadings"]
 
@@ -54,6 +64,16 @@ _log = logging.getLogger(__name__)
 MOTOR_FAULT_CURRENT_A = 1.8  # |current| above this ...
 MOTOR_FAULT_TIME_S = 0.25  # ... for this long cuts the motors and latches MOTOR_FAULT
 RETRY_WINDOW_S = 1.0  # a frame identical to the previous one within this is a retry
+AUTH_FLAG_S = 1.0  # AUTH_REFUSED stays set this long after a refused frame [s]
+# Refused without a reply: answering a forgery or a replay tells its sender nothing it
+# needs, and a wrong-key host is told by its own driver (no signed reply arrives).
+_SILENT_KINDS = {"signature", "replay"}
+# Answered with an unsigned SIGNING_MISMATCH nack, so a host set up the other way (no key
+# where the board has one, or the reverse) is told why it is refused.
+_MISMATCH_KINDS = {"unsigned", "nokey"}
+_AUTH_COUNTERS = {"unsigned": "unsigned", "nokey": "bad_signature",
+                  "signature": "bad_signature", "replay": "replayed"}
+_FRESH_TYPES = (TelemetryRequest, LinkStatsRequest)  # answered anew even when repeated
 _HOST_TYPES = {
     MessageType.SET_WHEEL_SPEEDS,
     MessageType.STOP,
@@ -62,6 +82,7 @@ _HOST_TYPES = {
     MessageType.SET_PID_GAINS,
     MessageType.HEARTBEAT,
     MessageType.TELEMETRY_REQUEST,
+    MessageType.LINK_STATS_REQUEST,
 }
 
 
@@ -113,8 +134,16 @@ class FirmwareStats:
     nacks: int = 0
     duplicates: int = 0
     watchdog_trips: int = 0
-    bad_frames: int = 0
+    bad_frames: int = 0  # corrupt: framing, CRC, version, type or payload
+    unsigned: int = 0  # refused: no signature where one is required
+    bad_signature: int = 0  # refused: wrong MAC or link id, or signed while keyless
+    replayed: int = 0  # refused: a correctly signed frame that is not newer
     by_type: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def refused(self) -> int:
+        """Frames refused as unauthenticated (unsigned, badly signed or replayed)."""
+        return self.unsigned + self.bad_signature + self.replayed
 
 
 class FirmwareEmulator:
@@ -132,6 +161,13 @@ class FirmwareEmulator:
         The wheels to run (default: a new ``DriveTrain(config)``); a simulator passes its
         own so the board's PIDs move the simulated robot. The emulator steps it: nobody
         else should.
+    key : bytes, optional
+        The link's 32-byte key (:func:`robot.signing.load_key`): only frames signed with
+        it are obeyed, and replies are signed. None: unsigned frames only (a serial link
+        where signing is off).
+    wall_clock : callable
+        ``wall_clock() -> Unix seconds`` for signature timestamps and the replay window
+        (default ``time.time``); unused without a key.
 
     Attributes
     ----------
@@ -143,6 +179,8 @@ class FirmwareEmulator:
         Safety state (also in :attr:`flags`).
     stats : FirmwareStats
         Counters.
+    signing : Signing or None
+        The board's signing state (None without a key).
     observers : list of callable
         Each is called as ``f(message, replies)`` after a message is handled (tests wait on
         events set here).
@@ -160,8 +198,11 @@ class FirmwareEmulator:
         sensors: SensorReadings | None = None,
         sensor_source: SensorSource | None = None,
         drive: DriveTrain | None = None,
+        key: bytes | None = None,
+        wall_clock: Callable[[], float] = time.time,
     ) -> None:
         self.config = config or RobotConfig()
+        self.signing = None if key is None else Signing(key, Role.BOARD, clock=wall_clock)
         self.drive = drive if drive is not None else DriveTrain(self.config)
         self.sensors = sensors or SensorReadings()
         self.sensor_source = sensor_source
@@ -175,8 +216,9 @@ class FirmwareEmulator:
         self.motor_fault = False
         self.bumper_blocked = False
         self._overcurrent_s = [0.0, 0.0]
-        self.decoder = Decoder(on_error=self._on_decode_error)
-        self._decode_replies: list[Message] = []
+        self.decoder = Decoder(on_error=self._on_decode_error, signing=self.signing)
+        self._decode_replies: list[tuple[Message, bool]] = []  # (reply, signed)
+        self._refused_s = -math.inf
         self._last: tuple[Message, float, list[Message]] | None = None
         self.stats = FirmwareStats()
         self.observers: list[Callable[[Message, list[Message]], None]] = []
@@ -203,6 +245,8 @@ class FirmwareEmulator:
             out |= Flags.MOTOR_FAULT
         if self.bumper_blocked:
             out |= Flags.BUMPER_BLOCKED
+        if self.time_s - self._refused_s < AUTH_FLAG_S:
+            out |= Flags.AUTH_REFUSED
         return out
 
     @property
@@ -290,26 +334,46 @@ class FirmwareEmulator:
 
     # --------------------------------------------------------------- protocol
     def _on_decode_error(self, error: ProtocolError) -> None:
-        self.stats.bad_frames += 1
-        if error.seq is None:
-            return  # CRC or framing error: nothing trustworthy to answer
+        counter = _AUTH_COUNTERS.get(error.kind)
+        if counter is None:
+            self.stats.bad_frames += 1
+        else:
+            setattr(self.stats, counter, getattr(self.stats, counter) + 1)
+            self._refused_s = self.time_s
+            _log.debug("refused an unauthenticated frame: %s", error)
+        if error.seq is None or error.kind in _SILENT_KINDS:
+            return  # CRC or framing error, forgery or replay: nothing to answer
+        ref = error.frame[3] if len(error.frame) > 3 else 0
+        if error.kind in _MISMATCH_KINDS:
+            self._decode_replies.append(
+                (Nack(ref, NackReason.SIGNING_MISMATCH, seq=error.seq), False)
+            )
+            return
         if error.kind == "version":
             reason = NackReason.UNSUPPORTED_VERSION
         elif error.kind == "type":
             reason = NackReason.UNKNOWN_TYPE
         else:
             reason = NackReason.BAD_PAYLOAD
-        ref = error.frame[3] if len(error.frame) > 3 else 0
-        self._decode_replies.append(Nack(ref, reason, seq=error.seq))
+        # a frame of another version was never authenticated: its nack goes unsigned;
+        # the others passed the signature check before their type and payload were read
+        signed = self.signing is not None and error.kind != "version"
+        self._decode_replies.append((Nack(ref, reason, seq=error.seq), signed))
 
     def receive(self, data: bytes) -> list[bytes]:
-        """Feed received bytes; return the encoded reply frames, in order."""
+        """Feed received bytes; return the encoded reply frames, in order.
+
+        With a key, replies to accepted frames are signed; a frame refused for its
+        signing (unsigned, or signed without a key) gets an unsigned ``SIGNING_MISMATCH``
+        nack; a forged or replayed one gets nothing.
+        """
         with self.lock:
             self._decode_replies = []
             out: list[bytes] = []
             for message in self.decoder.feed(data):
-                out.extend(encode(r) for r in self.handle(message))
-            out.extend(encode(r) for r in self._decode_replies)
+                out.extend(encode(r, self.signing) for r in self.handle(message))
+            for reply, signed in self._decode_replies:
+                out.append(encode(reply, self.signing if signed else None))
             self._decode_replies = []
             return out
 
@@ -330,7 +394,7 @@ class FirmwareEmulator:
                     last is not None
                     and last[0] == message
                     and self.time_s - last[1] <= RETRY_WINDOW_S
-                    and not isinstance(message, TelemetryRequest)
+                    and not isinstance(message, _FRESH_TYPES)
                 ):
                     self.stats.duplicates += 1  # a retry: answer again, do not redo
                     replies = last[2]
@@ -392,7 +456,27 @@ class FirmwareEmulator:
         if isinstance(message, TelemetryRequest):
             self.stats.telemetry_requests += 1
             return [self.telemetry(seq=message.seq)]
+        if isinstance(message, LinkStatsRequest):
+            return [self.link_stats(seq=message.seq)]
         return self._nack(message, NackReason.UNKNOWN_TYPE)  # pragma: no cover
+
+    def link_stats(self, *, seq: int = 0) -> LinkStats:
+        """Build the :class:`LinkStats` message: what the board accepted and refused."""
+        with self.lock:
+            s = self.stats
+
+            def u32(v: int) -> int:
+                return v & 0xFFFFFFFF
+
+            return LinkStats(
+                signing=self.signing is not None,
+                accepted=u32(s.frames),
+                unsigned=u32(s.unsigned),
+                bad_signature=u32(s.bad_signature),
+                replayed=u32(s.replayed),
+                corrupt=u32(s.bad_frames),
+                seq=seq,
+            )
 
     def telemetry(self, *, seq: int = 0) -> Telemetry:
         """Build the :class:`Telemetry` message for the current state."""

@@ -6,7 +6,10 @@ The driver and the firmware emulator take any object with ``read(size) -> bytes`
 ``Serial`` objects already are one, so RS232 (``/dev/ttyUSB0``), ptys, ``loop://`` and
 ``socket://host:port`` all come from :func:`open_transport` through
 ``serial.serial_for_url``. UDP (the robot's Ethernet/Wi-Fi link; section 3.4.1 explains
-why UDP, not TCP) is :class:`UdpTransport`, one frame per datagram.
+why UDP, not TCP) is :class:`UdpTransport`, one frame per datagram; it takes datagrams
+only from the robot's address (host and port). Who may *command* the robot is decided by
+frame signing (:mod:`robot.signing`), not by addresses, which anyone on the network can
+forge.
 
 Server-side transports for the emulator: :class:`FdTransport` (a pty master),
 :class:`UdpServerTransport` and :class:`TcpServerTransport`. :class:`LossyTransport`
@@ -161,17 +164,40 @@ def as_transport(link: object) -> Transport:
     return link  # type: ignore[return-value]
 
 
+def _resolve_ipv4(host: str, port: int) -> str:
+    """Return the IPv4 address of ``host`` (a name or a dotted quad)."""
+    try:
+        infos = socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)
+    except socket.gaierror as exc:
+        raise ValueError(
+            f"udp://{host}:{port}: host {host!r} cannot be resolved ({exc.strerror}); "
+            "use the robot's IPv4 address or a name this machine can resolve"
+        ) from None
+    return str(infos[0][4][0])
+
+
 class UdpTransport:
     """A UDP client: each ``write`` is one datagram to ``(host, port)``.
 
     Parameters
     ----------
     host, port : str, int
-        The robot's address.
+        The robot's address (a name is resolved once, to IPv4).
     read_timeout_s : float
         ``read`` returns ``b""`` after this long without a datagram [s].
     sock : socket.socket, optional
-        An existing UDP socket to use (default: a new one bound to an ephemeral port).
+        An existing UDP socket to use. By default a new socket is *connected* to the
+        robot: the operating system binds it to the local address that routes to the
+        robot (not 0.0.0.0) on an ephemeral port and delivers only datagrams from the
+        robot's host and port.
+
+    Attributes
+    ----------
+    address : tuple of (str, int)
+        The robot's resolved ``(ip, port)``.
+    foreign_datagrams : int
+        Datagrams read from any other address and dropped (only a caller's unconnected
+        ``sock`` can receive them).
     """
 
     def __init__(
@@ -182,12 +208,23 @@ class UdpTransport:
         read_timeout_s: float = DEFAULT_READ_TIMEOUT_S,
         sock: socket.socket | None = None,
     ) -> None:
-        self.address = (host, port)
+        self.address = (_resolve_ipv4(host, port), port)
+        self.foreign_datagrams = 0
+        self._connected = sock is None
         self.sock = sock or socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.settimeout(read_timeout_s)
+        try:
+            if self._connected:
+                self.sock.connect(self.address)
+            self.sock.settimeout(read_timeout_s)
+        except OSError:
+            self.sock.close()
+            raise
 
     def read(self, size: int = _DATAGRAM_MAX) -> bytes:
-        """Return one datagram's bytes (``size`` is ignored), or ``b""`` on timeout."""
+        """Return one datagram's bytes (``size`` is ignored), or ``b""`` on timeout.
+
+        A datagram from any address but the robot's (host and port) is dropped.
+        """
         try:
             data, peer = self.sock.recvfrom(_DATAGRAM_MAX)
         except (TimeoutError, BlockingIOError):
@@ -198,13 +235,16 @@ class UdpTransport:
             if exc.errno in (errno.EBADF, errno.ENOTSOCK):
                 return b""
             raise
-        if peer[1] != self.address[1]:
-            return b""  # not from the robot's port
+        if tuple(peer[:2]) != self.address:
+            self.foreign_datagrams += 1
+            return b""
         return data
 
     def write(self, data: bytes) -> int:
-        """Send ``data`` as one datagram."""
+        """Send ``data`` as one datagram to the robot."""
         try:
+            if self._connected:
+                return self.sock.send(data)
             return self.sock.sendto(data, self.address)
         except ConnectionRefusedError:
             return 0
@@ -217,7 +257,10 @@ class UdpTransport:
 class UdpServerTransport:
     """The emulator's UDP side: bound to ``(host, port)``, replies to the last sender.
 
-    ``port=0`` picks a free port (see :attr:`address`).
+    ``port=0`` picks a free port (see :attr:`address`). :class:`robot.firmware.FirmwareServer`
+    answers each datagram before reading the next, so a reply goes to the sender of the
+    frame it answers; whether that sender may command the board is the signature's
+    business (:class:`robot.firmware.FirmwareEmulator` with a key).
     """
 
     def __init__(

@@ -5,19 +5,24 @@ its reference implementation. In short, every frame on the wire is::
 
     0x00 | COBS( version:u8  seq:u16  type:u8  payload...  crc:u16 ) | 0x00
 
-with little-endian integers, CRC-16/CCITT-FALSE over ``version .. payload`` and
+with little-endian integers, CRC-16/CCITT-FALSE over every byte before it and
 Consistent Overhead Byte Stuffing (COBS) so that ``0x00`` only ever appears as the frame
 delimiter. A receiver that joins mid-stream or sees garbage resynchronises at the next
-``0x00``.
+``0x00``. A *signed* frame (bit 7 of the version byte set) carries a signature block
+(link id, timestamp, truncated HMAC-SHA256; :mod:`robot.signing`) between the payload and
+the CRC.
 
 API
 ---
-- :func:`encode` turns a message dataclass into frame bytes.
+- :func:`encode` turns a message dataclass into frame bytes (signed with ``signing=``).
 - :class:`Decoder` ``.feed(data) -> list[Message]`` consumes any split of the byte stream;
   corrupt frames (bad CRC, bad length, unknown type, bad version, bad COBS, overflow) are
   skipped and reported as :class:`ProtocolError` objects in ``decoder.errors`` (a bounded
   deque, newest last) and through the optional ``on_error`` callback; ``feed`` itself never
   raises for any byte content, never blocks and keeps at most one maximum-size frame.
+  With ``signing=`` it accepts only frames signed by the peer, newer than the last one
+  (errors ``"unsigned"``, ``"signature"``, ``"replay"``); without, it refuses signed
+  frames (``"nokey"``: it cannot check them).
 """
 
 from __future__ import annotations
@@ -31,9 +36,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from typing import ClassVar
 
+from robot.signing import SIGNATURE_BYTES, AuthError, Signing
+
 __all__ = [
     "MAX_FRAME_BYTES",
     "MAX_PAYLOAD",
+    "SIGNED",
     "VERSION",
     "Ack",
     "ClearEmergencyStop",
@@ -41,6 +49,8 @@ __all__ = [
     "EmergencyStop",
     "Flags",
     "Heartbeat",
+    "LinkStats",
+    "LinkStatsRequest",
     "Message",
     "MessageType",
     "Nack",
@@ -63,12 +73,15 @@ _log = logging.getLogger(__name__)
 VERSION = 1
 """Protocol version carried in every frame (see PROTOCOL.md, "Versioning")."""
 
+SIGNED = 0x80
+"""Bit of the version byte set in a signed frame (the low 7 bits are the version)."""
+
 MAX_PAYLOAD = 64
 """Largest payload any message may have [bytes]."""
 
-_HEADER = struct.Struct("<BHB")  # version, seq, type
+_HEADER = struct.Struct("<BHB")  # version | flags, seq, type
 _CRC = struct.Struct("<H")
-_MAX_RAW = _HEADER.size + MAX_PAYLOAD + _CRC.size
+_MAX_RAW = _HEADER.size + MAX_PAYLOAD + SIGNATURE_BYTES + _CRC.size
 MAX_FRAME_BYTES = _MAX_RAW + _MAX_RAW // 254 + 1
 """Largest COBS-encoded frame between two delimiters [bytes]."""
 
@@ -161,9 +174,11 @@ class MessageType(enum.IntEnum):
     SET_PID_GAINS = 0x05
     HEARTBEAT = 0x06
     TELEMETRY_REQUEST = 0x07
+    LINK_STATS_REQUEST = 0x08
     ACK = 0x80
     NACK = 0x81
     TELEMETRY = 0x82
+    LINK_STATS = 0x83
 
 
 class NackReason(enum.IntEnum):
@@ -176,6 +191,7 @@ class NackReason(enum.IntEnum):
     BUMPER_PRESSED = 5
     UNSUPPORTED_VERSION = 6
     MOTOR_FAULT = 7
+    SIGNING_MISMATCH = 8
 
 
 class Flags(enum.IntFlag):
@@ -187,6 +203,7 @@ class Flags(enum.IntFlag):
     BATTERY_LOW = 0x04
     MOTOR_FAULT = 0x08
     BUMPER_BLOCKED = 0x10
+    AUTH_REFUSED = 0x20
 
 
 class ProtocolError(Exception):
@@ -195,14 +212,18 @@ class ProtocolError(Exception):
     Parameters
     ----------
     kind : str
-        ``"crc"``, ``"length"``, ``"type"``, ``"version"``, ``"cobs"``, ``"overflow"`` or
-        ``"payload"`` (a field out of range).
+        ``"crc"``, ``"length"``, ``"type"``, ``"version"``, ``"cobs"``, ``"overflow"``,
+        ``"payload"`` (a field out of range); on signed links also ``"unsigned"`` (no
+        signature where one is required), ``"nokey"`` (a signed frame where no key is
+        set), ``"signature"`` (the MAC or link id is wrong) and ``"replay"`` (the
+        timestamp is not newer than the last accepted one, or too old).
     detail : str
         Human-readable description.
     frame : bytes
         The offending bytes (as received, possibly truncated to the buffer bound).
     seq : int or None
-        The frame's sequence number when the header could be read.
+        The frame's sequence number when the header could be read (for ``"signature"``
+        and ``"replay"`` it is what the frame claims, not to be trusted).
     """
 
     def __init__(self, kind: str, detail: str, frame: bytes = b"", seq: int | None = None):
@@ -462,6 +483,65 @@ class Telemetry(Message):
         return self.bumper_left or self.bumper_right
 
 
+@dataclass(frozen=True)
+class LinkStatsRequest(Message):
+    """Ask for one :class:`LinkStats` reply (the board's frame counters)."""
+
+    TYPE: ClassVar[MessageType] = MessageType.LINK_STATS_REQUEST
+
+
+@dataclass(frozen=True)
+class LinkStats(Message):
+    """What the board received since power-on, answered to :class:`LinkStatsRequest`.
+
+    Counters are uint32 and wrap.
+
+    Attributes
+    ----------
+    signing : bool
+        The board requires signed frames (it has a key).
+    accepted : int
+        Host frames accepted (decoded and, when signing, authenticated).
+    unsigned : int
+        Frames refused for carrying no signature while one is required.
+    bad_signature : int
+        Signed frames refused: wrong MAC or link id (another key, a forgery), or signed
+        while the board has no key.
+    replayed : int
+        Correctly signed frames refused as replays (timestamp not newer, or too old).
+    corrupt : int
+        Frames dropped for bad framing, CRC, version, type or payload.
+    """
+
+    TYPE: ClassVar[MessageType] = MessageType.LINK_STATS
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<BIIIII")
+    signing: bool = False
+    accepted: int = 0
+    unsigned: int = 0
+    bad_signature: int = 0
+    replayed: int = 0
+    corrupt: int = 0
+
+    _COUNTERS: ClassVar[tuple[str, ...]] = (
+        "accepted", "unsigned", "bad_signature", "replayed", "corrupt",
+    )  # fmt: skip
+
+    def _pack(self) -> tuple:
+        return (1 if self.signing else 0, *(_uint(n, getattr(self, n), 32) for n in self._COUNTERS))
+
+    @classmethod
+    def _unpack(cls, values: tuple, seq: int) -> Message:
+        if values[0] not in (0, 1):
+            raise ProtocolError("payload", f"LinkStats.signing byte {values[0]} is not 0 or 1",
+                                seq=seq)
+        return cls(bool(values[0]), *values[1:], seq=seq)
+
+    @property
+    def refused(self) -> int:
+        """Frames refused as unauthenticated (unsigned, badly signed or replayed)."""
+        return self.unsigned + self.bad_signature + self.replayed
+
+
 MESSAGE_CLASSES: dict[int, type[Message]] = {
     cls.TYPE: cls
     for cls in (
@@ -472,9 +552,11 @@ MESSAGE_CLASSES: dict[int, type[Message]] = {
         SetPidGains,
         Heartbeat,
         TelemetryRequest,
+        LinkStatsRequest,
         Ack,
         Nack,
         Telemetry,
+        LinkStats,
     )
 }
 for _cls in MESSAGE_CLASSES.values():
@@ -517,8 +599,12 @@ def _ufixed(name: str, value: float, scale: int, bits: int) -> int:
 
 
 # ----------------------------------------------------------------- encode / decode
-def encode(message: Message) -> bytes:
+def encode(message: Message, signing: Signing | None = None) -> bytes:
     """Serialise ``message`` into one delimited frame (``0x00 COBS(...) 0x00``).
+
+    With ``signing`` the frame is signed (the version byte's :data:`SIGNED` bit set and a
+    signature block before the CRC); every call takes a new timestamp, so call it once
+    per frame sent, retries included.
 
     Raises
     ------
@@ -530,19 +616,48 @@ def encode(message: Message) -> bytes:
     if type(message) not in MESSAGE_CLASSES.values():
         raise TypeError(f"encode() takes a protocol message, not {type(message).__name__}")
     seq = _uint("seq", message.seq, 16)
-    raw = _HEADER.pack(VERSION, seq, int(message.TYPE)) + message.FORMAT.pack(*message._pack())
+    version = VERSION if signing is None else VERSION | SIGNED
+    raw = _HEADER.pack(version, seq, int(message.TYPE)) + message.FORMAT.pack(*message._pack())
+    if signing is not None:
+        raw += signing.sign(raw)
     raw += _CRC.pack(crc16(raw))
     return b"\x00" + cobs_encode(raw) + b"\x00"
 
 
-def decode_frame(raw: bytes) -> Message:
-    """Decode one un-stuffed frame (header, payload, CRC).
+def _authenticate(body: bytes, signing: Signing | None, raw: bytes, seq: int) -> bytes:
+    """Check the signing of a frame whose CRC is good; return the body without its block."""
+    signed = bool(body[0] & SIGNED)
+    if signing is None:
+        if signed:
+            raise ProtocolError("nokey", "a signed frame, but this end has no key", raw, seq)
+        return body
+    if not signed:
+        raise ProtocolError("unsigned", "an unsigned frame where signatures are required",
+                            raw, seq)
+    if len(body) < _HEADER.size + SIGNATURE_BYTES:
+        raise ProtocolError("signature", f"signed frame of {len(raw)} bytes has no room "
+                            "for its signature block", raw, seq)
+    cut = len(body) - SIGNATURE_BYTES
+    try:
+        signing.verify(body[:cut], body[cut:])
+    except AuthError as exc:
+        raise ProtocolError(exc.kind, exc.detail, raw, seq) from None
+    return body[:cut]
+
+
+def decode_frame(raw: bytes, signing: Signing | None = None) -> Message:
+    """Decode one un-stuffed frame (header, payload, [signature block], CRC).
+
+    Checks run in this order: length, CRC, version, signing, type, payload. With
+    ``signing`` only a frame signed by the peer and newer than the last one passes (its
+    timestamp is then remembered); without, a signed frame is refused.
 
     Raises
     ------
     ProtocolError
-        For a short frame, CRC mismatch, unsupported version, unknown type, payload of
-        the wrong length or a field out of range.
+        For a short frame, CRC mismatch, unsupported version, a signing fault
+        (``"unsigned"``, ``"nokey"``, ``"signature"``, ``"replay"``), unknown type, payload
+        of the wrong length or a field out of range.
     """
     if len(raw) < _HEADER.size + _CRC.size:
         raise ProtocolError("length", f"{len(raw)} bytes is shorter than a header + CRC", raw)
@@ -550,8 +665,11 @@ def decode_frame(raw: bytes) -> Message:
     if crc16(body) != crc:
         raise ProtocolError("crc", f"CRC {crc:#06x} != computed {crc16(body):#06x}", raw)
     version, seq, mtype = _HEADER.unpack_from(body)
-    if version != VERSION:
-        raise ProtocolError("version", f"version {version} != supported {VERSION}", raw, seq)
+    if version & ~SIGNED != VERSION:
+        raise ProtocolError(
+            "version", f"version {version & ~SIGNED} != supported {VERSION}", raw, seq
+        )
+    body = _authenticate(body, signing, raw, seq)
     cls = MESSAGE_CLASSES.get(mtype)
     if cls is None:
         raise ProtocolError("type", f"unknown message type {mtype:#04x}", raw, seq)
@@ -580,6 +698,9 @@ class Decoder:
     on_error : callable, optional
         Called with each :class:`ProtocolError` as it is found (exceptions it raises are
         logged and swallowed).
+    signing : Signing, optional
+        Accept only frames signed by the peer of this endpoint (see :func:`decode_frame`);
+        None: accept only unsigned frames.
 
     Attributes
     ----------
@@ -600,9 +721,12 @@ class Decoder:
         self,
         max_errors: int = 64,
         on_error: Callable[[ProtocolError], None] | None = None,
+        *,
+        signing: Signing | None = None,
     ) -> None:
         if max_errors < 1:
             raise ValueError(f"max_errors={max_errors!r} must be >= 1")
+        self.signing = signing
         self._buffer = bytearray()
         self._discarding = False
         self.errors: deque[ProtocolError] = deque(maxlen=max_errors)
@@ -667,7 +791,7 @@ class Decoder:
             if not self._discarding and self._buffer:
                 frame = bytes(self._buffer)
                 try:
-                    message = decode_frame(cobs_decode(frame))
+                    message = decode_frame(cobs_decode(frame), self.signing)
                 except ProtocolError as exc:
                     if not exc.frame:
                         exc.frame = frame

@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 import serial
 
+from pipeline.cli import main
 from robot.config import RobotConfig
 from robot.errors import (
     ChecksumError,
@@ -45,6 +46,7 @@ from robot.protocol import (
     TelemetryRequest,
     encode,
 )
+from robot.signing import load_key
 
 CFG = RobotConfig()
 REPO = Path(__file__).resolve().parents[1]
@@ -399,17 +401,21 @@ def test_echoed_requests_are_not_replies():
 
 # --------------------------------------------------------------------- the CLI
 @pytest.mark.parametrize("mode", ["--udp", "--pty"])
-def test_firmware_sim_cli_in_real_time(mode):
+def test_firmware_sim_cli_in_real_time(mode, tmp_path):
     args = [sys.executable, "-m", "pipeline", "firmware-sim", mode]
-    if mode == "--udp":
-        args.append("127.0.0.1:0")
+    key = None
+    if mode == "--udp":  # signed (UDP needs a key); the pty runs unsigned
+        key_file = tmp_path / "robot.key"
+        assert main(["keygen", str(key_file)]) == 0
+        key = load_key(key_file)
+        args += ["127.0.0.1:0", "--key", str(key_file)]
     proc = subprocess.Popen(
         args, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
     try:
         where = proc.stdout.readline().strip()
         assert where.startswith("udp://127.0.0.1:") if mode == "--udp" else where.startswith("/")
-        with ExaBot.open(where, heartbeat_s=0.05, timeout_s=0.5) as bot:
+        with ExaBot.open(where, key=key, heartbeat_s=0.05, timeout_s=0.5) as bot:
             bot.set_wheel_speeds(6, 6)
             deadline = time.monotonic() + 10.0
             tel = bot.telemetry()
@@ -425,3 +431,5 @@ def test_firmware_sim_cli_in_real_time(mode):
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["where"] == where and summary["speed_commands"] == 1
     assert summary["heartbeats"] >= 1 and summary["bad_frames"] == 0
+    assert summary["signing"] == (key is not None)
+    assert summary["unsigned"] == summary["bad_signature"] == summary["replayed"] == 0

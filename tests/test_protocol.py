@@ -16,6 +16,8 @@ from robot.protocol import (
     EmergencyStop,
     Flags,
     Heartbeat,
+    LinkStats,
+    LinkStatsRequest,
     Nack,
     NackReason,
     ProtocolError,
@@ -47,6 +49,8 @@ MESSAGES = st.one_of(
     st.builds(SetPidGains, f32, f32, f32, seq=seqs),
     st.builds(Heartbeat, seq=seqs),
     st.builds(TelemetryRequest, seq=seqs),
+    st.builds(LinkStatsRequest, seq=seqs),
+    st.builds(LinkStats, st.booleans(), *[st.integers(0, 2**32 - 1)] * 5, seq=seqs),
     st.builds(Ack, u8, seq=seqs),
     st.builds(Nack, u8, st.sampled_from(NackReason), seq=seqs),
     st.builds(
@@ -76,7 +80,8 @@ def test_every_message_type_is_covered_by_the_strategy():
     names = {cls.__name__ for cls in P.MESSAGE_CLASSES.values()}
     assert names == {
         "SetWheelSpeeds", "Stop", "EmergencyStop", "ClearEmergencyStop", "SetPidGains",
-        "Heartbeat", "TelemetryRequest", "Ack", "Nack", "Telemetry",
+        "Heartbeat", "TelemetryRequest", "Ack", "Nack", "Telemetry", "LinkStatsRequest",
+        "LinkStats",
     }  # fmt: skip
 
 

@@ -6,6 +6,10 @@ can be tried without the robot. The first stdout line is where to connect: the p
 with ``--pty`` (the default), ``udp://HOST:PORT`` with ``--udp``, ``socket://HOST:PORT``
 with ``--socket``. When it ends (``--duration`` or Ctrl-C) it prints one JSON line with
 its counters.
+
+``--key FILE`` (from ``exanav keygen FILE``) makes the board obey only frames signed with
+that key (``robot/PROTOCOL.md``, section 2.1); UDP needs it, or ``--insecure`` to accept
+unsigned commands from anyone who can reach the port.
 """
 
 from __future__ import annotations
@@ -16,8 +20,9 @@ import os
 import sys
 import time
 import tty
+from pathlib import Path
 
-from pipeline.cli.common import print_json
+from pipeline.cli.common import UsageError, port, print_json
 
 __all__ = ["register"]
 
@@ -38,7 +43,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--pty", action="store_true", help="serve on a new pty (default)")
     where.add_argument("--udp", metavar="HOST:PORT", help="serve UDP on HOST:PORT")
-    where.add_argument("--socket", metavar="PORT", type=int, help="serve TCP on 127.0.0.1:PORT")
+    where.add_argument("--socket", metavar="PORT", type=port, help="serve TCP on 127.0.0.1:PORT")
+    auth = parser.add_mutually_exclusive_group()
+    auth.add_argument(
+        "--key",
+        type=Path,
+        metavar="FILE",
+        help="obey only frames signed with this key file (create it with `exanav keygen FILE`; "
+        "the driver takes the same file); needed with --udp",
+    )
+    auth.add_argument(
+        "--insecure",
+        action="store_true",
+        help="--udp without a key: obey unsigned frames from anyone who can reach the port",
+    )
     parser.add_argument(
         "--duration", type=float, default=None, help="stop after this many seconds (default: run)"
     )
@@ -56,7 +74,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     from robot.firmware import FirmwareEmulator, FirmwareServer, SensorReadings
     from robot.link import FdTransport, TcpServerTransport, UdpServerTransport, parse_host_port
+    from robot.signing import load_key
 
+    if args.udp is not None and args.key is None and not args.insecure:
+        raise UsageError(
+            f"--udp {args.udp} needs --key FILE, or anyone on the network could drive the "
+            "robot: create a key with `exanav keygen FILE` and give the same file to the "
+            "driver (--robot-key FILE); --insecure accepts unsigned frames instead"
+        )
+    key = None if args.key is None else load_key(args.key)
     if args.duration is not None and not args.duration > 0:
         raise ValueError(f"--duration={args.duration} must be > 0 seconds")
     for name, value, lo, hi in (
@@ -74,7 +100,7 @@ def _run(args: argparse.Namespace) -> int:
         bumper_right=args.bumper,
         battery_motor_v=args.battery_v,
     )
-    emulator = FirmwareEmulator(sensors=sensors)
+    emulator = FirmwareEmulator(sensors=sensors, key=key)
     keep_open: list[int] = []
     if args.udp is not None:
         host, port = parse_host_port(args.udp)
@@ -114,6 +140,10 @@ def _run(args: argparse.Namespace) -> int:
             "telemetry_requests": stats.telemetry_requests,
             "nacks": stats.nacks,
             "bad_frames": stats.bad_frames,
+            "signing": key is not None,
+            "unsigned": stats.unsigned,
+            "bad_signature": stats.bad_signature,
+            "replayed": stats.replayed,
             "watchdog_trips": stats.watchdog_trips,
             "estop_latched": emulator.estop_latched,
             "encoder_counts": list(emulator.drive.encoder_counts),
