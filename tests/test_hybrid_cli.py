@@ -146,7 +146,7 @@ def test_explore_measures_the_path_to_the_open_area(tmp_path, capsys):
     tmap = MapStore(d).load_topological("yard")
     assert tmap.edges["lane"].recorded == "explored"
     assert main(args) == 2
-    assert "--force" in capsys.readouterr().err
+    assert "--overwrite" in capsys.readouterr().err
 
 
 def test_teaching_an_explored_map_keeps_its_edges_and_teaches_only_the_areas(tmp_path, capsys):

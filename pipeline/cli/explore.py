@@ -7,6 +7,11 @@ length are written as a topological map whose open areas are not taught yet; tea
 with ``exanav teach --hybrid --map NAME`` (the edges' lengths are kept, so the operator
 teaches only the open areas).
 
+Saving works as in ``exanav teach``: the maps directory is checked before the robot
+moves, a map of the same name is replaced only with ``--overwrite`` (the old one kept as
+``NAME.bak``), and a map whose save fails is written to ``./exanav-unsaved-maps`` (or a
+temporary directory) instead.
+
 Sources as in ``exanav teach``: ``--sim WORLD`` or a frame source with ``--robot URL``.
 """
 
@@ -16,7 +21,14 @@ import argparse
 import math
 import sys
 
-from pipeline.cli.common import add_device_argument, print_json
+from pipeline.cli._mapsave import add_overwrite_argument, check_target, save_map
+from pipeline.cli.common import (
+    UsageError,
+    add_device_argument,
+    finite_float,
+    positive_float,
+    print_json,
+)
 from pipeline.cli.maps import add_maps_dir_argument
 from pipeline.cli.plants import add_plant_arguments, open_plant, rate_hz, run_and_close
 
@@ -39,15 +51,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="name of the open area it reaches (end; the --from name for a "
                              "loop back to the same area)")
     parser.add_argument("--edge", default="path-1", metavar="NAME", help="the edge's name")
-    parser.add_argument("--pose", nargs=3, type=float, default=None,
+    parser.add_argument("--pose", nargs=3, type=finite_float, default=None,
                         metavar=("X", "Y", "THETA_DEG"),
                         help="--sim only: start here [m, m, deg] instead of the world's start "
                              "(on the path, facing along it)")
     parser.add_argument("--method", choices=("thesis", "robust"), default="robust",
                         help="path follower preset (robust)")
-    parser.add_argument("--max-time", type=float, default=1200.0, metavar="S",
+    parser.add_argument("--max-time", type=positive_float, default=1200.0, metavar="S",
                         help="give up after this long [s] (1200)")
-    parser.add_argument("--force", action="store_true", help="replace a map of the same name")
+    add_overwrite_argument(parser, "--force")
     add_maps_dir_argument(parser)
     add_device_argument(parser)
     parser.add_argument("--json", action="store_true", help="print a JSON summary")
@@ -59,28 +71,24 @@ def _start(args: argparse.Namespace) -> dict:
     if args.pose is None:
         return {}
     if not args.sim:
-        raise ValueError("--pose puts the simulated robot down; use it with --sim WORLD")
+        raise UsageError("--pose puts the simulated robot down; use it with --sim WORLD")
     x, y, theta = args.pose
-    if not all(math.isfinite(v) for v in args.pose):
-        raise ValueError(f"--pose {x} {y} {theta} must be finite numbers (metres, degrees)")
     from robot.types import Pose2D
 
     return {"start": Pose2D(x, y, math.radians(theta))}
 
 
 def _run(args: argparse.Namespace) -> int:
+    from maps.names import check_name
     from maps.store import MapStore
     from pipeline.hybrid.explore import Explorer
     from pipeline.path_following.navigator import make_path_navigator
     from pipeline.sinks import ProgressSink
 
     store = MapStore(args.maps_dir)
-    store.check_name(args.map)
-    if not args.max_time > 0:
-        raise ValueError(f"--max-time {args.max_time} must be > 0 seconds")
-    if args.map in store.names() and not args.force:
-        raise ValueError(f"map {args.map!r} exists in {store.root}; pick another --map name "
-                         "or pass --force to replace it")
+    check_target(store, args.map, overwrite=args.overwrite)
+    for flag, name in (("--from", args.source), ("--to", args.target), ("--edge", args.edge)):
+        check_name(name, f"{flag} name")
     rate = rate_hz(args)
     plant = open_plant(args, **_start(args))
     nav = make_path_navigator(args.method, device=args.device, acquire="auto")
@@ -92,13 +100,16 @@ def _run(args: argparse.Namespace) -> int:
         print(f"exanav explore: nothing saved: {why}", file=sys.stderr)
         return 1
     tmap = explorer.result(args.map)
-    path = store.save_topological(args.map, tmap)
+    saved = save_map(store, args.map, lambda s, name: s.save_topological(name, tmap),
+                     what="hybrid map")
+    path = saved.path
     summary = {
         "map": args.map,
         "edges": [{"from": e.source, "to": e.target, "length_m": round(e.length_m, 3)}
                   for e in tmap.edges.values()],
         "distance_m": round(explorer.distance_m, 3),
         "path": str(path),
+        "backup": saved.backup,
         "untaught": sorted(n for n, node in tmap.nodes.items() if node.landmarks is None),
     }
     if args.json:
@@ -106,6 +117,8 @@ def _run(args: argparse.Namespace) -> int:
     else:
         for e in summary["edges"]:
             print(f"explored {args.edge}: {e['from']} -> {e['to']}, {e['length_m']:.2f} m")
+        if saved.note:
+            print(f"explore: {saved.note}")
         print(f"saved map {args.map} -> {path}; teach its open areas with "
               f"'exanav teach --hybrid --map {args.map}'")
     return 0

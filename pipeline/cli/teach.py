@@ -6,6 +6,11 @@ terminal: up arrow forward, left/right arrows turn, space (or down) stop and clo
 segment, ``q`` save and quit; a status line shows the segment, distance and landmark
 counts. With ``--sim WORLD --auto`` a scripted operator drives the world's route instead
 (no terminal needed). Both run in the one loop, :func:`pipeline.runner.run`.
+
+Saving: before the robot moves, the maps directory must be writable with room to spare,
+and a map of the same name is replaced only with ``--overwrite`` (the old one is then
+kept as ``NAME.bak``). Should the save fail anyway, the map is written to
+``./exanav-unsaved-maps`` (or a temporary directory) and the error names it.
 """
 
 from __future__ import annotations
@@ -22,7 +27,13 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from pipeline.cli.common import add_device_argument, print_json
+from pipeline.cli._mapsave import add_overwrite_argument, check_target, save_map
+from pipeline.cli.common import (
+    UsageError,
+    add_device_argument,
+    int_in,
+    print_json,
+)
 from pipeline.cli.maps import add_maps_dir_argument
 from pipeline.cli.plants import add_plant_arguments, open_plant, rate_hz
 
@@ -52,10 +63,11 @@ def add_source_arguments(parser: argparse.ArgumentParser) -> None:
         default="star-brief",
         help="feature scheme (star-brief, orb, sift, brisk, fast-brief)",
     )
-    parser.add_argument("--features", type=int, default=600, help="features per image (600)")
+    parser.add_argument("--features", type=int_in(1, 100000), default=600,
+                        help="features per image (600)")
     parser.add_argument(
         "--upsample",
-        type=int,
+        type=int_in(1, 4),
         default=None,
         help="enlarge frames before detection (default: 2 in --sim, else 1)",
     )
@@ -103,11 +115,13 @@ def build_sinks(args: argparse.Namespace, status: Callable | None = None) -> lis
     ``status`` formats the status line (:class:`pipeline.sinks.ProgressSink`; shown only
     on a terminal).
     """
+    from pipeline.cli._recording import recorder_sinks
     from pipeline.sinks import JsonLinesSink, ProgressSink
 
     sinks: list = [ProgressSink(status)]
     if getattr(args, "jsonl", None) is not None:
         sinks.append(JsonLinesSink.open(args.jsonl))
+    sinks.extend(recorder_sinks(args))
     return sinks
 
 
@@ -140,6 +154,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--format", choices=("binary", "text"), default="binary", help="map file format (binary)"
     )
     parser.add_argument("--json", action="store_true", help="print a JSON summary")
+    add_overwrite_argument(parser)
     add_hybrid_arguments(parser)
     parser.set_defaults(func=_run)
 
@@ -280,11 +295,13 @@ def apply_drive_key(teacher: Any, action: str) -> bool:
 def run_teleop(navigator: Any, plant: Any, hz: float, teleop: KeyboardTeleop, sinks: list,
                meta: dict) -> Any:
     """Run ``navigator`` in the loop with keyboard ``teleop``, stdin in cbreak mode."""
+    from pipeline.cli._recording import until_recording_ends
     from pipeline.runner import run
 
     with raw_terminal():
         return run(navigator, plant, rate_hz=hz, max_time_s=math.inf, before_step=teleop,
-                   stop_when=teleop.stop_when, sinks=sinks, meta=meta)
+                   stop_when=until_recording_ends(plant, teleop.stop_when), sinks=sinks,
+                   meta=meta)
 
 
 def report_interrupted(log: Any, what: str) -> bool:
@@ -294,6 +311,15 @@ def report_interrupted(log: Any, what: str) -> bool:
     print(f"{what} interrupted after {len(log)} frames: not saved (press q to save and quit)",
           file=sys.stderr)
     return True
+
+
+def _paced(args: argparse.Namespace) -> bool:
+    """Whether keyboard teleop holds each cycle to ``--period`` of real time.
+
+    The simulator and a recording would otherwise run as fast as the computer goes,
+    too fast for a person at the keys.
+    """
+    return bool(args.sim) or getattr(args, "from_recording", None) is not None
 
 
 def _teach_status(record: Any) -> str:
@@ -312,7 +338,7 @@ def _run(args: argparse.Namespace) -> int:
 
         return run_hybrid_teach(args)
     if args.edge_length or args.nodes:
-        raise ValueError("--edge-length and --nodes describe a hybrid route; add --hybrid")
+        raise UsageError("--edge-length and --nodes describe a hybrid route; add --hybrid")
     from maps.store import MapStore
     from pipeline.landmarks.teach import TeachConfig, Teacher
     from pipeline.runner import run
@@ -320,12 +346,13 @@ def _run(args: argparse.Namespace) -> int:
     store = MapStore(args.maps_dir)
     store.check_name(args.map)
     if args.auto and not args.sim:
-        raise ValueError("--auto drives a simulator route; use it with --sim WORLD")
+        raise UsageError("--auto drives a simulator route; use it with --sim WORLD")
     if not args.auto and not sys.stdin.isatty():
-        raise ValueError(
+        raise UsageError(
             "keyboard teleop needs a terminal on stdin; with --sim pass --auto "
             "to let a scripted operator drive the world's route"
         )
+    check_target(store, args.map, overwrite=args.overwrite)
     hz = rate_hz(args)
     plant = build_plant(args)
     teacher = Teacher(make_extractor(args), TeachConfig(), name=args.map, device=None)
@@ -343,7 +370,7 @@ def _run(args: argparse.Namespace) -> int:
             print("teach: up=forward  left/right=turn  space=stop segment  q=save and quit",
                   file=sys.stderr)
             teleop = KeyboardTeleop(teacher, sys.stdin.fileno(),
-                                    pace_s=args.period if args.sim else None)
+                                    pace_s=args.period if _paced(args) else None)
             log = run_teleop(teacher, plant, hz, teleop, build_sinks(args, _teach_status),
                              {"map": args.map})
     finally:
@@ -354,13 +381,15 @@ def _run(args: argparse.Namespace) -> int:
         print(f"teach: no frames or telemetry for a while; saving map {args.map!r} as taught "
               "so far", file=sys.stderr)
     route = teacher.finish()
-    path = store.save(args.map, route, format=args.format)
+    saved = save_map(store, args.map, lambda s, name: s.save(name, route, format=args.format),
+                     what="map")
     info = store.info(args.map)
     if args.json:
-        print_json(info.as_dict())
+        print_json({**info.as_dict(), "backup": saved.backup})
     else:
         print(
             f"saved map {args.map}: {info.segments} segments, {info.length_m:.2f} m, "
-            f"{info.landmarks} landmarks, {info.bytes} bytes -> {path}"
+            f"{info.landmarks} landmarks, {info.bytes} bytes -> {saved.path}"
+            + (f"; {saved.note}" if saved.note else "")
         )
     return 0

@@ -16,7 +16,10 @@ route's edges it types in instead of driving, carrying the robot to their ends.
 
 A map made by ``exanav explore`` whose open areas are not taught yet is completed: its
 edges keep their explored lengths (they are not driven again) and the operator teaches
-only the open areas.
+only the open areas; this needs no ``--overwrite``, and the explored map is kept as
+``NAME.bak``. Any other map of the same name is replaced only with ``--overwrite`` (kept as
+``NAME.bak`` too); the maps directory is checked before the robot moves, and a map whose
+save fails is written to ``./exanav-unsaved-maps`` (or a temporary directory) instead.
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ import sys
 from collections.abc import Iterator
 from typing import Any
 
+from pipeline.cli._mapsave import check_target, save_map
+from pipeline.cli.common import UsageError
 from pipeline.cli.teach import KeyboardTeleop, apply_drive_key
 
 __all__ = ["HybridKeyboardTeleop", "parse_edge_lengths", "run_hybrid_teach"]
@@ -198,15 +203,16 @@ def run_hybrid_teach(args: argparse.Namespace) -> int:
     store = MapStore(args.maps_dir)
     store.check_name(args.map)
     if args.format != "binary":
-        raise ValueError("--format text is for landmark maps; a hybrid map's node maps are "
+        raise UsageError("--format text is for landmark maps; a hybrid map's node maps are "
                          "binary (drop --format)")
     if args.auto and not args.sim:
-        raise ValueError("--auto drives a simulator route; use it with --sim WORLD")
+        raise UsageError("--auto drives a simulator route; use it with --sim WORLD")
     if not args.auto and not sys.stdin.isatty():
-        raise ValueError("keyboard teleop needs a terminal on stdin; with --sim pass --auto "
+        raise UsageError("keyboard teleop needs a terminal on stdin; with --sim pass --auto "
                          "to let a scripted operator drive the world's route")
     typed = parse_edge_lengths(args.edge_length)
     explored = _explored(store, args.map)
+    check_target(store, args.map, overwrite=args.overwrite, completing=explored is not None)
     recorded: dict[str, str] = {}
     if explored is not None:
         for edge in explored.edges.values():
@@ -252,16 +258,18 @@ def run_hybrid_teach(args: argparse.Namespace) -> int:
 
         tmap.edges = {k: replace(e, recorded=recorded.get(k, e.recorded))
                       for k, e in tmap.edges.items()}
-    path = store.save_topological(args.map, tmap)
+    saved = save_map(store, args.map, lambda s, name: s.save_topological(name, tmap),
+                     what="hybrid map")
     info = store.hybrid_info(args.map).as_dict()
     if args.json:
         from pipeline.cli.common import print_json
 
-        print_json(info)
+        print_json({**info, "backup": saved.backup})
     else:
         kinds = ", ".join(f"{s['kind']} {s['name']}" for s in info["route"])
         print(f"saved hybrid map {args.map}: {kinds}; {info['path_length_m']:.2f} m of path, "
-              f"{info['landmark_length_m']:.2f} m of landmarks, {info['bytes']} bytes -> {path}")
+              f"{info['landmark_length_m']:.2f} m of landmarks, {info['bytes']} bytes -> "
+              f"{saved.path}" + (f"; {saved.note}" if saved.note else ""))
     return 0 if log.stop_reason != "failed" else 1
 
 
