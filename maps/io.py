@@ -65,7 +65,7 @@ from typing import Any
 
 import numpy as np
 
-from maps.atomic import atomic_write_bytes, atomic_write_text
+from maps.atomic import atomic_write_bytes
 from maps.landmarks import Route, Segment
 
 __all__ = [
@@ -635,8 +635,16 @@ def _format_of(path: Path, fmt: str | None) -> str:
     )
 
 
-def save_map(route: Route, path: str | os.PathLike[str], *, format: str | None = None) -> Path:
+def save_map(
+    route: Route,
+    path: str | os.PathLike[str],
+    *,
+    format: str | None = None,
+    mtime_ns: int | None = None,
+) -> Path:
     """Write ``route`` atomically; the format follows the suffix unless ``format`` is given.
+
+    ``mtime_ns`` sets the file's modification time (see :func:`maps.atomic.atomic_write_bytes`).
 
     Returns
     -------
@@ -645,8 +653,10 @@ def save_map(route: Route, path: str | os.PathLike[str], *, format: str | None =
     """
     target = Path(path)
     if _format_of(target, format) == "text":
-        return atomic_write_text(target, dumps_text(route))
-    return atomic_write_bytes(target, dumps_binary(route))
+        data = dumps_text(route).encode("utf-8")
+    else:
+        data = dumps_binary(route)
+    return atomic_write_bytes(target, data, mtime_ns=mtime_ns)
 
 
 def load_map(path: str | os.PathLike[str], *, format: str | None = None) -> Route:

@@ -9,9 +9,12 @@ The directory is, in order: the ``root`` argument (the CLI's ``--maps-dir``),
 - a hybrid map (chapter 7): the manifest ``NAME.hmap`` and its node maps in
   ``NAME.nodes/``, :mod:`maps.topological_io`.
 
-A name is unique across kinds: saving a map replaces any other file of that name. Should a
-crash between writing the new file and removing the old one leave both, the newer file
-(by modification time) is the map.
+A name is unique across kinds: saving a map replaces any other file of that name. The new
+file is written first (atomically, :mod:`maps.atomic`) with a modification time strictly
+later than every other file of that name, and the others are removed after it; should a
+crash between the two leave both, the newest file is the map. Two files of one name that
+are equally new (copied in by hand) are refused as ambiguous, naming both. Listing the
+directory (:meth:`MapStore.scan`) removes temporary files that killed writers left.
 """
 
 from __future__ import annotations
@@ -19,10 +22,12 @@ from __future__ import annotations
 import dataclasses
 import os
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from maps.io import BINARY_SUFFIX, TEXT_SUFFIX, load_map, save_map
+from maps.atomic import remove_stale_temporaries
+from maps.io import BINARY_SUFFIX, TEXT_SUFFIX, MapFormatError, load_map, save_map
 from maps.landmarks import Route
 from maps.names import NAME_PATTERN, check_name
 from maps.topological import Edge, Step, TopologicalMap
@@ -272,36 +277,51 @@ class MapStore:
         }
         return sorted(found)
 
-    def _landmark_file(self, name: str) -> Path | None:
-        for suffix in (BINARY_SUFFIX, TEXT_SUFFIX):
+    def _files(self, name: str) -> list[Path]:
+        """Return the files of map ``name`` that exist, newest first."""
+        found = []
+        for suffix in _SUFFIXES:
             candidate = self.root / f"{name}{suffix}"
+            try:
+                stat = candidate.stat()
+            except (FileNotFoundError, NotADirectoryError):
+                continue
             if candidate.is_file():
-                return candidate
-        return None
+                found.append((stat.st_mtime_ns, candidate))
+        found.sort(key=lambda item: item[0], reverse=True)
+        if len(found) > 1 and found[0][0] == found[1][0]:
+            raise MapFormatError(
+                self.root / name,
+                "files",
+                f"{found[0][1].name} and {found[1][1].name} are equally new, so which one is "
+                "the map is ambiguous; remove the one that is not wanted",
+            )
+        return [path for _, path in found]
 
-    def _hybrid_file(self, name: str) -> Path | None:
-        candidate = self.root / f"{name}{HYBRID_SUFFIX}"
-        return candidate if candidate.is_file() else None
+    def _newer_than_all(self, name: str) -> int:
+        """Return a modification time [ns] after every file of map ``name``, and not before now."""
+        latest = 0
+        for suffix in _SUFFIXES:
+            try:
+                latest = max(latest, (self.root / f"{name}{suffix}").stat().st_mtime_ns)
+            except (FileNotFoundError, NotADirectoryError):
+                continue
+        return max(time.time_ns(), latest + 1)
 
     def path(self, name: str) -> Path:
-        """Return the file of map ``name``: a hybrid map's manifest, else its landmark file.
-
-        A landmark map's binary file is preferred when both a binary and a text file exist;
-        between a hybrid and a landmark file, the newer one (module notes).
+        """Return the file of map ``name``: the newest of its files (module notes).
 
         Raises
         ------
         FileNotFoundError
             If there is no such map; the message lists the maps that exist.
+        MapFormatError
+            If two files of that name are equally new.
         """
         self.check_name(name)
-        landmark, hybrid = self._landmark_file(name), self._hybrid_file(name)
-        if landmark is not None and hybrid is not None:
-            newer = hybrid.stat().st_mtime_ns >= landmark.stat().st_mtime_ns
-            return hybrid if newer else landmark
-        found = hybrid or landmark
-        if found is not None:
-            return found
+        files = self._files(name)
+        if files:
+            return files[0]
         have = ", ".join(self.names()) or "none"
         raise FileNotFoundError(
             f"no map named {name!r} in {self.root} (maps there: {have}); teach one with "
@@ -329,9 +349,9 @@ class MapStore:
             raise ValueError(f"format={format!r} must be 'binary' or 'text'")
         suffix = BINARY_SUFFIX if format == "binary" else TEXT_SUFFIX
         other = self.root / f"{name}{TEXT_SUFFIX if format == 'binary' else BINARY_SUFFIX}"
-        written = save_map(route, self.root / f"{name}{suffix}", format=format)
-        if other.exists():  # one file per name: the new map replaces the old one
-            other.unlink()
+        written = save_map(route, self.root / f"{name}{suffix}", format=format,
+                           mtime_ns=self._newer_than_all(name))
+        other.unlink(missing_ok=True)  # one file per name: the new map replaces the old one
         delete_topological(self.root / f"{name}{HYBRID_SUFFIX}")
         return written
 
@@ -355,7 +375,7 @@ class MapStore:
             )
         if tmap.name != name:
             tmap = dataclasses.replace(tmap, name=name)
-        written = save_topological(tmap, self.root)
+        written = save_topological(tmap, self.root, mtime_ns=self._newer_than_all(name))
         for suffix in (BINARY_SUFFIX, TEXT_SUFFIX):
             (self.root / f"{name}{suffix}").unlink(missing_ok=True)
         return written
@@ -477,6 +497,8 @@ class MapStore:
         """
         maps: list[MapInfo | HybridMapInfo] = []
         bad: list[BadMapFile] = []
+        if self.root.is_dir():
+            remove_stale_temporaries(self.root)
         for name in self.names():
             try:
                 maps.append(self.info(name))
@@ -485,5 +507,7 @@ class MapStore:
                     path = self.path(name)
                 except FileNotFoundError:  # removed while listing
                     continue
+                except MapFormatError:  # ambiguous: name the directory entry
+                    path = self.root / name
                 bad.append(BadMapFile(name, path, " ".join(str(exc).split())))
         return MapListing(tuple(maps), tuple(bad))

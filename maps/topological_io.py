@@ -180,7 +180,9 @@ def _committed_files(manifest: Path) -> dict[str, tuple[int, int]]:
     return files
 
 
-def save_topological(tmap: TopologicalMap, root: str | os.PathLike[str]) -> Path:
+def save_topological(
+    tmap: TopologicalMap, root: str | os.PathLike[str], *, mtime_ns: int | None = None
+) -> Path:
     """Write ``tmap`` into the maps directory ``root``; return the manifest's path.
 
     Parameters
@@ -189,6 +191,9 @@ def save_topological(tmap: TopologicalMap, root: str | os.PathLike[str]) -> Path
         Validated first (:meth:`TopologicalMap.validate`).
     root : path
         The maps directory; created if missing.
+    mtime_ns : int, optional
+        Modification time to give the manifest [ns since the epoch]
+        (:func:`maps.atomic.atomic_write_bytes`).
 
     Returns
     -------
@@ -225,7 +230,7 @@ def save_topological(tmap: TopologicalMap, root: str | os.PathLike[str]) -> Path
         if not (target.is_file() and target.read_bytes() == data):
             atomic_write_bytes(target, data)
         files[node.name] = (rel, len(data), crc)
-    atomic_write_bytes(manifest, _manifest(tmap, files))
+    atomic_write_bytes(manifest, _manifest(tmap, files), mtime_ns=mtime_ns)
     try:
         _collect_garbage(root / nodes_dir, {root / rel for rel, _, _ in files.values()})
     except OSError as exc:  # the map is saved; stale node files only waste space

@@ -456,10 +456,10 @@ def test_bad_json_text_is_refused(tmp_path, old, new, message):
 def _fail_on(monkeypatch, suffix):
     real = tio.atomic_write_bytes
 
-    def writer(path, data):
+    def writer(path, data, **options):
         if str(path).endswith(suffix):
             raise OSError(f"disk full writing {path}")
-        return real(path, data)
+        return real(path, data, **options)
 
     monkeypatch.setattr(tio, "atomic_write_bytes", writer)
 
