@@ -624,3 +624,12 @@ def exit_status(argv: list[str]) -> int:
         return main(argv)
     except SystemExit as exc:
         return int(exc.code)
+
+
+def test_protocol_md_documents_the_signed_layout():
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "robot" / "PROTOCOL.md").read_text()
+    assert LinkStats.FORMAT.format in text and f"{LinkStats.FORMAT.size} bytes" in text
+    assert f"{SIGNATURE_BYTES}-byte signature" in text and "first 8 bytes of HMAC" in text
+    assert f"stuffed: {MAX_FRAME_BYTES} bytes" in text
