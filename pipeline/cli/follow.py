@@ -20,6 +20,11 @@ simulated time from the world's start pose; with ``--robot URL`` any frame sourc
 a real ExaBot the same way, in real time. ``--out DIR`` writes the run's
 ``trajectory.csv``, ``trajectory.png`` and ``summary.json``. Exit status 0, or 1 when the
 navigator failed (no path found) or the input went stale.
+
+``--from-recording FILE`` (an MCAP file or a rosbag2 folder) runs the same loop on
+recorded frames and odometry, open loop: the commands are printed and recorded but move
+nothing. ``--record FILE.mcap`` records a loop run for Foxglove, ``ros2 bag`` or a
+later ``--from-recording`` (docs/RECORDING.md).
 """
 
 from __future__ import annotations
@@ -36,6 +41,11 @@ import cv2
 import numpy as np
 
 from maps.atomic import atomic_write_bytes
+from pipeline.cli._recording import (
+    add_from_recording_argument,
+    add_record_arguments,
+    add_topic_argument,
+)
 from pipeline.cli.common import (
     add_device_argument,
     add_follower_arguments,
@@ -43,6 +53,7 @@ from pipeline.cli.common import (
     print_json,
     progress,
 )
+from pipeline.cli.plants import add_robot_key_arguments
 
 if TYPE_CHECKING:
     from pipeline.navigator import NavigatorOutput
@@ -77,11 +88,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--sim", metavar="WORLD",
                      help="drive the simulated robot in closed loop (campus, corridor, plaza, "
                           "square)")
+    add_from_recording_argument(src)
     parser.add_argument(
         "--robot", metavar="URL",
         help="drive the ExaBot at URL (/dev/ttyUSB0, socket://host:port, udp://host:port) "
         "with the frames of --camera, --video or --images",
     )
+    add_robot_key_arguments(parser)
     parser.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ, metavar="HZ",
                         help=f"loop rate of --sim and --robot [Hz] (default {DEFAULT_RATE_HZ:g})")
     parser.add_argument(
@@ -91,6 +104,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--out", type=Path, metavar="DIR",
                         help="--sim/--robot: write trajectory.csv/png and summary.json here")
+    add_record_arguments(parser)
+    add_topic_argument(parser)
     add_seed_argument(parser)
     add_follower_arguments(parser, default_method="thesis")
     parser.add_argument(
@@ -250,6 +265,11 @@ def _check_camera(index: int | None) -> None:
         raise ValueError(f"--camera {index} must be a camera index >= 0 (0 is the first camera)")
 
 
+def _is_loop(args: argparse.Namespace) -> bool:
+    """Whether the navigator runs in the loop: the simulator, a robot or a recording."""
+    return args.sim is not None or args.robot is not None or args.from_recording is not None
+
+
 def _check_args(args: argparse.Namespace) -> None:
     """Refuse bad arguments before any device, camera or link is opened."""
     _check_camera(args.camera)
@@ -257,9 +277,9 @@ def _check_args(args: argparse.Namespace) -> None:
         raise ValueError(f"--temporal {args.temporal} must be in [0, 1] (0 = off)")
     if args.robot is not None and args.sim is not None:
         raise ValueError("--robot drives a real robot and --sim a simulated one; give one")
-    loop = args.sim is not None or args.robot is not None
-    if not loop:
-        for flag, value in (("--out", args.out), ("--max-time", args.max_time)):
+    if not _is_loop(args):
+        for flag, value in (("--out", args.out), ("--max-time", args.max_time),
+                            ("--record", args.record)):
             if value is not None:
                 raise ValueError(f"{flag} needs a closed loop: add --sim WORLD or --robot URL")
     if not (math.isfinite(args.rate) and args.rate > 0):
@@ -278,18 +298,19 @@ def _main(args: argparse.Namespace) -> int:
         args.method, args.segmenter or "auto", device=args.device, acquire="auto",
         temporal_alpha=args.temporal,
     )
-    if args.sim is not None or args.robot is not None:
+    if _is_loop(args):
         return _closed_loop(args, navigator)
     return _frames(args, navigator)
 
 
 def _closed_loop(args: argparse.Namespace, navigator: PathNavigator) -> int:
     """Drive the simulator or a robot through the runner, the navigator in the loop."""
+    from pipeline.cli._recording import recorder_sinks, until_recording_ends
     from pipeline.cli.plants import open_plant
     from pipeline.runner import run
 
     plant = open_plant(args)
-    sink = _Frames(navigator, args)
+    sinks = [_Frames(navigator, args), *recorder_sinks(args)]
     limit = args.max_time
     if limit is None:
         limit = DEFAULT_SIM_TIME_S if args.sim is not None else math.inf
@@ -300,8 +321,8 @@ def _closed_loop(args: argparse.Namespace, navigator: PathNavigator) -> int:
     meta = {"mode": "follow", "method": args.method, "seed": args.seed,
             "world": args.sim, "robot": args.robot}
     try:
-        log = run(navigator, plant, rate_hz=args.rate, max_time_s=limit, stop_when=stop_when,
-                  meta=meta, sinks=[sink])
+        log = run(navigator, plant, rate_hz=args.rate, max_time_s=limit,
+                  stop_when=until_recording_ends(plant, stop_when), meta=meta, sinks=sinks)
     finally:
         close = getattr(plant, "close", None)
         if callable(close):

@@ -4,7 +4,9 @@ Modes that drive a robot (``exanav teach``, ``exanav replay``) add these options
 :func:`add_plant_arguments` and get a :class:`pipeline.runner.Plant` from
 :func:`open_plant`: the simulator (:class:`robot.sim.Simulation`) or a real robot
 (:class:`robot.plant.RobotPlant`: ``--camera INDEX``, ``--video FILE`` or ``--images
-DIR`` for the frames, ``--robot URL`` for the ExaBot link).
+DIR`` for the frames, ``--robot URL`` for the ExaBot link), or a recording played open
+loop (``--from-recording FILE``: :class:`pipeline.recording.RecordingPlant`). ``--record
+FILE.mcap`` adds the MCAP recorder to a run's sinks (:mod:`pipeline.cli._recording`).
 """
 
 from __future__ import annotations
@@ -14,14 +16,31 @@ import math
 from pathlib import Path
 from typing import Any
 
+from pipeline.cli._recording import (
+    add_from_recording_argument,
+    add_record_arguments,
+    add_topic_argument,
+    open_recording_plant,
+    until_recording_ends,
+)
 from pipeline.cli.common import add_seed_argument, float_in, nonnegative_int
 from pipeline.runner import Plant
 
-__all__ = ["add_plant_arguments", "open_plant", "rate_hz", "run_and_close"]
+__all__ = [
+    "add_plant_arguments",
+    "add_robot_key_arguments",
+    "open_plant",
+    "rate_hz",
+    "run_and_close",
+]
 
 
-def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add ``--sim | --camera | --video | --images``, ``--robot``, ``--period``, ``--seed``."""
+def add_plant_arguments(parser: argparse.ArgumentParser, *, record: bool = True) -> None:
+    """Add the plant's source, ``--robot``, ``--period``, ``--seed`` and the recording options.
+
+    Sources: ``--sim | --camera | --video | --images | --from-recording``; recording
+    options: ``--topic`` and, with ``record``, ``--record FILE.mcap``.
+    """
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--sim", metavar="WORLD",
                      help="simulator world (campus, corridor, plaza, square)")
@@ -33,15 +52,34 @@ def add_plant_arguments(parser: argparse.ArgumentParser) -> None:
     src.add_argument(
         "--images", type=Path, metavar="DIR", help="frames from sorted image files (with --robot)"
     )
+    add_from_recording_argument(src)
     parser.add_argument(
         "--robot",
         metavar="URL",
         help="ExaBot link URL, e.g. /dev/ttyUSB0, socket://host:port, udp://host:port",
     )
+    add_robot_key_arguments(parser)
     # a shorter period only makes a simulated run crawl (100 steps per simulated second)
     parser.add_argument("--period", type=float_in(0.01, 5.0, "s"), default=0.2,
                         help="control period [s], 0.01 to 5 (0.2 = 5 Hz)")
     add_seed_argument(parser)
+    if record:
+        add_record_arguments(parser)
+    add_topic_argument(parser)
+
+
+def add_robot_key_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--robot-key FILE`` and ``--robot-insecure`` (signing of the ``--robot`` link)."""
+    key = parser.add_mutually_exclusive_group()
+    key.add_argument(
+        "--robot-key", type=Path, metavar="FILE",
+        help="sign the --robot link with this key file (create it with `exanav keygen FILE`; "
+        "the robot gets the same file); needed for udp:// URLs",
+    )
+    key.add_argument(
+        "--robot-insecure", action="store_true",
+        help="drive a udp:// --robot without a key: anyone on its network could drive it too",
+    )
 
 
 def rate_hz(args: argparse.Namespace) -> float:
@@ -66,9 +104,11 @@ def open_plant(args: argparse.Namespace, **sim_options: Any) -> Plant:
     Returns
     -------
     Plant
-        A :class:`robot.sim.Simulation`, or a :class:`robot.plant.RobotPlant` (close
-        it when done).
+        A :class:`robot.sim.Simulation`, a :class:`robot.plant.RobotPlant` (close
+        it when done) or a :class:`pipeline.recording.RecordingPlant`.
     """
+    if getattr(args, "from_recording", None) is not None:
+        return open_recording_plant(args)
     if args.sim:
         from robot.sim import Appearance, Simulation
 
@@ -90,20 +130,28 @@ def open_plant(args: argparse.Namespace, **sim_options: Any) -> Plant:
     if args.robot is None:
         raise ValueError(f"{flag} needs --robot URL (e.g. --robot /dev/ttyUSB0) to drive the robot")
     from robot.camera import open_frames
+    from robot.exabot import check_link_security
     from robot.plant import RobotPlant
+    from robot.signing import load_key
 
+    key_file = getattr(args, "robot_key", None)
+    insecure = getattr(args, "robot_insecure", False)
+    key = None if key_file is None else load_key(key_file)
+    check_link_security(args.robot, key, insecure)  # before the camera is opened
     frames = open_frames(camera=args.camera, video=args.video, images=args.images)
-    return RobotPlant.open(args.robot, frames)
+    return RobotPlant.open(args.robot, frames, key=key, insecure=insecure)
 
 
 def run_and_close(navigator: Any, plant: Plant, **run_options: Any) -> tuple[Any, Any]:
     """Drive ``navigator`` on ``plant`` with :func:`pipeline.runner.run`, then release the plant.
 
     Returns the run log and the plant's true pose at the end (None on a real robot). A
-    real robot's devices are released however the run ends.
+    real robot's devices are released however the run ends; a recording's run ends
+    when it has been played.
     """
     from pipeline.runner import run
 
+    run_options["stop_when"] = until_recording_ends(plant, run_options.get("stop_when"))
     try:
         log = run(navigator, plant, **run_options)
         return log, plant.true_pose

@@ -15,12 +15,14 @@ from __future__ import annotations
 import json
 import logging
 import sqlite3
+import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
+import zstandard
 from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
@@ -44,6 +46,7 @@ __all__ = ["Frame", "Recording", "RecordingError", "read_recording"]
 _log = logging.getLogger(__name__)
 
 _NS = 1_000_000_000
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 class RecordingError(ValueError):
@@ -150,6 +153,9 @@ def read_recording(path: str | Path, topics: Topics | None = None) -> Recording:
     for samples in (recording.frames, recording.odometry, recording.commands,
                     recording.statuses):
         samples.sort(key=lambda s: s.t_ns if isinstance(s, Frame) else s[0])
+    if not recording.frames and recording.truncated:
+        raise RecordingError(f"{path}: ends before its first complete chunk (its recorder "
+                             "stopped within about a second of starting): nothing to play")
     if not recording.frames:
         found = ", ".join(f"{t} ({k})" for t, k in sorted(recording.topics_found.items()))
         raise RecordingError(f"{path}: no frames on {topics.image} (topics: {found or 'none'}); "
@@ -200,6 +206,9 @@ def _mcap_messages(path: Path, rec: Recording) -> Iterator[tuple[str, str, int, 
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     with path.open("rb") as f:
+        f.seek(-min(len(_MCAP_MAGIC), path.stat().st_size), 2)
+        closed = f.read() == _MCAP_MAGIC  # a file its writer closed ends with the magic
+        f.seek(0)
         reader = StreamReader(f, validate_crcs=True)
         try:
             for record in reader.records:
@@ -213,11 +222,15 @@ def _mcap_messages(path: Path, rec: Recording) -> Iterator[tuple[str, str, int, 
                     channel = channels[record.channel_id]
                     yield channel.topic, rec.topics_found[channel.topic], record.log_time, \
                         bytes(record.data)
-        except EndOfFile:
+        except (EndOfFile, struct.error) as exc:  # a record cut short: the file ends in it
+            if closed:  # then a damaged length, not a kill, ran past the end
+                raise RecordingError(f"{path}: damaged MCAP file: a record runs past the "
+                                     "end of the file") from exc
             rec.truncated = True
             _log.warning("%s ends inside a record (its recorder was stopped without closing "
                          "it); reading the messages before that", path)
-        except (McapError, ValueError) as exc:  # a bad record, a chunk's checksum
+        except (McapError, ValueError, RuntimeError, zstandard.ZstdError) as exc:
+            # a bad record, a chunk's checksum or its compression (lz4 raises RuntimeError)
             raise RecordingError(f"{path}: damaged MCAP file: {exc}") from exc
 
 

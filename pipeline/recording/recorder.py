@@ -163,16 +163,19 @@ class McapRecorder:
         return self.start_ns + round(t * _NS)
 
     def _add(self, role: str, stamp_ns: int, data: bytes) -> None:
+        start = self._chunk_start_ns
+        if start is not None and stamp_ns - start >= self.max_chunk_ns:
+            # closing the chunk before this message bounds what a kill loses, and keeps
+            # the messages of one cycle (one stamp) together
+            self._writer.flush()
+            self._chunk_start_ns = None
+        if self._chunk_start_ns is None:
+            self._chunk_start_ns = stamp_ns
         channel = self._channels[role]
         self._writer.add_message(channel, log_time=stamp_ns, data=data, publish_time=stamp_ns,
                                  sequence=self._sequence[channel])
         self._sequence[channel] += 1
         self.messages += 1
-        if self._chunk_start_ns is None:
-            self._chunk_start_ns = stamp_ns
-        elif stamp_ns - self._chunk_start_ns >= self.max_chunk_ns:
-            self._writer.flush()  # closes the chunk: bounds what a kill loses
-            self._chunk_start_ns = None
 
     def write_frame(self, t: float, frame: np.ndarray) -> None:
         """Write an RGB frame (H, W, 3) uint8 taken at plant time ``t`` [s]."""
