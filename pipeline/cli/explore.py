@@ -81,6 +81,7 @@ def _start(args: argparse.Namespace) -> dict:
 def _run(args: argparse.Namespace) -> int:
     from maps.names import check_name
     from maps.store import MapStore
+    from pipeline.cli._recording import recorder_sinks
     from pipeline.hybrid.explore import Explorer
     from pipeline.path_following.navigator import make_path_navigator
     from pipeline.sinks import ProgressSink
@@ -94,7 +95,7 @@ def _run(args: argparse.Namespace) -> int:
     nav = make_path_navigator(args.method, device=args.device, acquire="auto")
     explorer = Explorer(nav, source=args.source, target=args.target, edge=args.edge)
     log, _ = run_and_close(explorer, plant, rate_hz=rate, max_time_s=args.max_time,
-                           sinks=[ProgressSink()])
+                           sinks=[ProgressSink(), *recorder_sinks(args)])
     if explorer.length_m is None or explorer.phase != "done":
         why = explorer.failure or f"no open area reached ({log.stop_reason})"
         print(f"exanav explore: nothing saved: {why}", file=sys.stderr)
