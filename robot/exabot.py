@@ -94,8 +94,8 @@ def check_link_security(url: str, key: bytes | None, insecure: bool = False) -> 
     if url.startswith("udp://") and key is None and not insecure:
         raise ValueError(
             f"{url} is a network link and has no key, so anyone could drive the robot: "
-            f"{_KEY_HELP} (--robot-key FILE here, --key FILE on the robot), or pass "
-            "--robot-insecure (insecure=True) to accept that risk"
+            f"{_KEY_HELP} (--robot-key FILE here, --key FILE on the robot), or accept "
+            "that risk with --robot-insecure (insecure=True in Python)"
         )
 
 

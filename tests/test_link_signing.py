@@ -633,3 +633,48 @@ def test_protocol_md_documents_the_signed_layout():
     assert LinkStats.FORMAT.format in text and f"{LinkStats.FORMAT.size} bytes" in text
     assert f"{SIGNATURE_BYTES}-byte signature" in text and "first 8 bytes of HMAC" in text
     assert f"stuffed: {MAX_FRAME_BYTES} bytes" in text
+
+
+# ------------------------------------------------- --robot URL on the driving commands
+def test_robot_commands_refuse_an_unsigned_udp_link(tmp_path, capsys):
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    base = ["follow", "--images", str(frames), "--device", "cpu", "--robot", "udp://127.0.0.1:9"]
+    for extra, match in [
+        ([], "exanav keygen FILE"),
+        (["--robot-key", str(tmp_path / "missing.key")], "cannot be read"),
+        (["--robot-key", str(tmp_path / "k"), "--robot-insecure"], "not allowed with"),
+    ]:
+        assert exit_status([*base, *extra]) == 2
+        err = capsys.readouterr().err
+        assert match in err and err.count("\n") == 1, extra
+
+
+def test_robot_key_signs_the_plants_link(tmp_path, udp_board):
+    import argparse
+
+    import cv2
+    import numpy as np
+
+    from pipeline.cli.plants import add_plant_arguments, open_plant
+    from robot.types import Command
+
+    fw, (host, port) = udp_board
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    cv2.imwrite(str(frames / "0.png"), np.zeros((24, 32, 3), np.uint8))
+    key_file = write_key(tmp_path / "robot.key", KEY)
+    parser = argparse.ArgumentParser()
+    add_plant_arguments(parser)
+    url = f"udp://{host}:{port}"
+    args = parser.parse_args(["--images", str(frames), "--robot", url, "--robot-key",
+                              str(key_file)])
+    plant = open_plant(args)
+    try:
+        assert plant.bot.signing is not None
+        plant.step(Command(0.2, 0.0), 0.01)
+        left, right = fw.drive.pulse_rates
+        assert left == right > 0 and fw.stats.refused == 0
+    finally:
+        plant.close()
+    assert fw.drive.pulse_rates == (0.0, 0.0)  # halted on close
