@@ -241,14 +241,24 @@ def _read_table(path: Path, columns: int | None) -> list[list[float]]:
     """Read whitespace-separated numbers, one row per non-empty line."""
     if not path.is_file():
         raise FileNotFoundError(f"ground truth {path} is missing")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: byte {exc.start} is not UTF-8 text; it needs rows of "
+                         "numbers") from None
     rows: list[list[float]] = []
-    for lineno, line in enumerate(path.read_text().splitlines(), start=1):
+    for lineno, line in enumerate(text.splitlines(), start=1):
         if not line.strip():
             continue
         try:
             values = [float(v) for v in line.split()]
         except ValueError:
-            raise ValueError(f"{path}:{lineno}: {line.strip()!r} is not a row of numbers") from None
+            raise ValueError(
+                f"{path}:{lineno}: {line.strip()[:60]!r} is not a row of numbers"
+            ) from None
+        if not all(np.isfinite(values)):
+            # offsets become pixel shifts and histogram bins: nan or inf would poison them
+            raise ValueError(f"{path}:{lineno}: {line.strip()[:60]!r} has a non-finite number")
         if columns is not None and len(values) < columns:
             raise ValueError(f"{path}:{lineno}: has {len(values)} values, needs at least {columns}")
         rows.append(values)

@@ -320,13 +320,27 @@ def available_worlds() -> list[str]:
     return sorted(p.stem for p in WORLD_DIR.glob("*.json"))
 
 
+MAX_GROUND_TEXELS = 1 << 25
+"""Most ground-map texels a world may have (extent over resolution): baking takes about
+50 bytes per texel, and the bundled worlds have at most 7 million."""
+
+
 def _xy_list(value: Any, where: str, min_len: int) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64)
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        arr = np.zeros((0, 0))
     if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < min_len:
         raise ValueError(
-            f"{where} must be a list of at least {min_len} [x, y] points; got {value!r}"
+            f"{where} must be a list of at least {min_len} [x, y] points; got {value!r:.80}"
         )
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{where} has a NaN or infinite coordinate; every one must be finite")
     return arr
+
+
+def _no_constants(token: str) -> None:
+    raise ValueError(f"{token} is not a number JSON allows")
 
 
 def _primitive(p: Any, where: str) -> RoutePrimitive:
@@ -363,22 +377,59 @@ def load_world(world: str | Path) -> WorldSpec:
                 f"world {world!r} is not bundled; choose one of {', '.join(available_worlds())} "
                 "or pass a path to a .json world file"
             )
-    data = json.loads(Path(path).read_text())
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"), parse_constant=_no_constants)
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"world {path}: not UTF-8 text (byte {exc.start})") from None
+    except (json.JSONDecodeError, ValueError, RecursionError) as exc:
+        raise ValueError(f"world {path}: not valid JSON ({exc})") from None
     return parse_world(data, source=str(path))
 
 
 def parse_world(data: dict[str, Any], source: str = "<dict>") -> WorldSpec:
-    """Validate a world dictionary (the JSON document) into a :class:`WorldSpec`."""
+    """Validate a world dictionary (the JSON document) into a :class:`WorldSpec`.
+
+    Raises
+    ------
+    ValueError
+        Naming the world, the field and the problem, for any malformed document.
+    """
     where = f"world {source}"
+    if not isinstance(data, dict):
+        raise ValueError(f"{where}: must be a JSON object, got {type(data).__name__}")
+    try:
+        return _parse_world(data, source, where)
+    except (TypeError, KeyError, AttributeError, IndexError, OverflowError) as exc:
+        # a field of the wrong JSON type deep inside: name the world and what broke
+        raise ValueError(
+            f"{where}: malformed ({type(exc).__name__}: {exc}); compare with a bundled world "
+            "in robot/sim/worlds/"
+        ) from None
+
+
+def _finite(value: Any, where: str) -> float:
+    number = float(value)
+    if not math.isfinite(number):
+        raise ValueError(f"{where}={value!r} must be a finite number")
+    return number
+
+
+def _parse_world(data: dict[str, Any], source: str, where: str) -> WorldSpec:
     for key in ("name", "extent", "start", "routes"):
         if key not in data:
             raise ValueError(f"{where}: missing required field {key!r}")
-    ext = tuple(float(v) for v in data["extent"])
+    ext = tuple(_finite(v, f"{where}: extent value") for v in data["extent"])
     if len(ext) != 4 or not (ext[2] > ext[0] and ext[3] > ext[1]):
         raise ValueError(f"{where}: extent={data['extent']!r} must be [x_min, y_min, x_max, y_max]")
     res = float(data.get("resolution_m", 0.02))
     if not 0.005 <= res <= 0.2:
         raise ValueError(f"{where}: resolution_m={res} must be in [0.005, 0.2] m")
+    texels = math.ceil((ext[2] - ext[0]) / res) * math.ceil((ext[3] - ext[1]) / res)
+    if texels > MAX_GROUND_TEXELS:
+        raise ValueError(
+            f"{where}: extent {ext} at resolution_m={res} needs {texels} ground texels, more "
+            f"than {MAX_GROUND_TEXELS}; use a smaller extent or a coarser resolution_m"
+        )
     ground = data.get("ground", "grass")
     if ground not in GROUND_MATERIALS:
         raise ValueError(f"{where}: ground={ground!r} must be one of {', '.join(GROUND_MATERIALS)}")
@@ -395,13 +446,15 @@ def parse_world(data: dict[str, Any], source: str = "<dict>") -> WorldSpec:
         width = float(s.get("width_m", 0.0))
         if kind == "path" and not width > 0:
             raise ValueError(f"{sw}: width_m={width} must be > 0 for a path")
-        surfaces.append(Surface(kind, pts, mat, width, float(s.get("edge_m", 0.12)),
-                                float(s.get("rough_m", 0.12)), bool(s.get("traversable", True)),
-                                str(s.get("name", ""))))
+        surfaces.append(Surface(kind, pts, mat, _finite(width, f"{sw}: width_m"),
+                                _finite(s.get("edge_m", 0.12), f"{sw}: edge_m"),
+                                _finite(s.get("rough_m", 0.12), f"{sw}: rough_m"),
+                                bool(s.get("traversable", True)), str(s.get("name", ""))))
     start = data["start"]
-    if len(start) != 3:
+    if not isinstance(start, list) or len(start) != 3:
         raise ValueError(f"{where}: start={start!r} must be [x, y, theta_deg]")
-    start_pose = Pose2D(float(start[0]), float(start[1]), math.radians(float(start[2])))
+    start_pose = Pose2D(*(_finite(v, f"{where}: start value") for v in start[:2]),
+                        math.radians(_finite(start[2], f"{where}: start theta_deg")))
     routes = {}
     for name, r in data["routes"].items():
         rw = f"{where}: routes.{name}"
@@ -420,16 +473,21 @@ def parse_world(data: dict[str, Any], source: str = "<dict>") -> WorldSpec:
                      for k, w in enumerate(data.get("walkways", [])))
     objects = tuple(_expand_objects(data.get("objects", []), where))
     ceiling = data.get("ceiling")
-    if ceiling is not None and not float(ceiling.get("height_m", 0)) > 0:
-        raise ValueError(f"{where}: ceiling.height_m must be > 0 (or ceiling null)")
+    if ceiling is not None and not 0 < _finite(ceiling.get("height_m", 0),
+                                               f"{where}: ceiling.height_m") < 1000:
+        raise ValueError(f"{where}: ceiling.height_m must be in (0, 1000) m (or ceiling null)")
+    fog_m = _finite(data.get("fog_m", 80.0), f"{where}: fog_m")
+    if fog_m < 0:
+        raise ValueError(f"{where}: fog_m={fog_m} must be >= 0 (0 disables fog)")
     return WorldSpec(
         name=str(data["name"]), description=str(data.get("description", "")),
         seed=int(data.get("seed", 0)), extent=ext, resolution_m=res, ground=ground,
         surfaces=tuple(surfaces), objects=objects, start=start_pose, routes=routes,
-        walkways=walkways, fog_m=float(data.get("fog_m", 80.0)), ceiling=ceiling, source=source,
+        walkways=walkways, fog_m=fog_m, ceiling=ceiling, source=source,
     )
 
 
+_MAX_ROW_COUNT = 10000  # objects in one row: the bundled worlds have at most a few dozen
 _OBJECT_TYPES = ("tree", "bush", "wall", "building", "hedge", "door", "poster", "pole", "row")
 
 
@@ -442,13 +500,14 @@ def _expand_objects(objects: list[dict[str, Any]], where: str) -> list[dict[str,
         if t not in _OBJECT_TYPES:
             raise ValueError(f"{ow}: type={t!r} must be one of {', '.join(_OBJECT_TYPES)}")
         if t == "row":
-            a = np.asarray(obj["from"], float)
-            b = np.asarray(obj["to"], float)
+            a, b = _xy_list([obj.get("from"), obj.get("to")], f"{ow}.from/to", 2)
             count = int(obj.get("count", 2))
-            if count < 1:
-                raise ValueError(f"{ow}: count={count} must be >= 1")
+            if not 1 <= count <= _MAX_ROW_COUNT:
+                raise ValueError(f"{ow}: count={count} must be in 1..{_MAX_ROW_COUNT}")
             rng = np.random.default_rng(np.random.SeedSequence([k, 0x50]))
             jit = float(obj.get("jitter_m", 0.0))
+            if not 0.0 <= jit <= 100.0:
+                raise ValueError(f"{ow}: jitter_m={jit} must be in [0, 100] m")
             for m in range(count):
                 s = 0.5 if count == 1 else m / (count - 1)
                 p = a + s * (b - a) + rng.uniform(-jit, jit, 2)
@@ -457,16 +516,31 @@ def _expand_objects(objects: list[dict[str, Any]], where: str) -> list[dict[str,
                 item.setdefault("variant", m)
                 if "height_m" in item:
                     item["height_m"] = float(item["height_m"]) * float(rng.uniform(0.85, 1.15))
-                out.append(item)
+                out.append(_check_object(item, f"{ow}.of"))
             continue
-        if t in ("tree", "bush", "pole"):
-            _xy_list([obj.get("at")], f"{ow}.at", 1)
-        elif t == "building":
-            _xy_list(obj.get("footprint"), f"{ow}.footprint", 3)
-        else:
-            _xy_list([obj.get("from"), obj.get("to")], f"{ow}.from/to", 2)
-        out.append(dict(obj))
+        out.append(_check_object(obj, ow))
     return out
+
+
+def _check_object(obj: dict[str, Any], ow: str) -> dict[str, Any]:
+    """Check one object that is not a row: its type and where it stands."""
+    t = obj.get("type")
+    if t not in _OBJECT_TYPES or t == "row":
+        raise ValueError(f"{ow}: type={t!r} must be one of {', '.join(_OBJECT_TYPES[:-1])}")
+    if t in ("tree", "bush", "pole"):
+        _xy_list([obj.get("at")], f"{ow}.at", 1)
+    elif t == "building":
+        _xy_list(obj.get("footprint"), f"{ow}.footprint", 3)
+    else:
+        _xy_list([obj.get("from"), obj.get("to")], f"{ow}.from/to", 2)
+    for key, value in obj.items():
+        numbers = value if isinstance(value, list) else [value]
+        if key.endswith("_m") and not all(
+            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+            for v in numbers
+        ):
+            raise ValueError(f"{ow}: {key}={value!r:.60} must be finite numbers [m]")
+    return dict(obj)
 
 
 # ---------------------------------------------------------------- baked world
