@@ -174,6 +174,5 @@ def test_cli_margin_none(dataset, capsys):
     args = ["eval-features", str(dataset.root), "--features", "orb", "--counts", "200"]
     assert main([*args, "--margin", "none", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["config"]["margin"] is None
-    with pytest.raises(SystemExit):
-        main([*args, "--margin", "two"])
+    assert main([*args, "--margin", "two"]) == 2
     assert "'two' must be an integer e >= 0 (e.g. 2) or 'none'" in capsys.readouterr().err

@@ -234,8 +234,7 @@ def test_cli_json_and_errors(sets, capsys):
     (bad / "season_01" / "000000001.png").write_bytes(b"\x89PNG broken")
     assert main(["eval-features", str(bad), "--features", "orb", "--counts", "100"]) == 2
     assert "season_01/000000001.png cannot be read" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        main(["eval-features", str(bad), "--method", "ransac"])
+    assert main(["eval-features", str(bad), "--method", "ransac"]) == 2
     assert "invalid choice: 'ransac'" in capsys.readouterr().err
 
 

@@ -121,9 +121,18 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the ``exanav`` command line and return its exit code."""
+    """Run the ``exanav`` command line and return its exit code.
+
+    A command line argparse refuses returns 2 (its one-line message is on stderr);
+    ``--help`` and ``--version`` exit with status 0 as argparse does.
+    """
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:
+        if not exc.code:
+            raise
+        return exc.code if isinstance(exc.code, int) else 2
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     if getattr(args, "func", None) is None:

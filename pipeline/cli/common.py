@@ -14,6 +14,7 @@ import math
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
 from typing import Any, NoReturn, TextIO, TypeVar
 
 __all__ = [
@@ -24,9 +25,13 @@ __all__ = [
     "add_seed_argument",
     "finite_float",
     "float_in",
+    "input_dir",
+    "input_file",
     "int_in",
     "nonnegative_float",
     "nonnegative_int",
+    "output_dir",
+    "output_file",
     "port",
     "positive_float",
     "positive_int",
@@ -136,6 +141,50 @@ def int_in(low: int, high: int, unit: str = "") -> Callable[[str], int]:
 
     parse.__name__ = f"integer in {low}..{high}"
     return parse
+
+
+def _path(text: str) -> Path:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("is empty; give a file or folder name")
+    return Path(text)
+
+
+def output_file(text: str) -> Path:
+    """Parse a file to write: a new file, or an existing regular file (never a device)."""
+    path = _path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a folder; give a file name")
+    if path.exists() and not path.is_file():
+        # the file is replaced by renaming over it: a device or pipe would be destroyed
+        raise argparse.ArgumentTypeError(f"{text} is not a regular file; give a file name")
+    return path
+
+
+def output_dir(text: str) -> Path:
+    """Parse a folder to write into: a new folder, or an existing one."""
+    path = _path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} exists and is not a folder; give a folder")
+    return path
+
+
+def input_file(text: str) -> Path:
+    """Parse a file to read: it must exist and be a regular file."""
+    path = _path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a folder; give a file")
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"{text}: no such file")
+    return path
+
+
+def input_dir(text: str) -> Path:
+    """Parse a folder to read: it must exist."""
+    path = _path(text)
+    if not path.is_dir():
+        what = "is a file; give a folder" if path.exists() else "no such folder"
+        raise argparse.ArgumentTypeError(f"{text}: {what}")
+    return path
 
 
 def port(text: str) -> int:

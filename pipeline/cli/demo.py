@@ -19,7 +19,8 @@ import cv2
 import numpy as np
 
 from maps.atomic import atomic_write_bytes, atomic_write_text
-from pipeline.cli.common import add_device_argument
+from pipeline.cli._imagefiles import check_image_file
+from pipeline.cli.common import add_device_argument, input_file, int_in, output_dir
 
 __all__ = ["register", "run_demo"]
 
@@ -31,9 +32,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="run the perception kernels on a bundled photo; write an overlay and timings",
         description=__doc__,
     )
-    parser.add_argument("--image", type=Path, default=None, help="another RGB image to use")
-    parser.add_argument("--out", type=Path, default=Path("demo-output"), help="output folder")
-    parser.add_argument("--repeat", type=int, default=20, help="timed repetitions per stage")
+    parser.add_argument("--image", type=input_file, default=None, help="another RGB image to use")
+    parser.add_argument("--out", type=output_dir, default=Path("demo-output"),
+                        help="output folder (demo-output)")
+    parser.add_argument("--repeat", type=int_in(1, 10000), default=20,
+                        help="timed repetitions per stage (20)")
     add_device_argument(parser)
     parser.set_defaults(func=_main)
 
@@ -46,6 +49,7 @@ def _load_image(path: Path | None) -> tuple[np.ndarray, str]:
     else:
         if not path.is_file():
             raise FileNotFoundError(f"--image {path}: no such file; give an RGB image file")
+        check_image_file(path, f"--image {path}")
         data = np.fromfile(path, np.uint8)
         name = str(path)
     bgr = cv2.imdecode(data, cv2.IMREAD_COLOR)

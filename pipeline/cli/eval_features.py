@@ -17,7 +17,18 @@ import os
 from collections.abc import Sequence
 from typing import Any
 
-from pipeline.cli.common import add_device_argument, add_seed_argument, print_json, progress
+from pipeline.cli.common import (
+    add_device_argument,
+    add_seed_argument,
+    float_in,
+    input_dir,
+    int_in,
+    nonnegative_int,
+    output_dir,
+    positive_float,
+    print_json,
+    progress,
+)
 
 __all__ = ["eval_features", "register", "run_eval"]
 
@@ -143,6 +154,7 @@ def run_eval(
         **PROTOCOLS[protocol],
     )
     data = load_dataset(dataset)
+    _check_images(data)
 
     def bar(stream: Any, total: int) -> Any:
         return progress(stream, total=total, label="eval-features")
@@ -164,6 +176,15 @@ def run_eval(
     return result, out
 
 
+def _check_images(data: Any) -> None:
+    """Refuse, before the study allocates anything, images outside the size limits."""
+    from pipeline.cli._imagefiles import check_image_file
+
+    for place in data.images:
+        for ref in place:
+            check_image_file(ref.path, f"image {ref.path}")
+
+
 def _csv_list(text: str) -> list[str]:
     items = [t.strip() for t in text.split(",") if t.strip()]
     if not items:
@@ -172,12 +193,23 @@ def _csv_list(text: str) -> list[str]:
 
 
 def _int_list(text: str) -> list[int]:
+    """Comma-separated integers, each 1..100000."""
+    one = int_in(1, 100000)
     try:
-        values = [int(t) for t in _csv_list(text)]
-    except ValueError:
+        values = [one(t) for t in _csv_list(text)]
+    except argparse.ArgumentTypeError:
         raise argparse.ArgumentTypeError(
-            f"{text!r} must be comma-separated integers, e.g. 1000,1600"
+            f"{text!r} must be comma-separated integers from 1 to 100000, e.g. 1000,1600"
         ) from None
+    return values
+
+
+def _star(text: str) -> list[int]:
+    """STAR's four integers MAX,LP,LB,NMS."""
+    values = _int_list(text)
+    if len(values) != 4:
+        raise argparse.ArgumentTypeError(f"{text!r} must be 4 integers MAX,LP,LB,NMS "
+                                         "(e.g. 45,10,8,5)")
     return values
 
 
@@ -185,8 +217,8 @@ def _margin(text: str) -> int | None:
     if text.strip().lower() == "none":
         return None
     try:
-        return int(text)
-    except ValueError:
+        return nonnegative_int(text)
+    except argparse.ArgumentTypeError:
         raise argparse.ArgumentTypeError(
             f"{text!r} must be an integer e >= 0 (e.g. 2) or 'none'"
         ) from None
@@ -203,7 +235,8 @@ def register(sub: argparse._SubParsersAction) -> None:
             "judged Correct/Incorrect/Failure at 20 px, 35 px and 2 degrees."
         ),
     )
-    parser.add_argument("dataset", help="dataset directory (5x12 or GRIEF season_XX layout)")
+    parser.add_argument("dataset", type=input_dir,
+                        help="dataset directory (5x12 or GRIEF season_XX layout)")
     parser.add_argument(
         "--features",
         type=_csv_list,
@@ -218,12 +251,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=f"features per image, comma-separated ({','.join(map(str, DEFAULT_COUNTS))})",
     )
     parser.add_argument("--method", choices=sorted(_METHODS), default="histogram")
-    parser.add_argument("--workers", type=int, default=1, help="local processes (1)")
+    parser.add_argument("--workers", type=int_in(1, 1024), default=1, help="local processes (1)")
     parser.add_argument(
         "--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address"
     )
     parser.add_argument(
-        "--px-per-degree", type=float, default=35.0, help="pixels per degree of yaw (35)"
+        "--px-per-degree", type=positive_float, default=35.0,
+        help="pixels per degree of yaw (35)"
     )
     parser.add_argument(
         "--protocol",
@@ -240,13 +274,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--hfov-deg",
-        type=float,
+        type=float_in(1.0, 179.0, "degrees"),
         default=None,
         help="horizontal FOV for the derived epipolar intrinsics (default: from px/deg)",
     )
     parser.add_argument(
         "--star",
-        type=_int_list,
+        type=_star,
         default=[45, 10, 8, 5],
         metavar="MAX,LP,LB,NMS",
         help="STAR max size, line thresholds (projected, binarized), non-max size "
@@ -273,7 +307,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--knn",
-        type=int,
+        type=int_in(1, 1000),
         default=4,
         metavar="K",
         help="neighbours per feature for --voting knn (4, chosen by leave-one-location-out)",
@@ -281,7 +315,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_device_argument(parser)
     add_seed_argument(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--report", default=None, metavar="DIR", help="write CSV/PNG/Markdown")
+    parser.add_argument("--report", type=output_dir, default=None, metavar="DIR",
+                        help="write CSV/PNG/Markdown")
     parser.set_defaults(func=_run)
 
 

@@ -14,7 +14,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from pipeline.cli.common import add_device_argument, add_follower_arguments, print_json
+from pipeline.cli.common import (
+    add_device_argument,
+    add_follower_arguments,
+    input_dir,
+    output_dir,
+    print_json,
+)
 
 __all__ = ["register"]
 
@@ -27,12 +33,25 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("dataset", type=Path, metavar="DATASET", help="dataset folder")
+    parser.add_argument("dataset", type=input_dir, metavar="DATASET", help="dataset folder")
     add_follower_arguments(parser, default_method="robust")
     add_device_argument(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--report", type=Path, metavar="DIR", help="write overlays and tables")
+    parser.add_argument("--report", type=output_dir, metavar="DIR",
+                        help="write overlays and tables")
     parser.set_defaults(func=_main)
+
+
+def _check_images(dataset: Path) -> None:
+    """Refuse, before the follower allocates anything, images outside the size limits."""
+    from pipeline.cli._imagefiles import check_image_file
+
+    for sub in ("images", "masks", "unlabelled"):
+        folder = dataset / sub
+        if folder.is_dir():
+            for path in sorted(folder.iterdir()):
+                if path.is_file():
+                    check_image_file(path, f"image {path}")
 
 
 def _main(args: argparse.Namespace) -> int:
@@ -42,6 +61,7 @@ def _main(args: argparse.Namespace) -> int:
 
     if not args.dataset.is_dir():
         raise FileNotFoundError(f"DATASET {args.dataset}: no such folder")
+    _check_images(args.dataset)
     config = method_config(args.method, segmenter=args.segmenter or "auto")
     follower = PathFollower(config, device=args.device)
     report = evaluate_dataset(follower, args.dataset, report_dir=args.report, method=args.method)

@@ -22,7 +22,14 @@ import time
 import tty
 from pathlib import Path
 
-from pipeline.cli.common import UsageError, port, print_json
+from pipeline.cli.common import (
+    UsageError,
+    float_in,
+    int_in,
+    port,
+    positive_float,
+    print_json,
+)
 
 __all__ = ["register"]
 
@@ -58,14 +65,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="--udp without a key: obey unsigned frames from anyone who can reach the port",
     )
     parser.add_argument(
-        "--duration", type=float, default=None, help="stop after this many seconds (default: run)"
+        "--duration", type=positive_float, default=None,
+        help="stop after this many seconds (default: run)",
     )
-    parser.add_argument("--sonar-mm", type=int, default=0, help="constant sonar reading [mm]")
+    parser.add_argument("--sonar-mm", type=int_in(0, 65535, "mm"), default=0,
+                        help="constant sonar reading [mm]")
     parser.add_argument(
-        "--ir-mm", type=int, default=0, help="constant reading of all 8 rangefinders [mm]"
+        "--ir-mm", type=int_in(0, 65535, "mm"), default=0,
+        help="constant reading of all 8 rangefinders [mm]",
     )
     parser.add_argument(
-        "--battery-v", type=float, default=7.4, help="motor battery voltage [V] (7.4)"
+        "--battery-v", type=float_in(0.0, 65.535, "V"), default=7.4,
+        help="motor battery voltage [V] (7.4)",
     )
     parser.add_argument("--bumper", action="store_true", help="hold the front bumpers pressed")
     parser.set_defaults(func=_run)

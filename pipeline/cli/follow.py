@@ -41,6 +41,7 @@ import cv2
 import numpy as np
 
 from maps.atomic import atomic_write_bytes
+from pipeline.cli._imagefiles import check_image_file
 from pipeline.cli._recording import (
     add_from_recording_argument,
     add_record_arguments,
@@ -50,6 +51,13 @@ from pipeline.cli.common import (
     add_device_argument,
     add_follower_arguments,
     add_seed_argument,
+    float_in,
+    input_dir,
+    input_file,
+    nonnegative_int,
+    output_dir,
+    positive_float,
+    positive_int,
     print_json,
     progress,
 )
@@ -82,9 +90,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     src = parser.add_mutually_exclusive_group(required=True)
-    src.add_argument("--images", type=Path, metavar="DIR", help="folder of RGB images")
-    src.add_argument("--video", type=Path, metavar="FILE", help="video file")
-    src.add_argument("--camera", type=int, metavar="INDEX", help="camera index (0, 1, ...)")
+    src.add_argument("--images", type=input_dir, metavar="DIR", help="folder of RGB images")
+    src.add_argument("--video", type=input_file, metavar="FILE", help="video file")
+    src.add_argument("--camera", type=nonnegative_int, metavar="INDEX",
+                     help="camera index (0, 1, ...)")
     src.add_argument("--sim", metavar="WORLD",
                      help="drive the simulated robot in closed loop (campus, corridor, plaza, "
                           "square)")
@@ -95,14 +104,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         "with the frames of --camera, --video or --images",
     )
     add_robot_key_arguments(parser)
-    parser.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ, metavar="HZ",
+    parser.add_argument("--rate", type=float_in(0.1, 100.0, "Hz"), default=DEFAULT_RATE_HZ,
+                        metavar="HZ",
                         help=f"loop rate of --sim and --robot [Hz] (default {DEFAULT_RATE_HZ:g})")
     parser.add_argument(
-        "--max-time", type=float, default=None, metavar="S",
+        "--max-time", type=positive_float, default=None, metavar="S",
         help=f"end a --sim or --robot run after S seconds (default: {DEFAULT_SIM_TIME_S:g} "
         "simulated, no limit on a robot)",
     )
-    parser.add_argument("--out", type=Path, metavar="DIR",
+    parser.add_argument("--out", type=output_dir, metavar="DIR",
                         help="--sim/--robot: write trajectory.csv/png and summary.json here")
     add_record_arguments(parser)
     add_topic_argument(parser)
@@ -110,23 +120,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_follower_arguments(parser, default_method="thesis")
     parser.add_argument(
         "--temporal",
-        type=float,
+        type=float_in(0.0, 1.0),
         default=0.0,
         metavar="ALPHA",
         help="smooth the horizon and the mask over frames with this weight of the "
         "current frame, in (0, 1] (default 0: every frame on its own; 0.4 suggested)",
     )
     add_device_argument(parser)
-    parser.add_argument("--overlay-dir", type=Path, metavar="DIR", help="write overlays here")
-    parser.add_argument("--mask-dir", type=Path, metavar="DIR", help="write path masks here")
+    parser.add_argument("--overlay-dir", type=output_dir, metavar="DIR",
+                        help="write overlays here")
+    parser.add_argument("--mask-dir", type=output_dir, metavar="DIR", help="write path masks here")
     parser.add_argument("--json", action="store_true", help="one JSON object per frame")
     parser.add_argument(
-        "--max-frames", type=int, default=None, metavar="N", help="stop after N frames"
+        "--max-frames", type=positive_int, default=None, metavar="N", help="stop after N frames"
     )
     parser.set_defaults(func=_main)
 
 
 def _read_image(path: Path) -> np.ndarray:
+    check_image_file(path, "the image")
     data = np.fromfile(path, np.uint8)
     bgr = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
     if bgr is None:

@@ -16,10 +16,17 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from pathlib import Path
 from typing import Any
 
-from pipeline.cli.common import print_json
+from pipeline.cli.common import (
+    UsageError,
+    finite_float,
+    int_in,
+    output_dir,
+    positive_float,
+    positive_int,
+    print_json,
+)
 from pipeline.cli.plants import rate_hz, run_and_close
 from pipeline.cli.teach import (
     add_source_arguments,
@@ -41,10 +48,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--map", required=True, metavar="NAME", help="map to replay")
     add_source_arguments(parser)
-    parser.add_argument("--loops", type=int, default=1, help="traverse the route N times")
+    parser.add_argument("--loops", type=int_in(1, 10000), default=1,
+                        help="traverse the route N times")
     parser.add_argument(
         "--start-right",
-        type=float,
+        type=finite_float,
         default=0.0,
         metavar="M",
         help="--sim only: start this far right of the world's start [m]",
@@ -59,22 +67,25 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="also correct the distance counter from landmark rows (beyond Algorithm 5)",
     )
-    parser.add_argument("--speed", type=float, default=0.3, help="forward speed [m/s] (0.3)")
+    parser.add_argument("--speed", type=positive_float, default=0.3,
+                        help="forward speed [m/s] (0.3)")
     parser.add_argument(
         "--lost-timeout",
-        type=float,
+        type=positive_float,
         default=10.0,
         help="stop after this long without lock [s] (10)",
     )
     parser.add_argument(
         "--overlay",
-        type=Path,
+        type=output_dir,
         default=None,
         metavar="DIR",
         help="write figure 5.2 overlays as PNG into DIR",
     )
-    parser.add_argument("--overlay-every", type=int, default=5, metavar="N")
-    parser.add_argument("--max-steps", type=int, default=100000, help="safety limit on frames")
+    parser.add_argument("--overlay-every", type=positive_int, default=5, metavar="N",
+                        help="write every N-th frame's overlay (5)")
+    parser.add_argument("--max-steps", type=positive_int, default=100000,
+                        help="safety limit on frames (100000)")
     parser.add_argument("--method", choices=("thesis", "robust"), default="robust",
                         help="hybrid maps: the path follower's preset on the edges (robust)")
     parser.add_argument("--edge-end", choices=("open-area", "odometry"), default="open-area",
@@ -108,12 +119,10 @@ def _run(args: argparse.Namespace) -> int:
         return run_hybrid_replay(args)
     route = store.load(args.map)
     if args.start_right and not args.sim:
-        raise ValueError("--start-right moves the simulated robot; use it with --sim WORLD")
-    if args.max_steps < 1:
-        raise ValueError(f"--max-steps={args.max_steps} must be >= 1 frames")
+        raise UsageError("--start-right moves the simulated robot; use it with --sim WORLD")
     extractor = make_extractor(args)
     if extractor.scheme != route.scheme:
-        raise ValueError(
+        raise UsageError(
             f"map {args.map!r} was taught with --scheme {route.scheme}; replay with the same scheme"
         )
     config = ReplayConfig(

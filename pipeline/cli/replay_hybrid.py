@@ -33,7 +33,7 @@ def _status(record: Any) -> str:
 def run_hybrid_replay(args: argparse.Namespace) -> int:
     """Replay the hybrid map ``args.map``; return the exit status."""
     from maps.store import MapStore
-    from pipeline.cli.common import print_json
+    from pipeline.cli.common import UsageError, print_json
     from pipeline.cli.plants import rate_hz, run_and_close
     from pipeline.cli.teach import build_plant, build_sinks, make_extractor
     from pipeline.hybrid.navigator import make_hybrid_navigator
@@ -43,13 +43,11 @@ def run_hybrid_replay(args: argparse.Namespace) -> int:
     from pipeline.sinks import OverlaySink
 
     if args.no_correction:
-        raise ValueError("--no-correction replays a landmark map by odometry alone; a hybrid "
+        raise UsageError("--no-correction replays a landmark map by odometry alone; a hybrid "
                          f"map ({args.map!r}) always corrects (drop --no-correction)")
     tmap = MapStore(args.maps_dir).load_topological(args.map)
     if args.start_right and not args.sim:
-        raise ValueError("--start-right moves the simulated robot; use it with --sim WORLD")
-    if args.max_steps < 1:
-        raise ValueError(f"--max-steps={args.max_steps} must be >= 1 frames")
+        raise UsageError("--start-right moves the simulated robot; use it with --sim WORLD")
     hz = rate_hz(args)
     extractor = make_extractor(args)
     config = ReplayConfig(

@@ -16,7 +16,14 @@ import math
 import cv2
 
 from maps.atomic import atomic_write_bytes
-from pipeline.cli.common import add_device_argument, add_seed_argument, print_json
+from pipeline.cli.common import (
+    add_device_argument,
+    add_seed_argument,
+    float_in,
+    output_dir,
+    output_file,
+    print_json,
+)
 
 __all__ = ["register"]
 
@@ -40,7 +47,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="robot pose: x, y [m] and heading THETA [deg, CCW from +x] "
         "(default: the world's start pose)",
     )
-    view.add_argument("--out", required=True, metavar="FILE.png", help="output PNG")
+    view.add_argument("--out", type=output_file, required=True, metavar="FILE.png",
+                      help="output PNG")
     view.add_argument("--size", default="320x240", choices=("320x240", "640x480"),
                       help="image size (default 320x240)")
     add_device_argument(view)
@@ -55,9 +63,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     drive.add_argument("world", metavar="WORLD", help="campus, corridor, plaza, square or a .json")
     drive.add_argument("--route", default=None, help="route name (default: the world's first)")
-    drive.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    drive.add_argument("--rate", type=float, default=15.0, help="camera/control rate [Hz] (15)")
-    drive.add_argument("--speed", type=float, default=0.3, help="forward speed [m/s] (0.3)")
+    drive.add_argument("--out", type=output_dir, required=True, metavar="DIR",
+                       help="output directory")
+    drive.add_argument("--rate", type=float_in(0.1, 100.0, "Hz"), default=15.0,
+                       help="camera/control rate [Hz], 0.1 to 100 (15)")
+    drive.add_argument("--speed", type=float_in(0.01, 2.0, "m/s"), default=0.3,
+                       help="forward speed [m/s] (0.3)")
     drive.add_argument("--render", action="store_true",
                        help="render every camera frame too (slower; the navigator ignores them)")
     add_device_argument(drive)

@@ -24,7 +24,6 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from pathlib import Path
 from typing import Any
 
 from pipeline.cli._mapsave import add_overwrite_argument, check_target, save_map
@@ -32,6 +31,7 @@ from pipeline.cli.common import (
     UsageError,
     add_device_argument,
     int_in,
+    output_file,
     print_json,
 )
 from pipeline.cli.maps import add_maps_dir_argument
@@ -73,7 +73,7 @@ def add_source_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--jsonl",
-        type=Path,
+        type=output_file,
         default=None,
         metavar="FILE",
         help="write one JSON object per step (command, status, poses, timings) to FILE",
