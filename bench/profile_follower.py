@@ -1,8 +1,7 @@
 """Where a path-follower frame spends its time: stage medians and the host's hot functions.
 
 Run: ``python bench/profile_follower.py [--device cuda:0] [--frames 200]``. For each
-method and for the fused and unfused device work (:mod:`pipeline.path_following.fused`)
-it prints the median of every stage over the frames, the median frame time, and the ten
+preset and segmenter it prints the median of every stage over the frames, the median frame time, and the ten
 functions with the most own time under :mod:`cProfile` (a second pass: profiling slows
 the host, so its times are only for ranking). Complements ``bench/test_bench_follow.py``,
 which writes the results table; this script writes nothing.
@@ -32,10 +31,9 @@ def _frame(width: int, height: int) -> np.ndarray:
     return np.ascontiguousarray(cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA))
 
 
-def profile(device: str, method: str, fused: bool, frame: np.ndarray, n: int) -> None:
+def profile(device: str, method: str, segmenter: str, frame: np.ndarray, n: int) -> None:
     """Print the stage medians and the host profile of one configuration."""
-    follower = PathFollower(method_config(method, segmenter="quickshift"), device=device,
-                            fused=fused)  # fmt: skip
+    follower = PathFollower(method_config(method, segmenter=segmenter), device=device)
     for _ in range(5):  # compile, allocate, record graphs
         follower.step(frame)
     stages: dict[str, list[float]] = {name: [] for name in STAGES}
@@ -47,7 +45,7 @@ def profile(device: str, method: str, fused: bool, frame: np.ndarray, n: int) ->
         for name in STAGES:
             stages[name].append(out.timings_ms[name])
     med = {name: float(np.median(v)) for name, v in stages.items()}
-    print(f"\n== {method}, fused={fused}, {device}, {frame.shape[1]}x{frame.shape[0]}: "
+    print(f"\n== {method}, {segmenter}, {device}, {frame.shape[1]}x{frame.shape[0]}: "
           f"frame median {np.median(totals):.3f} ms (min {np.min(totals):.3f}), "
           f"status {out.status}, K {out.info['n_segments']}")  # fmt: skip
     print("   " + "  ".join(f"{k} {v:.3f}" for k, v in med.items()))
@@ -73,8 +71,8 @@ def main() -> None:
     w, h = (int(v) for v in args.size.lower().split("x"))
     frame = _frame(w, h)
     for method in ("thesis", "robust"):
-        for fused in (True, False):
-            profile(device, method, fused, frame, args.frames)
+        for segmenter in ("quickshift", "graph"):
+            profile(device, method, segmenter, frame, args.frames)
 
 
 if __name__ == "__main__":

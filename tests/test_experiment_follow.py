@@ -238,9 +238,7 @@ def test_settings_pick_the_followers_method():
     from pipeline.path_following.config import ROBUST
 
     cfg = FollowSettings(method="robust", follower={"opening_ksize": 5}).follower_config()
-    for name, value in ROBUST.items():
-        assert getattr(cfg, name) == value
-    assert cfg.opening_ksize == 5
+    assert cfg == ROBUST.replace(opening_ksize=5) and ROBUST.opening_ksize != 5
 
 
 def test_settings_robot_overrides():

@@ -105,6 +105,7 @@ def test_robust_method_keeps_the_synthetic_scenes(device):
         scene = make_scene(kind, 320, 240, seed=7)
         result = follower.step(scene.image)
         assert iou(result.mask, scene.mask) >= 0.9, kind
-    assert set(ROBUST) <= set(method_config("thesis").__dataclass_fields__)
+    assert method_config("robust") == ROBUST != method_config("thesis")
+    assert method_config("robust", segmenter="graph") == ROBUST.replace(segmenter="graph")
     with pytest.raises(ValueError, match="method='magic'"):
         method_config("magic")

@@ -136,7 +136,9 @@ def test_injected_clock_gives_exact_timings(device):
         PathFollowerConfig(segmenter="graph"), device=device, clock=lambda: float(next(ticks))
     )
     out = follower.step(make_scene("straight", 160, 120).image)
-    assert out.timings_ms == pytest.approx({name: 2.0 for name in STAGES})
+    # The blur and the HSV of the crop run inside the segment stage's device work.
+    fused = {"blur": 0.0, "rgb2hsv2": 0.0}
+    assert out.timings_ms == pytest.approx({name: fused.get(name, 2.0) for name in STAGES})
 
 
 @requires_graph

@@ -1,6 +1,6 @@
-"""Tests of the issue 6 additions to the path follower.
+"""Tests of the robust preset's additions to the path follower.
 
-Centre-weighted ROI coverage, the texture channel, temporal consistency across the frames
+Centre-weighted ROI coverage, temporal consistency across the frames
 of a rendered campus sequence (:class:`robot.sim.Simulation`), and the follower against
 the simulator's own path mask.
 """
@@ -14,15 +14,8 @@ import pytest
 from pipeline.path_following import PathFollower, PathFollowerConfig
 from pipeline.path_following.config import method_config
 from pipeline.path_following.follower import centre_weighted_roi_count
-from pipeline.path_following.model import (
-    PathModel,
-    SegmentModels,
-    blanket_models,
-    build_path_model,
-    classify_segments,
-    match_segments,
-)
-from pipeline.path_following.texture import TextureStats, local_contrast, texture_distance_sq
+from pipeline.path_following.model import PathModel, SegmentModels, build_path_model
+from tests.path_refs import blanket_models, classify_segments, match_segments
 from tests.scenes import iou
 
 #: Frame sizes per segmenter: Quick shift at 160x120 keeps the CPU suite fast.
@@ -66,88 +59,18 @@ def test_centre_weighting_drops_verge_at_the_roi_side_below_coverage():
     assert path_w.models.mean[0, 0] == 30.0
 
 
-# -- texture channel --------------------------------------------------------------------------
-def test_local_contrast_separates_texture_and_ignores_brightness(rng):
-    flat = np.full((40, 40, 3), 120, np.uint8)
-    grain = np.clip(120 + rng.normal(0, 30, (40, 40, 1)), 0, 255).repeat(3, 2).astype(np.uint8)
-    t_flat = local_contrast(flat)
-    t_grain = local_contrast(grain)
-    assert t_grain[10:30, 10:30].mean() > t_flat[10:30, 10:30].mean() + 1.0
-    # Half the light (a shadow): the contrast changes little against the texture gap.
-    shadow = (grain.astype(np.float32) * 0.5).round().astype(np.uint8)
-    gap = t_grain[10:30, 10:30].mean() - t_flat[10:30, 10:30].mean()
-    assert abs(local_contrast(shadow)[10:30, 10:30].mean() - t_grain[10:30, 10:30].mean()) < (
-        0.35 * gap
-    )
-    with pytest.raises(ValueError, match="uint8 RGB"):
-        local_contrast(flat[..., 0])
-    with pytest.raises(ValueError, match="ksize=4"):
-        local_contrast(flat, 4)
-
-
-def test_texture_stats_pool_and_distance():
-    labels = np.array([[0, 0, 1, 1], [0, 0, 1, 2]])
-    tex = np.array([[1.0, 1.0, 3.0, 5.0], [1.0, 1.0, 4.0, 9.0]])
-    st = TextureStats.from_labels(labels, tex, 3)
-    np.testing.assert_allclose(st.count, [4, 3, 1])
-    np.testing.assert_allclose(st.mean, [1.0, 4.0, 9.0])
-    np.testing.assert_allclose(st.var, [0.0, 2.0 / 3.0, 0.0])
-    pooled = st.pool([np.array([0, 1])])
-    assert pooled.mean[0] == pytest.approx(16.0 / 7.0)
-    d2 = texture_distance_sq(st, pooled, floor=0.5)
-    assert d2.shape == (3, 1)
-    assert d2[2, 0] == pytest.approx((9.0 - 16.0 / 7.0) ** 2 / max(pooled.var[0], 0.5))
-    with pytest.raises(ValueError, match="floor=0"):
-        texture_distance_sq(st, pooled, floor=0.0)
-    with pytest.raises(ValueError, match="one shape"):
-        TextureStats.from_labels(labels, tex[:, :3], 3)
-
-
-def test_extra_channel_distances_veto_classification():
-    models = SegmentModels(
-        np.array([10.0, 10.0]),
-        np.array([[30.0, 0.4, 0.6], [30.0, 0.4, 0.6]]),
-        np.array([np.diag([4.0, 1e-3, 1e-3])] * 2),
-        np.array([10.0, 0.0]),
-    )
-    path = build_path_model(models, 10, merge_floor=(4.0, 1e-4, 1e-4), coverage=0.1)
-    kw = {"classify_floor": (4.0, 1e-4, 1e-4)}
-    assert classify_segments(models, path, **kw).tolist() == [True, True]
-    extra = np.array([[0.0], [5.0]])  # the second segment's texture is far
-    assert classify_segments(models, path, extra_d2=extra, **kw).tolist() == [True, False]
-    with pytest.raises(ValueError, match="extra_d2 has shape"):
-        classify_segments(models, path, extra_d2=np.zeros((2, 2)), **kw)
-
-
 @pytest.mark.parametrize(
     ("field", "value", "match"),
     [
         ("roi_weighting", "gauss", "roi_weighting='gauss'"),
-        ("texture_ksize", 4, "texture_ksize=4"),
-        ("texture_floor", 0.0, "texture_floor=0.0"),
+        ("classify_floor_gain", 0.0, "classify_floor_gain=0.0 must be > 0, or None"),
+        ("horizon_prior_frac", -1.0, r"horizon_prior_frac=-1.0 must be in \[0, 1\), or None"),
         ("temporal_alpha", 1.5, "temporal_alpha=1.5"),
     ],
 )
 def test_new_config_fields_are_validated(field, value, match):
     with pytest.raises(ValueError, match=match):
         PathFollowerConfig(**{field: value})
-
-
-def test_texture_option_runs_and_keeps_a_clean_scene(device):
-    from tests.scenes import make_scene
-
-    scene = make_scene("straight", 160, 120, seed=2)
-    follower = PathFollower(method_config("robust", segmenter="graph", texture=True), device)
-    result = follower.step(scene.image)
-    assert result.status == "ok"
-    assert iou(result.mask, scene.mask) >= 0.9
-    # With temporal smoothing the previous frame's models (and their texture) classify too.
-    cfg = method_config("robust", segmenter="graph", texture=True, temporal_alpha=0.4)
-    smooth = PathFollower(cfg, device)
-    for seed in (2, 3):
-        scene = make_scene("straight", 160, 120, seed=seed)
-        result = smooth.step(scene.image)
-        assert result.status == "ok" and iou(result.mask, scene.mask) >= 0.9
 
 
 # -- rendered campus frames -------------------------------------------------------------------

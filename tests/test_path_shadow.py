@@ -12,7 +12,7 @@ import pytest
 
 from pipeline.path_following import PathFollower, PathFollowerConfig
 from pipeline.path_following.config import method_config
-from pipeline.path_following.shadow import (
+from tests.path_refs import (
     ChromaModels,
     chromaticity,
     not_a_shadow,
@@ -97,7 +97,7 @@ def test_shadow_config_fields_are_validated(field, value, match):
 
 
 def test_thesis_method_keeps_shadow_matching_off():
-    assert method_config("thesis").shadow_tolerance == 0.0
+    assert method_config("thesis").shadow_tolerance is None
     assert method_config("robust").shadow_tolerance > 0.0
 
 
@@ -119,8 +119,8 @@ def autumn_frames():
 
 def test_robust_follower_rejoins_the_path_across_tree_shadows(autumn_frames, device):
     robust = PathFollower(method_config("robust", segmenter="graph"), device=device)
-    off = PathFollower(method_config("robust", segmenter="graph", shadow_tolerance=0.0),
-                       device=device)
+    off = PathFollower(method_config("robust", segmenter="graph", shadow_tolerance=None,
+                                     shadow_veto_shift=None), device=device)  # fmt: skip
     for rgb, truth in autumn_frames:
         with_shadow = iou(robust.step(rgb).mask, truth)
         without = iou(off.step(rgb).mask, truth)
@@ -135,15 +135,14 @@ def test_temporal_memory_keeps_the_previous_models_colours(autumn_frames, device
     (rgb_a, _), (rgb_b, truth_b) = autumn_frames
     follower.step(rgb_a)
     memory = follower._memory
-    assert memory is not None and memory.models_chroma is not None
-    assert len(memory.models_chroma) == len(memory.models)
+    assert memory is not None and len(memory.rgb) == len(memory.models) > 0
     # Later frames classify with both frames' models (their colours concatenated alike).
     follower.step(rgb_b)
     score = iou(follower.step(rgb_b).mask, truth_b)
     assert score >= 0.85, f"IoU {score:.3f} after three frames with temporal memory"
 
 
-# -- the veto and the same-surface test (issue 6, freiburg_nb2) --------------------------------
+# -- the veto and the same-surface test (freiburg_nb2) --------------------------------
 #: Mean colours of freiburg_nb2's kept ROI models (graph segments): the trail and the verge.
 NB2_TRAIL = (43.9, 34.8, 25.3)
 NB2_VERGE = (29.3, 25.2, 13.5)
@@ -201,7 +200,8 @@ def test_same_surface_in_one_light_or_in_sun_and_shade_but_not_another_material(
 @pytest.mark.parametrize(
     ("field", "value", "match"),
     [("shadow_veto_shift", -0.01, "shadow_veto_shift=-0.01"),
-     ("blanket_rows", 1.0, "blanket_rows=1.0")],
+     ("blanket_rows", 1.0, "blanket_rows=1.0"),
+     ("shadow_veto_shift", 0.02, "shadow_veto_shift=0.02 needs shadow_tolerance")],
 )
 def test_veto_and_blanket_fields_are_validated(field, value, match):
     with pytest.raises(ValueError, match=match):

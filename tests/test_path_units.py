@@ -13,16 +13,15 @@ from pipeline.path_following.contour import (
     middle_points_of_contour,
 )
 from pipeline.path_following.control import control_law
-from pipeline.path_following.model import (
-    SegmentModels,
-    build_path_model,
+from pipeline.path_following.model import SegmentModels, build_path_model
+from pipeline.path_following.overlay import BLUE, GREEN, YELLOW, draw_overlay
+from tests.path_refs import (
     classify_segments,
     floor_covariance,
     hsv_difference,
     mahalanobis_sq,
     merge_roi_segments,
 )
-from pipeline.path_following.overlay import BLUE, GREEN, YELLOW, draw_overlay
 
 FLOOR = (4.0, 1e-4, 1e-4)
 
@@ -385,43 +384,6 @@ def _random_models(rng, n):
     return mean, cov
 
 
-def test_warp_pairwise_matches_numpy(rng, device):
-    from pipeline.path_following.distance import WarpPairwise, pairwise_numpy
-
-    ma, ca = _random_models(rng, 37)
-    mb, cb = _random_models(rng, 5)
-    ref = pairwise_numpy(ma, ca, mb, cb, (16.0, 1e-3, 2e-3), 0.15)
-    got = WarpPairwise(device, min_pairs=0)(ma, ca, mb, cb, (16.0, 1e-3, 2e-3), 0.15)
-    assert got.shape == (37, 5)
-    np.testing.assert_allclose(got, ref, rtol=1e-7, atol=1e-9)
-    assert WarpPairwise(device)(ma[:0], ca[:0], mb, cb, (1.0, 1.0, 1.0)).shape == (0, 5)
-    small = WarpPairwise(device)(ma[:3], ca[:3], mb, cb, (16.0, 1e-3, 2e-3), 0.15)
-    np.testing.assert_allclose(small, ref[:3], rtol=1e-7, atol=1e-9)  # NumPy below min_pairs
-    with pytest.raises(ValueError, match="floor="):
-        WarpPairwise(device)(ma, ca, mb, cb, (1.0, 0.0, 1.0))
-    with pytest.raises(ValueError, match="must be \\(N, 3\\) and \\(N, 3, 3\\)"):
-        WarpPairwise(device)(ma, ca[:3], mb, cb, (1.0, 1.0, 1.0))
-
-
-def test_merging_with_warp_distances_matches_numpy(rng, device):
-    from pipeline.path_following.distance import WarpPairwise
-
-    mean, cov = _random_models(rng, 40)
-    mean[:, 0] = rng.normal(30, 5, 40) % 360  # similar hues: many merges
-    seg = SegmentModels(np.full(40, 100.0), mean, cov, np.full(40, 10.0))
-    a = build_path_model(seg, 400, merge_floor=(100.0, 0.01, 0.01), coverage=0.1)
-    b = build_path_model(
-        seg,
-        400,
-        merge_floor=(100.0, 0.01, 0.01),
-        coverage=0.1,
-        pairwise=WarpPairwise(device, min_pairs=0),
-    )
-    assert len(a.merged) == len(b.merged) < 40
-    assert [g.tolist() for g in a.groups] == [g.tolist() for g in b.groups]
-    np.testing.assert_allclose(a.merged.mean, b.merged.mean)
-
-
 def test_roi_spread_is_the_coverage_weighted_mixture_variance():
     from pipeline.path_following.model import PathModel, roi_spread
 
@@ -466,3 +428,22 @@ def test_perspective_cut_removes_what_widens_above_a_neck():
         cut_where_widening(region, 1.0)
     with pytest.raises(ValueError, match=r"widen=0\.5"):
         PathFollowerConfig(widen=0.5)
+
+
+def test_the_inverse_slowdown_slows_for_a_turn_but_never_stops():
+    """v = (beta n)^2 / (beta n + |w|): the thesis's speed and first-order slope at w = 0,
+    a positive speed however sharp the turn, and the same w as the printed formula."""
+    kw = dict(alpha=1e-3, beta=0.02, max_v=5.0, max_w=50.0)
+    n = 20
+    speed = kw["beta"] * n
+    for offset in (0.0, 0.5, 5.0, 40.0, 400.0):
+        x = np.full(n, 49.5 - offset)
+        inv = control_law(x, 100, slowdown="inverse", **kw)
+        sub = control_law(x, 100, slowdown="subtract", **kw)
+        assert inv.w == sub.w
+        assert inv.v == pytest.approx(speed * speed / (speed + abs(inv.w)))
+        assert inv.v > 0 and inv.v >= sub.v
+    tiny = control_law(np.full(n, 49.0), 100, slowdown="inverse", **kw)
+    assert speed - tiny.v == pytest.approx(abs(tiny.w), rel=0.05)  # dv/d|w| = -1 near 0
+    with pytest.raises(ValueError, match="slowdown"):
+        control_law(np.full(n, 49.5), 100, slowdown="brake", **kw)

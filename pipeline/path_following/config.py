@@ -12,7 +12,15 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-__all__ = ["METHODS", "ROBUST", "SEGMENTERS", "PathFollowerConfig", "method_config"]
+__all__ = [
+    "METHODS",
+    "PRESETS",
+    "ROBUST",
+    "SEGMENTERS",
+    "THESIS",
+    "PathFollowerConfig",
+    "method_config",
+]
 
 #: Segmentation back ends understood by :class:`PathFollowerConfig.segmenter`.
 SEGMENTERS = ("auto", "graph", "quickshift")
@@ -33,10 +41,10 @@ class PathFollowerConfig:
         Horizontal stripes of the horizon histogram (4.4; thesis: 10).
     horizon_min_frac, horizon_max_frac : float
         A detected horizon row outside ``[min, max] * H`` is replaced by the prior
-        (issue 6; the thesis: 0 and 1, no limits).
-    horizon_prior_frac : float
+        (the thesis: 0 and 1, no limits).
+    horizon_prior_frac : float or None
         Prior horizon row as a fraction of H, used for implausible or missing horizons;
-        negative (the thesis) keeps the detected row (0 when none was found).
+        None (the thesis) keeps the detected row (0 when none was found).
     min_crop_rows : int
         The crop below the horizon keeps at least this many rows [px] (chosen here: a
         horizon found in the bottom rows would leave nothing to segment).
@@ -72,7 +80,7 @@ class PathFollowerConfig:
     roi_weighting : str
         How ROI pixels count towards the coverage ``c``: ``"uniform"`` (the thesis) or
         ``"centre"`` (a triangle across the ROI's width, 1 - |x| / (w / 2) scaled to a
-        mean of 1: verge at the ROI's sides counts less; issue 6).
+        mean of 1: verge at the ROI's sides counts less).
     coverage : float
         The threshold ``c`` of 4.6.2: a merged ROI model is kept only if its pixels cover
         more than this fraction of the ROI (chosen here).
@@ -83,18 +91,10 @@ class PathFollowerConfig:
     classify_floor : tuple of 3 float
         The separate floors used when classifying every segment against the kept models
         (4.6.2: they account for the appearance drift of the whole visible path).
-    classify_floor_gain : float
-        When > 0, each classification floor is raised to at least this many times the
-        ROI's own variance in that channel (:func:`.model.roi_spread`; issue 6). 0 (the
-        thesis): fixed floors.
-    texture : bool
-        Add the local-contrast texture channel (:mod:`.texture`) to the classification
-        of equation 4.3 (issue 6; the thesis: colour only).
-    texture_ksize : int
-        Window side [px] of the local contrast (odd, >= 3; chosen here).
-    texture_floor : float
-        Texture variance floor of equation 4.4 for classification (log units squared;
-        raised with ``classify_floor_gain`` like the colour floors; chosen here).
+    classify_floor_gain : float or None
+        Each classification floor is raised to at least this many times the ROI's own
+        variance in that channel (:func:`.model.roi_spread`). None (the thesis): fixed
+        floors.
     mahalanobis_threshold : float
         Right-hand side of equation 4.3 (thesis: 1).
     min_saturation_for_hue : float
@@ -107,16 +107,17 @@ class PathFollowerConfig:
     region : str
         How the path patch is chosen among the classified patches: ``"perimeter"``
         (largest contour perimeter, thesis 4.7) or ``"roi_overlap"`` (largest overlap with
-        the ROI, issue 6).
+        the ROI).
     widen : float or None
-        Perspective prior on the path region (issue 6): going up from the bottom, cut the
+        Perspective prior on the path region: going up from the bottom, cut the
         region at the first row wider than ``widen`` times the narrowest row below it
         (:func:`.contour.cut_where_widening`). None: the thesis (no cut).
-    shadow_tolerance : float
-        Shadow-tolerant matching (:mod:`.shadow`; issues 6, 8): a segment whose mean
+    shadow_tolerance : float or None
+        Shadow-tolerant matching (:mod:`kernels.classify`): a segment whose mean
         chromaticity ``rgb / (r + g + b)`` lies within this Euclidean distance of a kept
         model's also joins the path class, at any brightness within ``shadow_max_ratio``
-        of the model's. 0 (the thesis): off.
+        of the model's. None (the thesis): off, and so are the veto and the
+        same-surface exception below.
     shadow_max_ratio : float
         Largest brightness factor (mean ``R + G + B``) between such a segment and the
         model, either way (>= 1).
@@ -130,21 +131,20 @@ class PathFollowerConfig:
         When set, the darker of the pair must be bluer (blue chromaticity higher) by at
         least this much: a shadow is lit by the sky alone (None: no direction test).
     shadow_veto_shift : float or None
-        Issue 6: a segment at least ``shadow_min_ratio`` darker or brighter than a kept
+        A segment at least ``shadow_min_ratio`` darker or brighter than a kept
         model, whose darker side is *less* blue (blue chromaticity lower by at least this
         much), does not match that model by equation 4.3 either: a shadow turns bluer, so
-        this is another, darker material (a brown verge beside a grey trail;
-        :func:`.shadow.not_a_shadow`). None (the thesis): no veto.
+        this is another, darker material (a brown verge beside a grey trail). Needs
+        ``shadow_tolerance``. None (the thesis): no veto.
     blanket_rows : float or None
-        Issue 6: a kept model whose matches cover >= 95 % of the crop's width on more
-        than this fraction of its rows is a blanket (:func:`.model.blanket_models`; a
-        path seen from on it narrows towards the horizon, a verge model that also
-        matches the trees does not) and is dropped, unless every kept model is one, or
-        (with ``shadow_tolerance > 0`` and ``shadow_veto_shift`` set) it is the same
-        surface as a non-blanket model (:func:`.shadow.same_surface`: a paved square in
-        sun and shade). None (the thesis): off.
+        A kept model whose matches cover >= 95 % of the crop's width on more than this
+        fraction of its rows is a blanket (a path seen from on it narrows towards the
+        horizon, a verge model that also matches the trees does not) and is dropped,
+        unless every kept model is one, or (with the shadow match and its veto on) it
+        can be the same surface as a model that is no blanket (a paved square in sun and
+        shade). None (the thesis): off.
     temporal_alpha : float
-        Temporal consistency for video (issue 6): weight of the current frame in the
+        Temporal consistency for video: weight of the current frame in the
         exponential smoothing of the horizon row and of the classified mask across the
         frames of one :class:`PathFollower` (a pixel is path when its smoothed value is
         >= 1/2, so with a weight < 1/2 a path seen in one frame only, or lost in one
@@ -174,7 +174,7 @@ class PathFollowerConfig:
     horizon_stripes: int = 10
     horizon_min_frac: float = 0.0
     horizon_max_frac: float = 1.0
-    horizon_prior_frac: float = -1.0
+    horizon_prior_frac: float | None = None
     min_crop_rows: int = 24
     blur_ksize: int = 5
     blur: str = "auto"
@@ -191,16 +191,13 @@ class PathFollowerConfig:
     coverage: float = 0.1
     merge_floor: tuple[float, float, float] = field(default=_floors(8.0, 0.04, 0.04))
     classify_floor: tuple[float, float, float] = field(default=_floors(12.0, 0.06, 0.08))
-    classify_floor_gain: float = 0.0
-    texture: bool = False
-    texture_ksize: int = 7
-    texture_floor: float = 0.0625
+    classify_floor_gain: float | None = None
     mahalanobis_threshold: float = 1.0
     min_saturation_for_hue: float = 0.15
     opening_ksize: int = 7
     region: str = "perimeter"
     widen: float | None = None
-    shadow_tolerance: float = 0.0
+    shadow_tolerance: float | None = None
     shadow_max_ratio: float = 8.0
     shadow_min_sum: float = 30.0
     shadow_min_ratio: float = 1.0
@@ -249,12 +246,11 @@ class PathFollowerConfig:
             value = tuple(getattr(self, name))
             if len(value) != 3 or any(not f > 0 for f in value):
                 raise ValueError(f"{name}={value} must be 3 HSV variances > 0 (H deg^2, S, V)")
-        if not self.classify_floor_gain >= 0:
-            raise ValueError(f"classify_floor_gain={self.classify_floor_gain} must be >= 0")
-        if self.texture_ksize < 3 or self.texture_ksize % 2 == 0:
-            raise ValueError(f"texture_ksize={self.texture_ksize} must be odd and >= 3 px")
-        if not self.texture_floor > 0:
-            raise ValueError(f"texture_floor={self.texture_floor} must be a variance > 0")
+        if self.classify_floor_gain is not None and not self.classify_floor_gain > 0:
+            raise ValueError(
+                f"classify_floor_gain={self.classify_floor_gain} must be > 0, or None for "
+                "fixed floors"
+            )
         if not self.mahalanobis_threshold > 0:
             raise ValueError(f"mahalanobis_threshold={self.mahalanobis_threshold} must be > 0")
         if not 0.0 <= self.min_saturation_for_hue <= 1.0:
@@ -274,18 +270,19 @@ class PathFollowerConfig:
                 f"horizon_min_frac={self.horizon_min_frac}, horizon_max_frac="
                 f"{self.horizon_max_frac} must satisfy 0 <= min <= max <= 1"
             )
-        if self.horizon_prior_frac >= 1.0:
+        if self.horizon_prior_frac is not None and not 0.0 <= self.horizon_prior_frac < 1.0:
             raise ValueError(
-                f"horizon_prior_frac={self.horizon_prior_frac} must be < 1 (negative = none)"
+                f"horizon_prior_frac={self.horizon_prior_frac} must be in [0, 1), or None to "
+                "keep the detected row"
             )
         if self.opening_ksize < 0:
             raise ValueError(f"opening_ksize={self.opening_ksize} must be >= 0 (0 = off)")
         if self.widen is not None and not self.widen > 1.0:
             raise ValueError(f"widen={self.widen} must be > 1 (or None: no perspective cut)")
-        if not 0.0 <= self.shadow_tolerance < 1.0:
+        if self.shadow_tolerance is not None and not 0.0 < self.shadow_tolerance < 1.0:
             raise ValueError(
                 f"shadow_tolerance={self.shadow_tolerance} must be a chromaticity distance "
-                "in [0, 1) (0 = off)"
+                "in (0, 1), or None for no shadow matching"
             )
         if not 1.0 <= self.shadow_min_ratio <= self.shadow_max_ratio:
             raise ValueError(
@@ -301,6 +298,11 @@ class PathFollowerConfig:
             raise ValueError(
                 f"shadow_veto_shift={self.shadow_veto_shift} must be a chromaticity "
                 "difference in [0, 1), or None for no veto"
+            )
+        if self.shadow_veto_shift is not None and self.shadow_tolerance is None:
+            raise ValueError(
+                f"shadow_veto_shift={self.shadow_veto_shift} needs shadow_tolerance (the "
+                "veto is part of the shadow test); set both, or shadow_veto_shift=None"
             )
         if self.blanket_rows is not None and not 0.0 <= self.blanket_rows < 1.0:
             raise ValueError(
@@ -324,70 +326,64 @@ class PathFollowerConfig:
         return dataclasses.replace(self, **changes)
 
 
-#: Named configurations for ``exanav eval-paths --method``.
-METHODS = ("thesis", "robust")
+#: The ``thesis`` preset: chapter 4 as written.
+THESIS = PathFollowerConfig()
+
+#: The ``robust`` preset: every change was kept because it raised the mean IoU on
+#: ``shared/data/paths-dev`` without lowering the synthetic scenes' scores
+#: (``bench/results/paths-history.md`` has the measurements).
+ROBUST = PathFollowerConfig(
+    # A horizon below the prior row is implausible for a forward camera near the ground
+    # and crops away the far path (a corridor's floor reflections and rendered gravel
+    # out-edge the tree line): the crop never starts below the prior.
+    horizon_max_frac=0.35,
+    horizon_prior_frac=0.35,
+    # ROI pixels near the ROI's centre count more towards the coverage c, and a narrower
+    # ROI mixes less verge into the path model on narrow trails.
+    roi_weighting="centre",
+    roi_width_frac=0.2,
+    # Classification floors for the drift of the whole visible path (4.6.2 says they
+    # "may need to be adjusted"): standard deviations 30 deg, 0.14, 0.17, and at least
+    # twice the ROI's own variance per channel (glossy corridor floors).
+    classify_floor=(900.0, 0.02, 0.03),
+    classify_floor_gain=2.0,
+    # A segment with a kept model's chromaticity (within 0.07), 1.5 to 8 times darker or
+    # brighter, whose darker side is bluer (lit by the sky only) by >= 0.01, is path too:
+    # a sunlit path ahead of a shadowed ROI, or the reverse.
+    shadow_tolerance=0.07,
+    shadow_min_ratio=1.5,
+    shadow_max_ratio=8.0,
+    shadow_min_blue_shift=0.01,
+    # With shadows rejoined, a thin band of shadow-matched segments along the crop's top
+    # can out-perimeter the path: choose the patch that overlaps the ROI most.
+    region="roi_overlap",
+    # A darker match whose darker side is less blue by >= 0.02 is another material, not
+    # shade (a verge and brush beside a trail): twice the shadow test's margin.
+    shadow_veto_shift=0.02,
+    # A kept model covering the full width on more than half of the crop rows, of
+    # another material than a kept model that does not, is the verge.
+    blanket_rows=0.5,
+    # A path narrows towards the horizon: above a row 3x wider than the narrowest below
+    # it the region is a tree band or verge joined over a neck.
+    widen=3.0,
+)
+
+#: Named configurations for ``exanav eval-paths --method`` and ``exanav follow --method``.
+PRESETS = {"thesis": THESIS, "robust": ROBUST}
+METHODS = tuple(PRESETS)
 
 
 def method_config(method: str, **overrides: object) -> PathFollowerConfig:
-    """Return the configuration of a named method.
+    """Return a preset with ``overrides`` applied (validated again).
 
     Parameters
     ----------
     method : str
-        ``"thesis"``: chapter 4 as written (:class:`PathFollowerConfig` defaults);
-        ``"robust"``: with the issue 6 changes that raised the real-photo scores (see
-        ``docs/PATHS.md``).
+        ``"thesis"`` (chapter 4 as written) or ``"robust"`` (:data:`ROBUST`).
     **overrides
-        Fields to set on top (e.g. ``segmenter``).
+        :class:`PathFollowerConfig` fields to set on top (e.g. ``segmenter``).
     """
-    if method == "thesis":
-        return PathFollowerConfig(**overrides)  # type: ignore[arg-type]
-    if method == "robust":
-        return PathFollowerConfig(**{**ROBUST, **overrides})  # type: ignore[arg-type]
-    raise ValueError(f"method={method!r} is not known; use one of {', '.join(METHODS)}")
-
-
-#: Field values of the ``robust`` method (issue 6). Each was kept because it raised the
-#: mean IoU on ``shared/data/paths-dev`` (graph segmenter, CPU) without lowering the
-#: synthetic scenes' scores; docs/PATHS.md has the measurements.
-ROBUST: dict[str, object] = {
-    # A horizon below the prior row is implausible for a forward camera near the ground
-    # and crops away the far path (a corridor's floor reflections, and the rendered
-    # campus gravel, out-edged the tree line): use the prior (issue 6; first 0.6, then
-    # 0.35, i.e. the crop never starts below the prior).
-    "horizon_max_frac": 0.35,
-    "horizon_prior_frac": 0.35,
-    # ROI pixels near the ROI's centre count more towards the coverage c.
-    "roi_weighting": "centre",
-    # A narrower ROI mixes less verge into the path model on narrow trails.
-    "roi_width_frac": 0.2,
-    # Classification floors for the drift of the whole visible path (4.6.2 says they
-    # "may need to be adjusted"): standard deviations 30 deg, 0.14, 0.17.
-    "classify_floor": (900.0, 0.02, 0.03),
-    # ...and at least twice the ROI's own variance per channel (glossy corridor floors).
-    "classify_floor_gain": 2.0,
-    # Shadows (issues 6, 8): a segment with a kept model's chromaticity (within 0.07),
-    # 1.5 to 8 times darker or brighter, whose darker side is bluer (lit by the sky
-    # only) by >= 0.01, is path too (sunlit path ahead of a shadowed ROI, or the reverse).
-    "shadow_tolerance": 0.07,
-    "shadow_min_ratio": 1.5,
-    "shadow_max_ratio": 8.0,
-    "shadow_min_blue_shift": 0.01,
-    # With shadows rejoined, a thin band of shadow-matched segments along the crop's top
-    # can out-perimeter the path (the tiles scene: IoU 0.98 -> 0.00): choose the patch
-    # that overlaps the ROI most (no change on any other measure).
-    "region": "roi_overlap",
-    # A darker match whose darker side is less blue by >= 0.02 is another material, not
-    # shade (freiburg_nb2: the verge and brush beside the trail); twice the shadow test's
-    # margin (0.01 and 0.015 cost the corridors 0.003-0.007).
-    "shadow_veto_shift": 0.02,
-    # A kept model covering the full width on more than half of the crop rows, of
-    # another material than a kept model that does not, is the verge (freiburg_nb2;
-    # 0.3-0.5 give the same scores).
-    "blanket_rows": 0.5,
-    # Perspective: a path narrows towards the horizon; above a row 3x wider than the
-    # narrowest below it the region is a tree band or verge joined over a neck
-    # (freiburg_nb2 with graph: the sign right, dev 0.748 -> 0.749; Quick shift and every
-    # rendered measure unchanged; 2.0 flips ra_forest_road's command, 4.0 cuts nothing).
-    "widen": 3.0,
-}
+    preset = PRESETS.get(method)
+    if preset is None:
+        raise ValueError(f"method={method!r} is not known; use one of {', '.join(METHODS)}")
+    return preset.replace(**overrides) if overrides else preset

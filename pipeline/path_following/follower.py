@@ -1,70 +1,61 @@
 """The segmentation-based path follower of thesis chapter 4, frame in, command out.
 
-Every step of section 4.3, in order, with the per-stage timings of figure 4.9:
+A frame runs through named stages, in order, each reported in the timings of figure 4.9
+(:data:`STAGES`):
 
-========== ==================================================================
-stage      what runs
-========== ==================================================================
-rgb2hsv    validation and upload of the frame to the Warp device (the thesis
-           converts the whole frame to HSV here; this pipeline needs HSV only of
-           the blurred crop, so the upload is what this stage costs)
-blur       median blur of the RGB crop below the horizon (kernels; OpenCV on the
-           CPU with the graph segmenter unless ``blur="kernels"``, see the config)
-horizon    horizon detection (Sobel y, Otsu, erosion, stripe histogram; kernels)
-rgb2hsv2   HSV of the blurred crop: done per pixel inside ``detect_segments`` (the
-           statistics kernel converts as it accumulates), so this stage is ~0
-segment    graph segmentation (host, OpenCV) or Quick shift (device, kernels)
-detect_segments  per-segment HSV mean and covariance and ROI overlap (kernels)
-classify   ROI model merging (eq. 4.3, 4.4), coverage ``c``, classification
-contour    mask from the classified segments, largest contour, opening, contour
-control    middle points and the control law of 4.8
-========== ==================================================================
+=============== =============================================================================
+stage           what runs
+=============== =============================================================================
+rgb2hsv         validation of the frame (the thesis converts the whole frame to HSV here;
+                the statistics kernel converts the blurred crop's pixels as it
+                accumulates, so no HSV image is made and ``rgb2hsv2`` costs nothing)
+horizon         upload, horizon detection (Sobel y, Otsu, erosion, stripe histogram, 4.4),
+                the plausible band and prior, temporal smoothing of the row
+blur            median blur of the crop below the horizon (4.3, 4.5), timed with ``segment``
+segment         graph segmentation (OpenCV, host) or Quick shift (device), and the segment
+                statistics: HSV mean, covariance and ROI overlap per segment (4.5, 4.6.1)
+detect_segments the segment table on the host (ROI weights)
+classify        ROI model merging (eq. 4.3, 4.4) and coverage ``c`` (4.6.2); every segment
+                against the kept models on the device (eq. 4.3, shadows, blankets) and the
+                crop's mask
+contour         largest path region, opening, perspective cut (4.7)
+control         middle points and the control law (4.8)
+=============== =============================================================================
 
-The horizon is found before the blur (the issue's order; figure 4.9 lists the blur
-second), so only the crop is blurred. The frame is uploaded once; on CUDA only the
-horizon row, the per-segment tables and the labels of the crop come back to the host.
+The device work is three pieces (:mod:`.frame`) run by one :class:`~.scheduler.Scheduler`:
+eager launches on the CPU, recorded CUDA graphs on CUDA; only the horizon counts, the
+segment table, the ROI's labels and the mask come back to the host.
 """
 
 from __future__ import annotations
 
 import functools
-import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-import cv2
 import numpy as np
 import warp as wp
 
-from kernels import filters, horizon, quickshift, stats
+from kernels import horizon
+from kernels.classify import ShadowParams
 from kernels.device import init, resolve_device
 from pipeline.navigator import NavigatorOutput
 from pipeline.path_following.config import PathFollowerConfig
 from pipeline.path_following.contour import extract_path_contour, middle_points_of_contour
 from pipeline.path_following.control import control_law
-from pipeline.path_following.distance import pairwise_host
-from pipeline.path_following.fused import FusedFrames
-from pipeline.path_following.merging import merge_roi_segments_native
+from pipeline.path_following.frame import DeviceFrame, SegmentedCrop
 from pipeline.path_following.model import (
     PathModel,
     SegmentModels,
-    blanket_models,
-    blankets_from_coverage,
     build_path_model,
-    match_segments,
+    pool_colours,
     roi_spread,
 )
 from pipeline.path_following.overlay import draw_overlay
+from pipeline.path_following.scheduler import Scheduler
 from pipeline.path_following.segmentation import graph_segment, resolve_segmenter
-from pipeline.path_following.shadow import (
-    ChromaModels,
-    not_a_shadow,
-    same_surface,
-    shadow_match,
-)
-from pipeline.path_following.texture import TextureStats, local_contrast, texture_distance_sq
 from robot.types import Command, Pose2D
 
 __all__ = [
@@ -72,11 +63,10 @@ __all__ = [
     "STAGES",
     "PathFollower",
     "PathResult",
+    "centre_weighted_roi_count",
     "check_frame",
     "resolve_blur",
 ]
-
-_log = logging.getLogger(__name__)
 
 #: Stage names of figure 4.9, in the order they are reported.
 STAGES = (
@@ -250,49 +240,30 @@ class _Memory:
         Smoothed classified path mask in [0, 1].
     models : SegmentModels
         The previous frame's kept path models.
-    models_tex : TextureStats or None
-        Their texture statistics (``texture=True``).
-    models_chroma : ChromaModels or None
-        Their mean colours (``shadow_tolerance > 0``).
+    rgb : ndarray of shape (M, 3)
+        Their mean colours.
     """
 
     row: float
     prob: np.ndarray
     models: SegmentModels
-    models_tex: TextureStats | None = None
-    models_chroma: ChromaModels | None = None
+    rgb: np.ndarray
 
 
-def _union_model(current: SegmentModels, previous: SegmentModels) -> PathModel:
-    """Return a path model whose kept models are ``current``, then ``previous``."""
-    both = SegmentModels(
-        np.concatenate([current.count, previous.count]),
-        np.concatenate([current.mean, previous.mean]),
-        np.concatenate([current.cov, previous.cov]),
-        np.concatenate([current.roi_count, previous.roi_count]),
-    )
-    n = len(both)
-    return PathModel(
-        merged=both,
-        coverage=np.ones(n),
-        kept=np.ones(n, dtype=bool),
-        groups=[np.zeros(0, np.int64)] * n,
-    )
+@dataclass
+class _Classes:
+    """The models that classify one frame: this frame's kept models, then the memory's."""
 
-
-def _concat_texture(a: TextureStats, b: TextureStats) -> TextureStats:
-    """Return the texture statistics of ``a``'s entries, then ``b``'s."""
-    return TextureStats(
-        np.concatenate([a.count, b.count]),
-        np.concatenate([a.total, b.total]),
-        np.concatenate([a.total_sq, b.total_sq]),
-    )
+    own: int
+    mean: np.ndarray
+    cov: np.ndarray
+    rgb: np.ndarray
 
 
 def centre_weighted_roi_count(
     labels: np.ndarray, roi: tuple[int, int, int, int], n_labels: int
 ) -> np.ndarray:
-    """ROI pixels per segment, weighted by a triangle across the ROI's width (issue 6).
+    """ROI pixels per segment, weighted by a triangle across the ROI's width .
 
     A pixel at column offset ``x`` from the ROI centre weighs ``1 - |x| / (w / 2)``, the
     weights scaled to a mean of 1 so coverages stay comparable with the uniform count.
@@ -331,15 +302,6 @@ def _centre_weights(rows: int, width: int) -> np.ndarray:
     return weights
 
 
-def _mixture_var(models: TextureStats) -> float:
-    """Pixel-weighted variance of the union of ``models`` (texture units squared)."""
-    n = float(models.count.sum())
-    if n <= 0:
-        return 0.0
-    mean = float(models.total.sum()) / n
-    return max(float(models.total_sq.sum()) / n - mean * mean, 0.0)
-
-
 class PathFollower:
     """Segmentation-based path following (thesis chapter 4) as a :class:`Navigator`.
 
@@ -352,11 +314,6 @@ class PathFollower:
         :func:`kernels.device.resolve_device`).
     clock : callable, optional
         Returns seconds; used for the stage timings (default ``time.perf_counter``).
-    fused : bool, optional
-        Run the device work as :class:`~.fused.FusedFrames` (two recorded CUDA graphs and
-        one lookup per frame; only the segment tables and the mask come back). Default:
-        on with Quick shift on CUDA. Same results as unfused; ``True`` on the CPU runs
-        the same launches eagerly (for tests).
 
     Examples
     --------
@@ -371,7 +328,6 @@ class PathFollower:
         device: str | None = None,
         *,
         clock: Callable[[], float] = time.perf_counter,
-        fused: bool | None = None,
     ) -> None:
         init()
         self.config = config if config is not None else PathFollowerConfig()
@@ -379,33 +335,21 @@ class PathFollower:
             raise ValueError(
                 f"config must be a PathFollowerConfig; got {type(self.config).__name__}"
             )
+        cfg = self.config
         self.device = resolve_device(device)
-        self.segmenter = resolve_segmenter(self.config.segmenter, self.device)
-        self.blur_backend = resolve_blur(self.config.blur, self.device, self.segmenter)
-        # The segment tables are on the host already: closed-form distances there beat a
-        # launch and two copies per merging round (pipeline.path_following.distance).
-        self._pairwise = pairwise_host
+        self.segmenter = resolve_segmenter(cfg.segmenter, self.device)
+        self.blur_backend = resolve_blur(cfg.blur, self.device, self.segmenter)
         self._clock = clock
-        self._is_cuda = self.device.startswith("cuda")
         self._memory: _Memory | None = None
-        if fused is None:
-            fused = self._is_cuda and self.segmenter == "quickshift"
-        if fused and self.segmenter != "quickshift":
-            raise ValueError(
-                f"fused=True needs the quickshift segmenter, not {self.segmenter!r} "
-                f"(the graph segmenter runs on the host)"
-            )
-        self._fused = (
-            FusedFrames(
-                self.device,
-                blur_ksize=self.config.blur_ksize,
-                sigma=self.config.quickshift_sigma,
-                tau=self.config.quickshift_tau,
-                ratio=self.config.quickshift_ratio,
-            )
-            if fused
-            else None
-        )
+        self._shadow = None if cfg.shadow_tolerance is None else ShadowParams(
+            tolerance=cfg.shadow_tolerance, min_ratio=cfg.shadow_min_ratio,
+            max_ratio=cfg.shadow_max_ratio, min_sum=cfg.shadow_min_sum,
+            min_blue_shift=cfg.shadow_min_blue_shift, veto_shift=cfg.shadow_veto_shift,
+        )  # fmt: skip
+        self._frame = DeviceFrame(
+            Scheduler(self.device), blur_ksize=cfg.blur_ksize,
+            quickshift=(cfg.quickshift_sigma, cfg.quickshift_tau, cfg.quickshift_ratio),
+        )  # fmt: skip
 
     def reset(self) -> None:
         """Forget the temporal state (``temporal_alpha``): the next frame starts afresh.
@@ -430,468 +374,170 @@ class PathFollower:
         -------
         PathResult
         """
+        t0 = self._clock()
         frame = check_frame(frame)
         with wp.ScopedDevice(self.device):
-            return self._step(frame)
+            return self._step(frame, t0)
 
-    # -- the pipeline ---------------------------------------------------------------------
-    def _sync(self) -> None:
-        if self._is_cuda:
-            wp.synchronize_device(self.device)
-
-    def _step(self, frame: np.ndarray) -> PathResult:
-        cfg = self.config
-        clock = self._clock
-        t: dict[str, float] = {}
+    # -- the stages -----------------------------------------------------------------------
+    def _step(self, frame: np.ndarray, t0: float) -> PathResult:
+        clock, t = self._clock, {name: 0.0 for name in STAGES}
         h, w = frame.shape[:2]
-
-        fused = self._fused
-        t0 = clock()
-        # On the CPU device Warp arrays can share numpy's memory: no copy, no allocation.
-        host = not self._is_cuda
-        if fused is None:
-            frame_dev = wp.array(frame, dtype=wp.uint8, device=self.device, copy=not host)
-            self._sync()
-        t1 = clock()
-        t["rgb2hsv"] = t1 - t0
-
-        if fused is None:
-            hz = horizon.detect_horizon_device(frame_dev, cfg.horizon_stripes)
-        else:
-            # Fused: the upload runs inside the horizon graph (so it is timed here).
-            hz = horizon.horizon_from_row_counts(fused.horizon_counts(frame), cfg.horizon_stripes)
-        row = int(hz.row)
-        if hz.stripe < 0 or not cfg.horizon_min_frac * h <= row <= cfg.horizon_max_frac * h:
-            # No horizon, or one outside the plausible band: use the prior (issue 6).
-            row = round(cfg.horizon_prior_frac * h) if cfg.horizon_prior_frac >= 0 else row
-        memory = self._memory if cfg.temporal_alpha > 0 else None
+        memory = self._memory if self.config.temporal_alpha > 0 else None
         if memory is not None and memory.prob.shape != (h, w):
             memory = None  # a new frame size: a new sequence
-        if memory is not None:
-            # Issue 6, video: exponential smoothing of the horizon row.
-            row = round(cfg.temporal_alpha * row + (1.0 - cfg.temporal_alpha) * memory.row)
-        row = int(np.clip(row, 0, max(h - cfg.min_crop_rows, 0)))
+        t1 = clock()
+        t["rgb2hsv"] = t1 - t0
+        row = self._horizon(frame, memory)
+        roi = self._roi(h - row, w)
         t2 = clock()
         t["horizon"] = t2 - t1
-
-        hc = h - row
-        roi_h = max(1, round(cfg.roi_height_frac * hc))
-        roi_w = max(1, round(cfg.roi_width_frac * w))
-        c0 = (w - roi_w) // 2
-        roi_crop = (hc - roi_h, c0, hc, c0 + roi_w)
-        if fused is not None:
-            return self._finish_fused(frame, row, roi_crop, t, t2, memory)
-
-        crop_dev = frame_dev[row:]
-        if self.blur_backend == "opencv":
-            # Only on the CPU device (resolve_blur): share the host buffer with Warp.
-            blurred = cv2.medianBlur(frame[row:], cfg.blur_ksize)
-            blur_dev = wp.array(blurred, dtype=wp.uint8, device=self.device, copy=False)
-        else:
-            blur_dev = filters.median_blur_device(crop_dev, cfg.blur_ksize)
-        self._sync()
+        crop = self._segment(row, roi)
         t3 = clock()
-        t["blur"] = t3 - t2
-
-        # The statistics kernel converts every pixel of the blurred crop to HSV as it
-        # accumulates (4.6.1), so no separate HSV image is made: this stage costs nothing.
+        t["segment"] = t3 - t2
+        segments = self._segment_table(crop, roi)
         t4 = clock()
-        t["rgb2hsv2"] = t4 - t3
-
-        if self.segmenter == "graph":
-            labels, n_labels = graph_segment(
-                blur_dev.numpy(), cfg.graph_k, sigma=cfg.graph_sigma, min_size=cfg.graph_min_size
-            )
-            labels_dev = wp.array(labels, dtype=wp.int32, device=self.device, copy=not host)
-        else:
-            labels_dev, n_labels = quickshift.quickshift_device(
-                blur_dev, cfg.quickshift_sigma, cfg.quickshift_tau, ratio=cfg.quickshift_ratio
-            )
-            labels = None
-        self._sync()
+        t["detect_segments"] = t4 - t3
+        path = self._path_model(segments, roi)
+        crop_mask, path, own_rgb = self._classify(segments, crop, path, memory)
+        if self.config.temporal_alpha > 0:
+            crop_mask = self._remember(crop_mask, row, path, own_rgb, memory, (h, w))
         t5 = clock()
-        t["segment"] = t5 - t4
-
-        seg_stats = stats.segment_stats_device(blur_dev, labels_dev, n_labels, roi_crop)
-        segments = SegmentModels.from_stats(seg_stats)
-        texture = None
-        if cfg.texture:
-            # Issue 6: local contrast of the unblurred crop (host; the frame came from it).
-            if labels is None:
-                labels = labels_dev.numpy()
-            texture = TextureStats.from_labels(
-                labels, local_contrast(frame[row:], cfg.texture_ksize), int(n_labels)
-            )
-        if cfg.roi_weighting == "centre":
-            # Issue 6: the path's centre is under the ROI's centre; verge at the sides
-            # counts less towards the coverage c.
-            if labels is None:
-                labels = labels_dev.numpy()
-            segments = SegmentModels(
-                segments.count,
-                segments.mean,
-                segments.cov,
-                centre_weighted_roi_count(labels, roi_crop, int(n_labels)),
-            )
+        t["classify"] = t5 - t4
+        region = extract_path_contour(
+            crop_mask, self.config.opening_ksize,
+            roi=roi if self.config.region == "roi_overlap" else None, widen=self.config.widen,
+        )  # fmt: skip
         t6 = clock()
-        t["detect_segments"] = t6 - t5
+        t["contour"] = t6 - t5
+        result = self._control(frame, row, roi, path, region, crop.n_labels)
+        t["control"] = clock() - t6
+        result.timings_ms = {name: 1000.0 * t[name] for name in STAGES}
+        return result
 
-        cache: dict[str, np.ndarray] = {}
-        if labels is not None:
-            cache["labels"] = labels
-        labels_on_device = labels_dev
+    def _horizon(self, frame: np.ndarray, memory: _Memory | None) -> int:
+        """Return the crop's first row: the detected horizon, its band and prior, smoothed."""
+        cfg = self.config
+        h = frame.shape[0]
+        hz = horizon.horizon_from_row_counts(self._frame.horizon_counts(frame),
+                                             cfg.horizon_stripes)  # fmt: skip
+        row = int(hz.row)
+        implausible = not cfg.horizon_min_frac * h <= row <= cfg.horizon_max_frac * h
+        if (hz.stripe < 0 or implausible) and cfg.horizon_prior_frac is not None:
+            row = round(cfg.horizon_prior_frac * h)
+        if memory is not None:
+            row = round(cfg.temporal_alpha * row + (1.0 - cfg.temporal_alpha) * memory.row)
+        return int(np.clip(row, 0, max(h - cfg.min_crop_rows, 0)))
 
-        def crop_labels() -> np.ndarray:
-            if "labels" not in cache:
-                cache["labels"] = labels_on_device.numpy()
-            return cache["labels"]
+    def _roi(self, crop_rows: int, width: int) -> tuple[int, int, int, int]:
+        """Return the ROI rectangle at the bottom centre of the crop, in crop coordinates."""
+        cfg = self.config
+        roi_h = max(1, round(cfg.roi_height_frac * crop_rows))
+        roi_w = max(1, round(cfg.roi_width_frac * width))
+        c0 = (width - roi_w) // 2
+        return (crop_rows - roi_h, c0, crop_rows, c0 + roi_w)
 
-        def paint(is_path: np.ndarray) -> np.ndarray:
-            return is_path.astype(np.uint8)[crop_labels()]
+    def _segment(self, row: int, roi: tuple[int, int, int, int]) -> SegmentedCrop:
+        """Return the crop's segment statistics (blur and segmentation on the device or host)."""
+        cfg = self.config
+        if self.segmenter == "quickshift":
+            return self._frame.segment(row, roi)
 
-        return self._finish(frame, row, roi_crop, segments, seg_stats, texture, int(n_labels),
-                            paint, t, t6, memory, crop_labels)
+        def segment(blurred: np.ndarray) -> tuple[np.ndarray, int]:
+            return graph_segment(blurred, cfg.graph_k, sigma=cfg.graph_sigma,
+                                 min_size=cfg.graph_min_size)  # fmt: skip
 
-    def _finish_fused(
-        self,
-        frame: np.ndarray,
-        row: int,
-        roi_crop: tuple[int, int, int, int],
-        t: dict[str, float],
-        t2: float,
-        memory: _Memory | None,
-    ) -> PathResult:
-        """Run the fused device work (:class:`~.fused.FusedFrames`), then :meth:`_finish`."""
-        cfg, clock, fused = self.config, self._clock, self._fused
-        assert fused is not None
-        centre = cfg.roi_weighting == "centre"
-        crop = fused.segment(row, roi_crop, roi_labels=centre)
-        t5 = clock()
-        # Blur, HSV and Quick shift run in one recorded graph: one time for all three.
-        t["blur"] = 0.0
-        t["rgb2hsv2"] = 0.0
-        t["segment"] = t5 - t2
-        seg_stats, n_labels = crop.stats, crop.n_labels
-        segments = SegmentModels.from_stats(seg_stats)
-        texture = None
-        if cfg.texture:
-            texture = TextureStats.from_labels(
-                fused.labels(), local_contrast(frame[row:], cfg.texture_ksize), n_labels
-            )
-        if centre:
-            assert crop.roi_labels is not None
-            r0, c0, r1, c1 = roi_crop
-            segments = SegmentModels(
-                segments.count,
-                segments.mean,
-                segments.cov,
-                centre_weighted_roi_count(crop.roi_labels, (0, c0, r1 - r0, c1), n_labels),
-            )
-        t6 = clock()
-        t["detect_segments"] = t6 - t5
-        return self._finish(frame, row, roi_crop, segments, seg_stats, texture, n_labels,
-                            None, t, t6, memory, fused.labels)
+        return self._frame.segment(row, roi, segment, host_blur=self.blur_backend == "opencv")
 
-    def _finish(
-        self,
-        frame: np.ndarray,
-        row: int,
-        roi_crop: tuple[int, int, int, int],
-        segments: SegmentModels,
-        seg_stats: Any,
-        texture: TextureStats | None,
-        n_labels: int,
-        paint: Callable[[np.ndarray], np.ndarray] | None,
-        t: dict[str, float],
-        t6: float,
-        memory: _Memory | None,
-        crop_labels: Callable[[], np.ndarray],
-    ) -> PathResult:
-        """ROI model, classification, contour and control (the host's part of a frame)."""
-        cfg, clock = self.config, self._clock
-        h, w = frame.shape[:2]
-        hc = h - row
-        roi_h = roi_crop[2] - roi_crop[0]
-        roi_w = roi_crop[3] - roi_crop[1]
-        path = build_path_model(
-            segments,
-            roi_h * roi_w,
-            merge_floor=cfg.merge_floor,
-            coverage=cfg.coverage,
-            threshold=cfg.mahalanobis_threshold,
+    def _segment_table(self, crop: SegmentedCrop, roi: tuple[int, int, int, int]) -> SegmentModels:
+        """Return the segments' Gaussian models (centre-weighted ROI counts when configured)."""
+        segments = SegmentModels.from_stats(crop.stats)
+        if self.config.roi_weighting != "centre":
+            return segments
+        r0, c0, r1, c1 = roi
+        weighted = centre_weighted_roi_count(crop.roi_labels, (0, c0, r1 - r0, c1), crop.n_labels)
+        return SegmentModels(segments.count, segments.mean, segments.cov, weighted)
+
+    def _path_model(self, segments: SegmentModels, roi: tuple[int, int, int, int]) -> PathModel:
+        """Merge the ROI's segments and keep the models covering more than ``c`` (4.6.2)."""
+        cfg = self.config
+        return build_path_model(
+            segments, (roi[2] - roi[0]) * (roi[3] - roi[1]), merge_floor=cfg.merge_floor,
+            coverage=cfg.coverage, threshold=cfg.mahalanobis_threshold,
             min_saturation_for_hue=cfg.min_saturation_for_hue,
-            pairwise=self._pairwise,
-            merge=merge_roi_segments_native,
-        )
-        floor = np.asarray(cfg.classify_floor, dtype=np.float64)
-        if cfg.classify_floor_gain > 0:
-            # Issue 6: floors that follow the ROI's own spread, never below the fixed ones.
-            floor = np.maximum(floor, cfg.classify_floor_gain * roi_spread(path))
-        models = path.models
-        own_tex = models_tex = None
-        if texture is not None:
-            own_tex = models_tex = texture.pool(
-                [g for g, k in zip(path.groups, path.kept, strict=True) if k]
-            )
-        classifier = path
-        if memory is not None and len(models) and len(memory.models):
-            # Issue 6, video: the previous frame's path models classify too (a one-frame
-            # change of what the ROI holds cannot replace the path model at once).
-            classifier = _union_model(models, memory.models)
-            if own_tex is not None and memory.models_tex is not None:
-                models_tex = _concat_texture(own_tex, memory.models_tex)
-        extra = None
-        if texture is not None and own_tex is not None and len(own_tex.count):
-            tex_floor = cfg.texture_floor
-            if cfg.classify_floor_gain > 0:
-                tex_floor = max(tex_floor, cfg.classify_floor_gain * _mixture_var(own_tex))
-            extra = texture_distance_sq(texture, models_tex, tex_floor)
-        robust = (
-            cfg.shadow_tolerance > 0 or cfg.shadow_veto_shift is not None
-            or cfg.blanket_rows is not None
         )  # fmt: skip
-        # Fused, the device classifies every segment (with the paint): the thesis method
-        # in one kernel, the robust one (veto, blanket test, shadow match) in four.
-        on_device = self._fused is not None and not robust
-        robust_on_device = (
-            self._fused is not None and robust and extra is None and classifier is path
-            and self._fused.fits_robust(len(segments), len(models))
-        )  # fmt: skip
-        own_chroma = chroma = None
-        if cfg.shadow_tolerance > 0 or cfg.shadow_veto_shift is not None:
-            own_chroma = ChromaModels.from_groups(
-                seg_stats.rgb_mean,
-                segments.count,
-                [g for g, k in zip(path.groups, path.kept, strict=True) if k],
-            )
-            chroma = own_chroma
-            if classifier is not path and memory is not None and memory.models_chroma is not None:
-                # The previous frame's models classify too (temporal_alpha), in the
-                # order of _union_model.
-                chroma = own_chroma.concat(memory.models_chroma)
-            if len(chroma) != len(classifier.models):
-                chroma = None  # a previous frame without colours: no veto, no spare
-        is_path = None
-        if not robust_on_device:
-            is_path, drop = self._classify_host(
-                segments, seg_stats, classifier, floor, extra, chroma, on_device, crop_labels
-            )
-        if robust_on_device:
-            assert self._fused is not None
-            # Without the shadow options (no colours) the kernels read no colour.
-            rgb = np.zeros((len(models), 3)) if own_chroma is None else own_chroma.rgb_mean
-            crop_mask, drop = self._fused.classify_robust(
-                models.mean,
-                models.cov,
-                rgb,
-                floor=tuple(floor),
-                threshold=cfg.mahalanobis_threshold,
-                min_saturation_for_hue=cfg.min_saturation_for_hue,
-                shadow_tolerance=cfg.shadow_tolerance,
-                shadow_max_ratio=cfg.shadow_max_ratio,
-                shadow_min_ratio=cfg.shadow_min_ratio,
-                shadow_min_sum=cfg.shadow_min_sum,
-                shadow_min_blue_shift=cfg.shadow_min_blue_shift,
-                veto_shift=cfg.shadow_veto_shift,
-                blanket_rows=cfg.blanket_rows,
-            )
-        elif self._fused is None:
-            assert paint is not None and is_path is not None  # unfused: paint on the host
-            crop_mask = paint(is_path)
-        else:
-            # With the decision made on the host, no models go up: the kernel paints
-            # exactly ``is_path`` (its forced segments).
-            assert is_path is not None
-            kept = classifier.models if on_device else classifier.models.take(np.zeros(0, int))
-            crop_mask = self._fused.classify_paint(
-                kept.mean,
-                kept.cov,
-                floor=tuple(floor),
-                threshold=cfg.mahalanobis_threshold,
-                min_saturation_for_hue=cfg.min_saturation_for_hue,
-                forced=is_path,
-                extra_d2=extra if on_device else None,
-            )
-        # The classification's time includes the device's (and its mask's readback).
-        t7 = clock()
-        t["classify"] = t7 - t6
 
-        if drop.any():
-            # Blankets leave the path model (its kept flags, the memory and the status).
-            own = drop[: len(models)]
+    def _classify(
+        self, segments: SegmentModels, crop: SegmentedCrop, path: PathModel,
+        memory: _Memory | None,
+    ) -> tuple[np.ndarray, PathModel, np.ndarray]:
+        """Classify every segment against the kept models (and the memory's).
+
+        Returns the mask, the path model without the models dropped as blankets, and the
+        kept models' mean colours.
+        """
+        cfg = self.config
+        floor = np.asarray(cfg.classify_floor, dtype=np.float64)
+        if cfg.classify_floor_gain is not None:
+            # Floors that follow the ROI's own spread, never below the fixed ones.
+            floor = np.maximum(floor, cfg.classify_floor_gain * roi_spread(path))
+        kept = [g for g, k in zip(path.groups, path.kept, strict=True) if k]
+        own_rgb = pool_colours(crop.stats.rgb_mean, segments.count, kept)
+        classes = _classes(path.models, own_rgb, memory)
+        mask, drop = self._frame.classify(
+            classes.mean, classes.cov, classes.rgb, floor=floor,
+            threshold=cfg.mahalanobis_threshold, min_saturation_for_hue=cfg.min_saturation_for_hue,
+            shadow=self._shadow, blanket_rows=cfg.blanket_rows,
+        )  # fmt: skip
+        own = drop[: classes.own]
+        if own.any():  # blankets leave the path model (its kept flags, memory and status)
             keep = path.kept.copy()
             keep[np.flatnonzero(path.kept)[own]] = False
             path = PathModel(path.merged, path.coverage, keep, path.groups)
-            models = path.models
-            if own_chroma is not None:
-                own_chroma = ChromaModels(own_chroma.rgb_mean[~own])
-            if own_tex is not None:
-                own_tex = TextureStats(
-                    own_tex.count[~own], own_tex.total[~own], own_tex.total_sq[~own]
-                )
-        if cfg.temporal_alpha > 0:
-            # Issue 6, video: exponential smoothing of the classified mask over frames;
-            # a pixel is path when its smoothed value reaches 1/2.
-            prob = np.zeros((h, w), np.float32)
-            prob[row:] = crop_mask
-            if memory is not None:
-                prob = cfg.temporal_alpha * prob + (1.0 - cfg.temporal_alpha) * memory.prob
-            self._memory = _Memory(
-                row=float(row), prob=prob, models=models, models_tex=own_tex,
-                models_chroma=own_chroma,
-            )
-            crop_mask = (prob[row:] >= 0.5).astype(np.uint8)
-        region = extract_path_contour(
-            crop_mask, cfg.opening_ksize, roi=roi_crop if cfg.region == "roi_overlap" else None,
-            widen=cfg.widen,
-        )
-        t8 = clock()
-        t["contour"] = t8 - t7
+            own_rgb = own_rgb[~own]
+        return mask, path, own_rgb
 
+    def _remember(
+        self, crop_mask: np.ndarray, row: int, path: PathModel, own_rgb: np.ndarray,
+        memory: _Memory | None, shape: tuple[int, int],
+    ) -> np.ndarray:
+        """Smooth the mask exponentially over frames; a pixel is path at >= 1/2."""
+        alpha = self.config.temporal_alpha
+        prob = np.zeros(shape, np.float32)
+        prob[row:] = crop_mask
+        if memory is not None:
+            prob = alpha * prob + (1.0 - alpha) * memory.prob
+        self._memory = _Memory(row=float(row), prob=prob, models=path.models, rgb=own_rgb)
+        return (prob[row:] >= 0.5).astype(np.uint8)
+
+    def _control(
+        self, frame: np.ndarray, row: int, roi: tuple[int, int, int, int], path: PathModel,
+        region: Any, n_labels: int,
+    ) -> PathResult:
+        """Return the full-frame result: middle points, control law (4.8), status."""
+        cfg = self.config
+        h, w = frame.shape[:2]
         mids = middle_points_of_contour(region.contour)  # = middle_points(region.mask)
-        status, reason = self._status(path, region.found, mids.shape[0], hc)
-        if status == "no_path":
-            command = Command.stop()
-        else:
-            command = control_law(
-                mids[:, 1], w, alpha=cfg.alpha, beta=cfg.beta, max_v=cfg.max_v, max_w=cfg.max_w
-            )
-        t9 = clock()
-        t["control"] = t9 - t8
-
+        status, reason = self._status(path, region.found, mids.shape[0], h - row)
         mask = np.zeros((h, w), np.uint8)
         contour = np.zeros((0, 2), np.int32)
-        if status != "no_path":
+        if status == "no_path":
+            command, mids = Command.stop(), np.zeros((0, 2), np.float64)
+        else:
+            command = control_law(mids[:, 1], w, alpha=cfg.alpha, beta=cfg.beta,
+                                  max_v=cfg.max_v, max_w=cfg.max_w)  # fmt: skip
             mask[row:] = region.mask
             contour = region.contour + np.array([0, row], np.int32)
             mids = mids + np.array([row, 0.0])
-        else:
-            mids = np.zeros((0, 2), np.float64)
-        roi = (roi_crop[0] + row, roi_crop[1], roi_crop[2] + row, roi_crop[3])
         return PathResult(
-            command=command,
-            status=status,
-            timings_ms={name: 1000.0 * t[name] for name in STAGES},
-            info={
-                "n_segments": int(n_labels),
-                "n_models": int(path.kept.sum()),
-                "kept_coverage": path.kept_coverage,
-                "segmenter": self.segmenter,
-                "reason": reason,
-            },
-            horizon_row=row,
-            mask=mask,
-            contour=contour,
-            midpoints=mids,
-            roi=roi,
-            frame=frame,
-            max_v=cfg.max_v,
-            max_w=cfg.max_w,
-        )
-
-    def _classify_host(
-        self,
-        segments: SegmentModels,
-        seg_stats: Any,
-        classifier: PathModel,
-        floor: np.ndarray,
-        extra: np.ndarray | None,
-        chroma: ChromaModels | None,
-        on_device: bool,
-        crop_labels: Callable[[], np.ndarray],
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Equation 4.3 and the issue-6 tests on the host: the path segments and the blankets.
-
-        Returns ``(is_path, drop)``: per segment (K,) whether it is path, and per
-        classifier model (M,) whether it was dropped as a blanket. With ``on_device`` (the
-        fused thesis method) nothing is matched here: ``is_path`` holds only the shadow
-        matches and the device adds equation 4.3.
-        """
-        cfg = self.config
-        veto = None
-        if cfg.shadow_veto_shift is not None and chroma is not None:
-            # Issue 6: a darker match that is not bluer is another material, not shade.
-            veto = not_a_shadow(
-                seg_stats.rgb_mean,
-                chroma,
-                min_ratio=cfg.shadow_min_ratio,
-                min_sum=cfg.shadow_min_sum,
-                min_red_shift=cfg.shadow_veto_shift,
-            )
-        n_models = len(classifier.models)
-        drop = np.zeros(n_models, dtype=bool)
-        if on_device:
-            match = np.zeros((len(segments), 0), dtype=bool)  # the device decides
-        else:
-            match = match_segments(
-                segments,
-                classifier,
-                classify_floor=tuple(floor),
-                threshold=cfg.mahalanobis_threshold,
-                min_saturation_for_hue=cfg.min_saturation_for_hue,
-                pairwise=self._pairwise,
-                extra_d2=extra,
-            )
-        if cfg.blanket_rows is not None and match.shape[1] > 1:
-            # Issue 6: a model whose equation 4.3 matches cover nearly the whole width on
-            # most rows, of another material than a kept model that does not, is the
-            # verge, not the path (measured before the veto, which cuts holes in it).
-            drop = self._blankets(match, crop_labels, chroma)
-            if drop.any():
-                match = match[:, ~drop]
-                veto = None if veto is None else veto[:, ~drop]
-                if chroma is not None:
-                    chroma = ChromaModels(chroma.rgb_mean[~drop])
-        if veto is not None:
-            match &= ~veto
-        is_path = match.any(axis=1)
-        if cfg.shadow_tolerance > 0 and chroma is not None:
-            # Issues 6 and 8: a shadow changes brightness, not chromaticity; segments
-            # matching a kept model's chromaticity at another brightness are path too.
-            is_path = is_path | shadow_match(
-                seg_stats.rgb_mean,
-                chroma,
-                tolerance=cfg.shadow_tolerance,
-                max_ratio=cfg.shadow_max_ratio,
-                min_sum=cfg.shadow_min_sum,
-                min_ratio=cfg.shadow_min_ratio,
-                min_blue_shift=cfg.shadow_min_blue_shift,
-            )
-        return is_path, drop
-
-    def _blankets(
-        self,
-        match: np.ndarray,
-        crop_labels: Callable[[], np.ndarray],
-        chroma: ChromaModels | None,
-    ) -> np.ndarray:
-        """Classifier columns to drop as blankets (issue 6; ``blanket_rows``).
-
-        Nothing is dropped unless some model is not a blanket. With shadow matching and
-        its veto on, a blanket of the same surface as a non-blanket model
-        (:func:`.shadow.same_surface`: a square in sun and shade, or in one light) is kept.
-        """
-        cfg = self.config
-        if self._fused is not None:
-            # Fused: the per-row coverage is counted on the device (the labels stay there).
-            covered = self._fused.row_coverage(match)
-            blanket = blankets_from_coverage(covered, self._fused.crop_width,
-                                             float(cfg.blanket_rows))  # fmt: skip
-        else:
-            blanket = blanket_models(match, crop_labels(), float(cfg.blanket_rows))
-        if not blanket.any() or blanket.all():
-            return np.zeros_like(blanket)
-        if chroma is not None and cfg.shadow_tolerance > 0 and cfg.shadow_veto_shift is not None:
-            same = same_surface(
-                chroma.rgb_mean[blanket],
-                chroma.rgb_mean[~blanket],
-                tolerance=cfg.shadow_tolerance,
-                max_ratio=cfg.shadow_max_ratio,
-                min_sum=cfg.shadow_min_sum,
-                min_red_shift=cfg.shadow_veto_shift,
-            ).any(axis=1)
-            blanket[np.flatnonzero(blanket)[same]] = False
-        return blanket
+            command=command, status=status, timings_ms={},
+            info={"n_segments": int(n_labels), "n_models": int(path.kept.sum()),
+                  "kept_coverage": path.kept_coverage, "segmenter": self.segmenter,
+                  "reason": reason},
+            horizon_row=row, mask=mask, contour=contour, midpoints=mids,
+            roi=(roi[0] + row, roi[1], roi[2] + row, roi[3]), frame=frame,
+            max_v=cfg.max_v, max_w=cfg.max_w,
+        )  # fmt: skip
 
     def _status(self, path: PathModel, found: bool, n_mid: int, crop_rows: int) -> tuple[str, str]:
         """Return ``(status, reason)`` for one frame."""
@@ -908,3 +554,18 @@ class PathFollower:
         if path.kept_coverage < cfg.min_model_coverage:
             return "low_confidence", "the kept models explain little of the ROI"
         return "ok", ""
+
+
+def _classes(models: SegmentModels, rgb: np.ndarray, memory: _Memory | None) -> _Classes:
+    """Return this frame's kept models, then (video) the previous frame's.
+
+    A one-frame change of what the ROI holds cannot replace the path model at once.
+    """
+    if memory is None or not len(models) or not len(memory.models):
+        return _Classes(len(models), models.mean, models.cov, rgb)
+    return _Classes(
+        len(models),
+        np.concatenate([models.mean, memory.models.mean]),
+        np.concatenate([models.cov, memory.models.cov]),
+        np.concatenate([rgb, memory.rgb]),
+    )
