@@ -1,9 +1,9 @@
 """Where a path-follower frame spends its time: stage medians and the host's hot functions.
 
 Run: ``python bench/profile_follower.py [--device cuda:0] [--frames 200]``. For each
-preset and segmenter it prints the median of every stage over the frames, the median frame time, and the ten
-functions with the most own time under :mod:`cProfile` (a second pass: profiling slows
-the host, so its times are only for ranking). Complements ``bench/test_bench_follow.py``,
+preset and segmenter it prints the median of every stage over the frames, the median
+frame time, and the ten functions with the most own time under :mod:`cProfile` (a
+second pass: profiling slows the host, so its times are only for ranking). Complements ``bench/test_bench_follow.py``,
 which writes the results table; this script writes nothing.
 """
 
