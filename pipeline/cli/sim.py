@@ -19,6 +19,7 @@ from maps.atomic import atomic_write_bytes
 from pipeline.cli.common import (
     add_device_argument,
     add_seed_argument,
+    finite_float,
     float_in,
     output_dir,
     output_file,
@@ -43,7 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     view.add_argument("world", metavar="WORLD", help="campus, corridor, plaza, square or a .json")
     view.add_argument(
-        "--pose", nargs=3, type=float, metavar=("X", "Y", "THETA"),
+        "--pose", nargs=3, type=finite_float, metavar=("X", "Y", "THETA"),
         help="robot pose: x, y [m] and heading THETA [deg, CCW from +x] "
         "(default: the world's start pose)",
     )
