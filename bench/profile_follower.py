@@ -3,8 +3,9 @@
 Run: ``python bench/profile_follower.py [--device cuda:0] [--frames 200]``. For each
 preset and segmenter it prints the median of every stage over the frames, the median
 frame time, and the ten functions with the most own time under :mod:`cProfile` (a
-second pass: profiling slows the host, so its times are only for ranking). Complements ``bench/test_bench_follow.py``,
-which writes the results table; this script writes nothing.
+second pass: profiling slows the host, so its times are only for ranking). Complements
+``bench/test_bench_follow.py``, which writes the results table; this script writes
+nothing.
 """
 
 from __future__ import annotations
