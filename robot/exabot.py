@@ -419,8 +419,8 @@ class ExaBot:
         if seen:
             return FrameError(f"{what}: only malformed replies {seen} in {tries}")
         hint = ("" if self.signing is None else
-                " (a robot with another key stays silent: check both ends use the same key "
-                "file)")
+                " (a robot with another key, or with a clock more than a minute ahead of "
+                "this one, stays silent: check both ends use the same key file)")
         return NoResponseError(f"{what}: no reply in {tries}{hint}")
 
     # ---------------------------------------------------------------- commands
