@@ -27,6 +27,7 @@ from __future__ import annotations
 import enum
 import hashlib
 import hmac
+import math
 import os
 import secrets
 import struct
@@ -70,6 +71,7 @@ _BLOCK = struct.Struct("<B6s")  # link_id, timestamp (u48 little-endian)
 SIGNATURE_BYTES = _BLOCK.size + MAC_BYTES
 """Length of the signature block (link id, timestamp, MAC) [bytes]."""
 
+_TICKS_PER_S = 100_000  # multiplying by it is exact where dividing by TICK_S is not
 _MAX_TIMESTAMP = (1 << 48) - 1
 _KEY_HEX = 2 * KEY_BYTES
 _KEY_FILE_MAX = 1024  # a key file is 65 bytes; anything much longer is the wrong file
@@ -163,14 +165,14 @@ class Signing:
         if not window_s > 0:
             raise ValueError(f"window_s={window_s!r} must be > 0 seconds")
         self.clock = clock
-        self.window_ticks = round(window_s / TICK_S)
+        self.window_ticks = round(window_s * _TICKS_PER_S)
         self.newest_accepted: int | None = None
         self._last_signed = -1
         self._lock = threading.Lock()
 
     def now_ticks(self) -> int:
         """Return this endpoint's clock as a timestamp [ticks], clipped to 48 bits."""
-        ticks = int((self.clock() - EPOCH_UNIX_S) / TICK_S)
+        ticks = math.floor((self.clock() - EPOCH_UNIX_S) * _TICKS_PER_S)
         return min(max(ticks, 0), _MAX_TIMESTAMP)
 
     def mac(self, data: bytes) -> bytes:
