@@ -16,6 +16,7 @@ kept as ``NAME.bak``). Should the save fail anyway, the map is written to
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import math
 import os
@@ -27,6 +28,7 @@ from contextlib import contextmanager
 from typing import Any
 
 from pipeline.cli._mapsave import add_overwrite_argument, check_target, save_map
+from pipeline.cli._view import add_view_arguments, teleop_inputs, view_sinks
 from pipeline.cli.common import (
     UsageError,
     add_device_argument,
@@ -38,6 +40,7 @@ from pipeline.cli.maps import add_maps_dir_argument
 from pipeline.cli.plants import add_plant_arguments, open_plant, rate_hz
 
 __all__ = [
+    "TEACH_ACTIONS",
     "KeyboardTeleop",
     "add_hybrid_arguments",
     "add_source_arguments",
@@ -58,6 +61,7 @@ _log = logging.getLogger(__name__)
 def add_source_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the plant options (:func:`add_plant_arguments`), the features and the outputs."""
     add_plant_arguments(parser)
+    add_view_arguments(parser)
     parser.add_argument(
         "--scheme",
         default="star-brief",
@@ -184,6 +188,9 @@ _KEYS = {
     "Q": "quit",
 }
 
+#: The operator actions of a landmark teach (the live view's teleop accepts these).
+TEACH_ACTIONS = tuple(dict.fromkeys(_KEYS.values()))
+
 
 def read_keys(fd: int, keys: dict[str, str] | None = None) -> list[str]:
     """Return the operator actions typed since the last call (non-blocking).
@@ -222,23 +229,31 @@ class KeyboardTeleop:
     Parameters
     ----------
     teacher : Teacher
-    fd : int
-        File descriptor to read keys from (stdin in cbreak mode).
+    fd : int or None
+        File descriptor to read keys from (stdin in cbreak mode); None without a
+        terminal (only ``extra`` gives actions).
     pace_s : float, optional
         Real seconds per cycle (None: no pacing, the plant keeps real time itself).
     clock, sleep : callable
         Real time for the pacing (injected in tests).
+    keys : dict of str to str, optional
+        Key sequences to action names (default: the landmark teach's keys).
+    extra : callable, optional
+        ``extra() -> list of action names``, another operator with the same actions,
+        applied after the keys each cycle: the live view's page
+        (:meth:`pipeline.view.LiveView.take_actions`).
     """
 
     def __init__(
         self,
         teacher: Any,
-        fd: int,
+        fd: int | None,
         *,
         pace_s: float | None = None,
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
         keys: dict[str, str] | None = None,
+        extra: Callable[[], list[str]] | None = None,
     ) -> None:
         if pace_s is not None and not (math.isfinite(pace_s) and pace_s > 0):
             raise ValueError(f"pace_s={pace_s!r} must be a positive number of seconds or None")
@@ -248,18 +263,22 @@ class KeyboardTeleop:
         self.clock = clock
         self.sleep = sleep
         self.keys = keys
+        self.extra = extra
         self.quit = False
         self._next: float | None = None
 
     def __call__(self, log: Any) -> None:
-        """Pace, then apply the keys typed since the last cycle."""
+        """Pace, then apply the keys typed since the last cycle and ``extra``'s actions."""
         del log  # the keys alone decide
         if self.pace_s is not None:
             now = self.clock()
             self._next = now if self._next is None else self._next + self.pace_s
             if self._next > now:
                 self.sleep(self._next - now)
-        for action in read_keys(self.fd, self.keys):
+        actions = read_keys(self.fd, self.keys) if self.fd is not None else []
+        if self.extra is not None:
+            actions += self.extra()
+        for action in actions:
             self.apply(action)
 
     def apply(self, action: str) -> None:
@@ -294,11 +313,11 @@ def apply_drive_key(teacher: Any, action: str) -> bool:
 
 def run_teleop(navigator: Any, plant: Any, hz: float, teleop: KeyboardTeleop, sinks: list,
                meta: dict) -> Any:
-    """Run ``navigator`` in the loop with keyboard ``teleop``, stdin in cbreak mode."""
+    """Run ``navigator`` in the loop with ``teleop`` (stdin in cbreak mode when it reads it)."""
     from pipeline.cli._recording import until_recording_ends
     from pipeline.runner import run
 
-    with raw_terminal():
+    with raw_terminal() if teleop.fd is not None else contextlib.nullcontext():
         return run(navigator, plant, rate_hz=hz, max_time_s=math.inf, before_step=teleop,
                    stop_when=until_recording_ends(plant, teleop.stop_when), sinks=sinks,
                    meta=meta)
@@ -347,10 +366,10 @@ def _run(args: argparse.Namespace) -> int:
     store.check_name(args.map)
     if args.auto and not args.sim:
         raise UsageError("--auto drives a simulator route; use it with --sim WORLD")
-    if not args.auto and not sys.stdin.isatty():
+    if not args.auto and args.view is None and not sys.stdin.isatty():
         raise UsageError(
             "keyboard teleop needs a terminal on stdin; with --sim pass --auto "
-            "to let a scripted operator drive the world's route"
+            "to let a scripted operator drive the world's route, or drive from the --view page"
         )
     check_target(store, args.map, overwrite=args.overwrite)
     hz = rate_hz(args)
@@ -364,15 +383,17 @@ def _run(args: argparse.Namespace) -> int:
                 plant.route(args.route) if args.route else next(iter(plant.world.routes.values()))
             )
             operator = ScriptedOperator(teacher, route_obj.waypoints, lambda: plant.true_pose)
-            log = run(operator, plant, rate_hz=hz, max_time_s=math.inf,
-                      sinks=build_sinks(args, _teach_status), meta={"map": args.map})
+            sinks = build_sinks(args, _teach_status) + view_sinks(args, plant=plant)
+            log = run(operator, plant, rate_hz=hz, max_time_s=math.inf, sinks=sinks,
+                      meta={"map": args.map})
         else:
             print("teach: up=forward  left/right=turn  space=stop segment  q=save and quit",
                   file=sys.stderr)
-            teleop = KeyboardTeleop(teacher, sys.stdin.fileno(),
-                                    pace_s=args.period if _paced(args) else None)
-            log = run_teleop(teacher, plant, hz, teleop, build_sinks(args, _teach_status),
-                             {"map": args.map})
+            view, fd = teleop_inputs(args, plant, TEACH_ACTIONS)
+            teleop = KeyboardTeleop(teacher, fd, pace_s=args.period if _paced(args) else None,
+                                    extra=view.take_actions if view else None)
+            sinks = build_sinks(args, _teach_status) + ([view] if view else [])
+            log = run_teleop(teacher, plant, hz, teleop, sinks, {"map": args.map})
     finally:
         close_plant(plant)
     if report_interrupted(log, f"teach of map {args.map!r}"):

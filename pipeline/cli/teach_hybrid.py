@@ -27,14 +27,15 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 from pipeline.cli._mapsave import check_target, save_map
+from pipeline.cli._view import teleop_inputs, view_sinks
 from pipeline.cli.common import UsageError
 from pipeline.cli.teach import KeyboardTeleop, apply_drive_key
 
-__all__ = ["HybridKeyboardTeleop", "parse_edge_lengths", "run_hybrid_teach"]
+__all__ = ["HYBRID_ACTIONS", "HybridKeyboardTeleop", "parse_edge_lengths", "run_hybrid_teach"]
 
 _HYBRID_KEYS = {
     "\x1b[A": "forward",
@@ -49,6 +50,9 @@ _HYBRID_KEYS = {
     "q": "quit",
     "Q": "quit",
 }
+
+#: The operator actions of a hybrid teach (the live view's teleop accepts these).
+HYBRID_ACTIONS = tuple(dict.fromkeys(_HYBRID_KEYS.values()))
 
 
 def parse_edge_lengths(items: list[str]) -> dict[str, float]:
@@ -86,14 +90,17 @@ class HybridKeyboardTeleop(KeyboardTeleop):
     Parameters
     ----------
     teacher : HybridTeacher
-    fd : int
-        File descriptor to read keys from (stdin in cbreak mode).
+    fd : int or None
+        File descriptor to read keys from (stdin in cbreak mode); None without a terminal.
     nodes : str or None
         ``--nodes``: the open areas' names in order.
     typed : dict of str to float
         ``--edge-length`` entries, typed in order with ``t``.
     pace_s : float, optional
         Real seconds per cycle (the simulator driven by a person).
+    extra : callable, optional
+        Another source of the same actions (the live view's page), as in
+        :class:`~pipeline.cli.teach.KeyboardTeleop`.
 
     Notes
     -----
@@ -101,9 +108,10 @@ class HybridKeyboardTeleop(KeyboardTeleop):
     :attr:`message` says why.
     """
 
-    def __init__(self, teacher: Any, fd: int, *, nodes: str | None, typed: dict[str, float],
-                 pace_s: float | None = None) -> None:
-        super().__init__(teacher, fd, pace_s=pace_s, keys=_HYBRID_KEYS)
+    def __init__(self, teacher: Any, fd: int | None, *, nodes: str | None,
+                 typed: dict[str, float], pace_s: float | None = None,
+                 extra: Callable[[], list[str]] | None = None) -> None:
+        super().__init__(teacher, fd, pace_s=pace_s, keys=_HYBRID_KEYS, extra=extra)
         self._names = _names(nodes)
         self._next_node: str | None = None
         self._typed = list(typed.items())
@@ -207,9 +215,10 @@ def run_hybrid_teach(args: argparse.Namespace) -> int:
                          "binary (drop --format)")
     if args.auto and not args.sim:
         raise UsageError("--auto drives a simulator route; use it with --sim WORLD")
-    if not args.auto and not sys.stdin.isatty():
+    if not args.auto and args.view is None and not sys.stdin.isatty():
         raise UsageError("keyboard teleop needs a terminal on stdin; with --sim pass --auto "
-                         "to let a scripted operator drive the world's route")
+                         "to let a scripted operator drive the world's route, or drive from "
+                         "the --view page")
     typed = parse_edge_lengths(args.edge_length)
     explored = _explored(store, args.map)
     check_target(store, args.map, overwrite=args.overwrite, completing=explored is not None)
@@ -237,14 +246,17 @@ def run_hybrid_teach(args: argparse.Namespace) -> int:
                 typed_lengths=typed, carry=plant.carry,
                 end_pose=lambda prim: edge_end_pose(plant.world, prim))
             log = run(navigator, plant, rate_hz=hz, max_time_s=math.inf,
-                      sinks=build_sinks(args, _status), meta={"map": args.map})
+                      sinks=build_sinks(args, _status) + view_sinks(args, plant=plant),
+                      meta={"map": args.map})
         else:
             print("teach --hybrid: l=landmarks p=path t=typed edge e=end primitive  "
                   "up/left/right/space drive  q=save and quit", file=sys.stderr)
-            teleop = HybridKeyboardTeleop(teacher, sys.stdin.fileno(), nodes=args.nodes,
-                                          typed=typed, pace_s=args.period if args.sim else None)
-            log = run_teleop(teacher, plant, hz, teleop, build_sinks(args, _status),
-                             {"map": args.map})
+            view, fd = teleop_inputs(args, plant, HYBRID_ACTIONS)
+            teleop = HybridKeyboardTeleop(teacher, fd, nodes=args.nodes, typed=typed,
+                                          pace_s=args.period if args.sim else None,
+                                          extra=view.take_actions if view else None)
+            sinks = build_sinks(args, _status) + ([view] if view else [])
+            log = run_teleop(teacher, plant, hz, teleop, sinks, {"map": args.map})
     finally:
         close_plant(plant)
     if report_interrupted(log, f"teach of hybrid map {args.map!r}"):
