@@ -146,7 +146,7 @@ def test_damaged_text_names_line_record_and_problem(tmp_path):
     ):
         load_map(tmp_path / "bad.txt")
     cut = "\n".join(text.splitlines()[:20])
-    with pytest.raises(MapFormatError, match="checksum mismatch.*truncated"):
+    with pytest.raises(MapFormatError, match=r"checksum mismatch.*truncated"):
         loads_text(cut, "cut.txt")
     with pytest.raises(MapFormatError, match="not an exanav landmark map"):
         loads_text("hello\n", "x.txt")
