@@ -16,7 +16,14 @@ from typing import Any
 
 from pipeline.cli.common import UsageError, name_text, port
 
-__all__ = ["LOOPBACK", "add_view_arguments", "open_view", "teleop_inputs", "view_sinks"]
+__all__ = [
+    "LOOPBACK",
+    "add_view_arguments",
+    "open_view",
+    "path_overlay",
+    "teleop_inputs",
+    "view_sinks",
+]
 
 #: Where the view listens unless ``--view-host`` says otherwise.
 LOOPBACK = "127.0.0.1"
@@ -110,3 +117,21 @@ def teleop_inputs(
     view = open_view(args, plant=plant, teleop=actions)
     fd = sys.stdin.fileno() if sys.stdin.isatty() else None
     return view, fd
+
+
+def path_overlay(navigator: Any) -> Callable[[Any], Any]:
+    """Return ``draw(record)``: the path follower's figure 4.5 of the step, for the view.
+
+    ``navigator`` is a :class:`~pipeline.path_following.navigator.PathNavigator`; a step
+    on which its follower did not run (a scan, a stale cycle) shows the frame under the
+    status banner instead.
+    """
+    from pipeline.view import banner_overlay
+
+    def draw(record: Any) -> Any:
+        result = navigator.last_result
+        if result is None or result.frame is None:
+            return banner_overlay(record)
+        return result.overlay()
+
+    return draw

@@ -22,6 +22,7 @@ import math
 import sys
 
 from pipeline.cli._mapsave import add_overwrite_argument, check_target, save_map
+from pipeline.cli._view import add_view_arguments, path_overlay, view_sinks
 from pipeline.cli.common import (
     UsageError,
     add_device_argument,
@@ -45,6 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--map", required=True, metavar="NAME", help="name to save the map as")
     add_plant_arguments(parser)
+    add_view_arguments(parser)
     parser.add_argument("--from", dest="source", default="start", metavar="NODE",
                         help="name of the open area the path leaves (start)")
     parser.add_argument("--to", dest="target", default="end", metavar="NODE",
@@ -94,8 +96,9 @@ def _run(args: argparse.Namespace) -> int:
     plant = open_plant(args, **_start(args))
     nav = make_path_navigator(args.method, device=args.device, acquire="auto")
     explorer = Explorer(nav, source=args.source, target=args.target, edge=args.edge)
-    log, _ = run_and_close(explorer, plant, rate_hz=rate, max_time_s=args.max_time,
-                           sinks=[ProgressSink(), *recorder_sinks(args)])
+    sinks = [ProgressSink(), *recorder_sinks(args),
+             *view_sinks(args, draw=path_overlay(nav), plant=plant)]
+    log, _ = run_and_close(explorer, plant, rate_hz=rate, max_time_s=args.max_time, sinks=sinks)
     if explorer.length_m is None or explorer.phase != "done":
         why = explorer.failure or f"no open area reached ({log.stop_reason})"
         print(f"exanav explore: nothing saved: {why}", file=sys.stderr)

@@ -18,6 +18,7 @@ import math
 import sys
 from typing import Any
 
+from pipeline.cli._view import view_sinks
 from pipeline.cli.common import (
     UsageError,
     finite_float,
@@ -137,15 +138,16 @@ def _run(args: argparse.Namespace) -> int:
     sinks = build_sinks(args, _replay_status)
     plant = build_plant(args, start_right_m=args.start_right) if args.sim else build_plant(args)
     rep = Replayer(route, extractor, config, clock=lambda: plant.time_s, loops=args.loops)
+
+    def draw(record: Any):
+        status = f"{record.output.status} seg {record.output.info.get('segment', 0)}"
+        return draw_overlay(record.frame, rep.last_correction, rep.last_features,
+                            status=status)
+
     if args.overlay is not None:
-
-        def draw(record: Any):
-            status = f"{record.output.status} seg {record.output.info.get('segment', 0)}"
-            return draw_overlay(record.frame, rep.last_correction, rep.last_features,
-                                status=status)
-
         sinks.append(OverlaySink(args.overlay, draw, every=max(args.overlay_every, 1),
                                  prefix="replay"))
+    sinks.extend(view_sinks(args, draw=draw, plant=plant))
     log, final_true = run_and_close(rep, plant, rate_hz=hz, max_time_s=args.max_steps / hz,
                                     sinks=sinks, meta={"map": args.map})
     statuses: dict[str, int] = {}

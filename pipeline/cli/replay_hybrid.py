@@ -33,6 +33,7 @@ def _status(record: Any) -> str:
 def run_hybrid_replay(args: argparse.Namespace) -> int:
     """Replay the hybrid map ``args.map``; return the exit status."""
     from maps.store import MapStore
+    from pipeline.cli._view import view_sinks
     from pipeline.cli.common import UsageError, print_json
     from pipeline.cli.plants import rate_hz, run_and_close
     from pipeline.cli.teach import build_plant, build_sinks, make_extractor
@@ -66,10 +67,14 @@ def run_hybrid_replay(args: argparse.Namespace) -> int:
         loops=args.loops, clock=clock, edge_end=args.edge_end,
     )
     sinks = build_sinks(args, _status)
+
+    def draw(record: Any) -> Any:
+        return draw_hybrid_overlay(record.frame, nav, record.output)
+
     if args.overlay is not None:
-        sinks.append(OverlaySink(
-            args.overlay, lambda r: draw_hybrid_overlay(r.frame, nav, r.output),
-            every=max(args.overlay_every, 1), prefix="hybrid"))
+        sinks.append(OverlaySink(args.overlay, draw, every=max(args.overlay_every, 1),
+                                 prefix="hybrid"))
+    sinks.extend(view_sinks(args, draw=draw, plant=plant))
     log, final_true = run_and_close(nav, plant, rate_hz=hz, max_time_s=args.max_steps / hz,
                                     sinks=sinks, meta={"map": args.map})
     summary: dict[str, Any] = {

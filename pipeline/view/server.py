@@ -301,8 +301,9 @@ class LiveView:
         }
 
     def _encode(self, record: StepRecord) -> bytes | None:
+        draw = self.draw if record.frame.size else banner_overlay  # a stale cycle has no frame
         try:
-            img = np.asarray(self.draw(record))
+            img = np.asarray(draw(record))
             if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
                 raise ValueError(f"draw returned an image of shape {img.shape} and dtype "
                                  f"{img.dtype}; it must be (H, W, 3) uint8 RGB")
