@@ -47,6 +47,7 @@ from pipeline.cli._recording import (
     add_record_arguments,
     add_topic_argument,
 )
+from pipeline.cli._view import add_view_arguments, path_overlay, view_sinks
 from pipeline.cli.common import (
     add_device_argument,
     add_follower_arguments,
@@ -116,6 +117,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="--sim/--robot: write trajectory.csv/png and summary.json here")
     add_record_arguments(parser)
     add_topic_argument(parser)
+    add_view_arguments(parser)
     add_seed_argument(parser)
     add_follower_arguments(parser, default_method="thesis")
     parser.add_argument(
@@ -291,7 +293,8 @@ def _check_args(args: argparse.Namespace) -> None:
         raise ValueError("--robot drives a real robot and --sim a simulated one; give one")
     if not _is_loop(args):
         for flag, value in (("--out", args.out), ("--max-time", args.max_time),
-                            ("--record", args.record)):
+                            ("--record", args.record), ("--view", args.view),
+                            ("--view-host", args.view_host)):
             if value is not None:
                 raise ValueError(f"{flag} needs a closed loop: add --sim WORLD or --robot URL")
     if not (math.isfinite(args.rate) and args.rate > 0):
@@ -322,7 +325,8 @@ def _closed_loop(args: argparse.Namespace, navigator: PathNavigator) -> int:
     from pipeline.runner import run
 
     plant = open_plant(args)
-    sinks = [_Frames(navigator, args), *recorder_sinks(args)]
+    sinks = [_Frames(navigator, args), *recorder_sinks(args),
+             *view_sinks(args, draw=path_overlay(navigator), plant=plant)]
     limit = args.max_time
     if limit is None:
         limit = DEFAULT_SIM_TIME_S if args.sim is not None else math.inf
