@@ -28,6 +28,8 @@ __all__ = [
     "input_dir",
     "input_file",
     "int_in",
+    "maps_dir",
+    "name_text",
     "nonnegative_float",
     "nonnegative_int",
     "output_dir",
@@ -147,6 +149,21 @@ def _path(text: str) -> Path:
     if not text.strip():
         raise argparse.ArgumentTypeError("is empty; give a file or folder name")
     return Path(text)
+
+
+def name_text(text: str) -> str:
+    """Parse a non-empty name (a world, a route, a URL)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("is empty; give a name")
+    return text
+
+
+def maps_dir(text: str) -> Path:
+    """Parse a maps directory: a folder, or a path where one can be created."""
+    path = _path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is not a folder; give a maps directory")
+    return path
 
 
 def output_file(text: str) -> Path:

@@ -55,6 +55,7 @@ from pipeline.cli.common import (
     float_in,
     input_dir,
     input_file,
+    name_text,
     nonnegative_int,
     output_dir,
     positive_float,
@@ -95,7 +96,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--video", type=input_file, metavar="FILE", help="video file")
     src.add_argument("--camera", type=nonnegative_int, metavar="INDEX",
                      help="camera index (0, 1, ...)")
-    src.add_argument("--sim", metavar="WORLD",
+    src.add_argument("--sim", type=name_text, metavar="WORLD",
                      help="drive the simulated robot in closed loop (campus, corridor, plaza, "
                           "square)")
     add_from_recording_argument(src)
@@ -191,7 +192,9 @@ def iter_frames(
         what = f"--camera {args.camera}"
     if not cap.isOpened():
         raise ValueError(f"{what}: cannot be opened")
-    total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) if args.video is not None else 0
+    count = cap.get(cv2.CAP_PROP_FRAME_COUNT) if args.video is not None else 0.0
+    # some containers (and a still image read as a video) report a negative count
+    total = int(count) if math.isfinite(count) and count > 0 else 0
     total = min(total, limit) if (total > 0 and limit) else (total or limit)
 
     def stream() -> Iterator[tuple[str | int, str, np.ndarray | Exception]]:

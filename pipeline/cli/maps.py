@@ -11,7 +11,7 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
-from pipeline.cli.common import print_json
+from pipeline.cli.common import maps_dir, print_json
 
 if TYPE_CHECKING:
     from maps.store import HybridMapInfo, MapInfo
@@ -23,6 +23,7 @@ def add_maps_dir_argument(parser: argparse.ArgumentParser, default: object = Non
     """Add ``--maps-dir DIR`` (default: $EXANAV_MAPS_DIR or the user's data dir)."""
     parser.add_argument(
         "--maps-dir",
+        type=maps_dir,
         default=default,
         help="maps directory (default: $EXANAV_MAPS_DIR, else ~/.local/share/exanav/maps)",
     )

@@ -23,7 +23,13 @@ from pipeline.cli._recording import (
     open_recording_plant,
     until_recording_ends,
 )
-from pipeline.cli.common import add_seed_argument, float_in, nonnegative_int
+from pipeline.cli.common import (
+    UsageError,
+    add_seed_argument,
+    float_in,
+    name_text,
+    nonnegative_int,
+)
 from pipeline.runner import Plant
 
 __all__ = [
@@ -42,7 +48,7 @@ def add_plant_arguments(parser: argparse.ArgumentParser, *, record: bool = True)
     options: ``--topic`` and, with ``record``, ``--record FILE.mcap``.
     """
     src = parser.add_mutually_exclusive_group(required=True)
-    src.add_argument("--sim", metavar="WORLD",
+    src.add_argument("--sim", type=name_text, metavar="WORLD",
                      help="simulator world (campus, corridor, plaza, square)")
     src.add_argument("--camera", type=nonnegative_int, metavar="INDEX",
                      help="camera index (with --robot)")
@@ -109,6 +115,8 @@ def open_plant(args: argparse.Namespace, **sim_options: Any) -> Plant:
     """
     if getattr(args, "from_recording", None) is not None:
         return open_recording_plant(args)
+    if args.sim and getattr(args, "robot", None):
+        raise UsageError("--robot drives a real robot and --sim a simulated one; give one")
     if args.sim:
         from robot.sim import Appearance, Simulation
 
