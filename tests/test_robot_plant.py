@@ -194,7 +194,7 @@ def test_cli_refuses_bad_frame_sources(tmp_path, capsys) -> None:
     MapStore(tmp_path).save("m", Route([Segment.empty(0.0, 1.0, 32)], scheme="star-brief"))
     base = ["replay", "--map", "m", "--maps-dir", str(tmp_path)]
     assert main([*base, "--camera", "-1", "--robot", "loop://"]) == 2
-    assert "index=-1 must be a camera index >= 0" in capsys.readouterr().err
+    assert "--camera: -1 must be an integer >= 0" in capsys.readouterr().err
     write_video(tmp_path / "v.avi", 2)
     assert main([*base, "--video", str(tmp_path / "v.avi")]) == 2
     assert "--video needs --robot URL" in capsys.readouterr().err
