@@ -154,5 +154,5 @@ def test_cli_voting_options(sets, capsys):
     assert row["error_rate_35px"] == 0.0 and row["pairs"] == 12
     assert main(args) == 0  # the default is the protocol's matches
     assert json.loads(capsys.readouterr().out)["config"]["voting"] == "matches"
-    assert main([*args, "--voting", "knn", "--knn", "0"]) != 0
-    assert "knn=0" in capsys.readouterr().err
+    assert main([*args, "--voting", "knn", "--knn", "0"]) == 2
+    assert "--knn: 0 must be an integer in 1..1000" in capsys.readouterr().err
