@@ -37,7 +37,12 @@ def test_bundled_worlds_and_route_lengths() -> None:
 def test_routes_start_at_start_pose_and_run_on_traversable_ground(name: str) -> None:
     world = build_world(name)
     for route in world.routes.values():
-        assert tuple(route.waypoints[0]) == (world.start.x, world.start.y)
+        if route.primitives and route.primitives[0].kind == "edge":
+            # a hybrid route that begins by following a path starts on that path, at its
+            # first waypoint: path following cannot begin in the open area of the start
+            assert world.on_path(*route.waypoints[0]), f"{name}/{route.name}: start off path"
+        else:
+            assert tuple(route.waypoints[0]) == (world.start.x, world.start.y)
         wp = route.waypoints
         for a, b in itertools.pairwise(wp):
             for s in np.linspace(0, 1, 25):
