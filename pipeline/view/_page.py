@@ -127,15 +127,21 @@ function heartbeat() {
   if (held !== null) { post("heartbeat", {held: held}).catch(function () {}); }
 }
 
-function renderStatus(s) {
-  const table = document.getElementById("status");
-  table.replaceChildren();
-  for (const key of Object.keys(LABELS)) {
-    const row = table.insertRow();
+function statusCell(key) {
+  let row = document.getElementById("row-" + key);
+  if (row === null) {
+    row = document.getElementById("status").insertRow();
     row.id = "row-" + key;
     const k = row.insertCell(); k.className = "k"; k.textContent = LABELS[key];
-    const v = row.insertCell(); v.className = "v";
-    v.textContent = (s.fields && s.fields[key] !== undefined) ? s.fields[key] : "n/a";
+    row.insertCell().className = "v";
+  }
+  return row.cells[1];
+}
+
+function renderStatus(s) {
+  for (const key of Object.keys(LABELS)) {
+    statusCell(key).textContent =
+      (s.fields && s.fields[key] !== undefined) ? s.fields[key] : "n/a";
   }
   allowed = new Set(s.teleop || []);
   document.getElementById("noteleop").classList.toggle("hidden", allowed.size > 0);

@@ -121,7 +121,7 @@ def status_fields(record: StepRecord, plant: Any = None) -> dict[str, str]:
 
 
 def banner_overlay(record: StepRecord) -> np.ndarray:
-    """Return the record's frame under a banner of its status, command and mode.
+    """Return the record's frame under a banner of its time, status, command and mode.
 
     Returns
     -------
@@ -136,7 +136,7 @@ def banner_overlay(record: StepRecord) -> np.ndarray:
     out = np.zeros((height + banner, width, 3), np.uint8)
     out[banner:] = frame
     fields = status_fields(record)
-    text = f"{fields['status']}  {fields['command']}"
+    text = f"{record.t:.1f} s  {fields['status']}  {fields['command']}"
     if fields["mode"] != NA:
         text += f"  {fields['mode']}"
     scale = banner / 40.0
