@@ -87,10 +87,8 @@ def test_follow_usage_errors(tmp_path, capsys):
     empty.mkdir()
     assert main(["follow", "--images", str(empty), "--device", "cpu"]) == 2
     assert "no image files" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        main(["follow", "--images", str(empty), "--video", "x.avi"])
-    with pytest.raises(SystemExit):
-        main(["follow", "--images", str(empty), "--segmenter", "slic"])
+    assert main(["follow", "--images", str(empty), "--video", "x.avi"]) == 2
+    assert main(["follow", "--images", str(empty), "--segmenter", "slic"]) == 2
 
 
 def test_follow_robust_method_with_temporal_smoothing(tmp_path, capsys, device):
@@ -111,7 +109,7 @@ def test_follow_robust_method_with_temporal_smoothing(tmp_path, capsys, device):
         mask = cv2.imread(str(masks / f"{i:02d}.png"), cv2.IMREAD_UNCHANGED)
         assert iou(mask, make_scene("offset_left", W, H, seed=20 + i).mask) >= 0.9
     assert main(["follow", "--images", str(d), "--device", "cpu", "--temporal", "1.5"]) == 2
-    assert "--temporal 1.5 must be in [0, 1]" in capsys.readouterr().err
+    assert "--temporal: 1.5 must be in [0, 1]" in capsys.readouterr().err
 
 
 # ------------------------------------------------------ the navigator in the CLI
@@ -185,14 +183,14 @@ def test_follow_sim_drives_the_simulated_robot_in_closed_loop(tmp_path, capsys):
 def test_follow_refuses_a_negative_camera_index_in_one_line(capsys):
     assert main(["follow", "--camera", "-1", "--device", "cpu"]) == 2
     err = capsys.readouterr().err.strip()
-    assert "\n" not in err and "--camera -1 must be a camera index >= 0" in err
+    assert "\n" not in err and "--camera: -1 must be an integer >= 0" in err
 
 
 def test_follow_closed_loop_options_need_a_loop(tmp_path, capsys):
     assert main(["follow", "--images", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
     assert "--out needs a closed loop" in capsys.readouterr().err
     assert main(["follow", "--sim", "square", "--rate", "0", "--device", "cpu"]) == 2
-    assert "--rate 0" in capsys.readouterr().err
+    assert "--rate: 0 must be in [0.1, 100] Hz" in capsys.readouterr().err
     assert main(["follow", "--sim", "square", "--robot", "loop://"]) == 2
     assert "give one" in capsys.readouterr().err
 
