@@ -75,6 +75,12 @@ class RobotConfig:
         path is centred, two thirds of the drive's 0.53 m/s, which keeps every start of
         the closed-loop experiment on the path (docs/FOLLOW.md, follow-beta: up to
         0.042 completes too, at the motors' limit).
+    follow_slowdown : {"inverse", "subtract"}
+        How the path-following law slows down for a turn
+        (:func:`pipeline.path_following.control.control_law`): ``"inverse"``, the
+        thesis's "inversely proportional", never stops the robot while the look-ahead
+        band shows path; ``"subtract"``, its printed formula ``v = beta n - |w|``, turns
+        it on the spot when the path lies far off centre.
     follow_max_v, follow_max_w : float
         Clips of the path follower's commands [m/s], [rad/s]: 0.5 m/s is just under the
         drive's 0.53 m/s top speed; 1.5 rad/s turns the 0.19 m track at 0.14 m/s per
@@ -127,6 +133,7 @@ class RobotConfig:
     camera_forward_m: float = 0.05
     follow_alpha: float = 6.0e-4
     follow_beta: float = 1.4e-2
+    follow_slowdown: str = "inverse"
     follow_max_v: float = 0.5
     follow_max_w: float = 1.5
     lookahead_near_m: float = 1.25
@@ -171,6 +178,9 @@ class RobotConfig:
                 f"RobotConfig.motor_no_load_current_a={self.motor_no_load_current_a!r} must be "
                 f"in [0, motor_stall_current_a={self.motor_stall_current_a!r})"
             )
+        if self.follow_slowdown not in ("inverse", "subtract"):
+            raise ValueError(f"RobotConfig.follow_slowdown={self.follow_slowdown!r}; choose "
+                             "'inverse' or 'subtract'")
         if self.pid_form not in ("thesis", "velocity", "positional"):
             raise ValueError(
                 f"RobotConfig.pid_form={self.pid_form!r} must be 'thesis', 'velocity' or "

@@ -10,6 +10,7 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.path_following import STAGES
+from robot.config import RobotConfig
 from tests.scenes import iou, make_scene
 
 W, H = 160, 120
@@ -136,7 +137,8 @@ def test_follow_runs_the_navigator_on_the_bundled_photo(tmp_path, capsys, device
 
     Its middle points in the look-ahead band (1.25-1.85 m for the ExaBot camera, rows
     140-164) lie about 75 px left of the image centre, so the law's |w| (about 1 rad/s)
-    exceeds beta * n = 0.35 m/s and the command turns on the spot (v = 0).
+    exceeds beta * n = 0.35 m/s: the thesis's printed formula would turn on the spot, the
+    profile's inverse slowdown drives on slowly, v = (beta n)^2 / (beta n + |w|).
     """
     argv = ["follow", "--device", device, "--segmenter", "graph", "--method", "robust",
             "--json", "--images"]
@@ -146,7 +148,10 @@ def test_follow_runs_the_navigator_on_the_bundled_photo(tmp_path, capsys, device
     assert photo["n_midpoints"] == 25  # the band's rows, not every row (79)
     assert photo["w"] > 0.5  # the path is on the left: turn left
     assert mirrored["w"] == pytest.approx(-photo["w"], abs=0.05)
-    assert photo["v"] == 0.0
+    speed = 25 * RobotConfig().follow_beta
+    for r in (photo, mirrored):
+        assert r["v"] == pytest.approx(speed * speed / (speed + abs(r["w"])), rel=0.02)
+        assert r["v"] > 0.05  # the path is in plain view: forward, slowly, while turning
 
 
 def test_follow_drives_forward_where_the_path_is_ahead(tmp_path, capsys, device):

@@ -136,7 +136,7 @@ def test_the_law_steers_by_the_band_only_with_the_profiles_gains():
     out = nav.step(FRAME)
     want = control_law(np.full(25, 200.0), W, alpha=robot.follow_alpha,
                        beta=robot.follow_beta, max_v=robot.follow_max_v,
-                       max_w=robot.follow_max_w)
+                       max_w=robot.follow_max_w, slowdown=robot.follow_slowdown)
     assert out.status == "ok" and out.command == want and out.command.w < 0  # turn right
     assert out.info["lookahead_rows"] == [140, 165] and out.info["n_midpoints"] == 25
     assert nav.last_result.command == want and nav.last_result.midpoints.shape == (25, 2)
@@ -151,7 +151,8 @@ def test_the_law_steers_by_the_band_only_with_the_profiles_gains():
     alpha, beta = small.gains(160, 120)
     in_band = ((rows / 2 >= 70) & (rows / 2 < 82)).sum()
     assert got.command == control_law(np.full(in_band, 100.0), 160, alpha=alpha, beta=beta,
-                                      max_v=robot.follow_max_v, max_w=robot.follow_max_w)
+                                      max_v=robot.follow_max_v, max_w=robot.follow_max_w,
+                                      slowdown=robot.follow_slowdown)
 
 
 def test_a_region_short_of_the_band_steers_by_its_rows_nearest_the_band():
@@ -162,7 +163,8 @@ def test_a_region_short_of_the_band_steers_by_its_rows_nearest_the_band():
                         acquire=False).step(FRAME)
     want = control_law(np.full(25, 250.0), W, alpha=robot.follow_alpha,
                        beta=robot.follow_beta, max_v=robot.follow_max_v,
-                       max_w=robot.follow_max_w)  # rows 200..224: as many as the band has
+                       max_w=robot.follow_max_w,
+                       slowdown=robot.follow_slowdown)  # rows 200..224: as many as the band has
     assert out.command == want
 
 

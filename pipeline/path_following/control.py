@@ -16,6 +16,17 @@ The centre ``c`` is measured between pixel centres, so a path symmetric about th
 centre gives exactly ``w = 0`` and a mirrored frame gives exactly ``-w`` (the thesis's
 ``W / 2`` differs by half a pixel). ``v`` is clipped to ``[0, max_v]`` and ``w`` to
 ``[-max_w, max_w]`` after the law is applied.
+
+The thesis's prose says the linear speed is *inversely proportional* to the angular speed,
+"slowing down the robot whenever it has to take a sharp turn"; its formula subtracts, so
+a path more than ``beta * n`` rad/s off centre stops the robot and turns it on the spot
+while the path is in plain view. ``slowdown="inverse"`` takes the prose at its word::
+
+    v = (beta * n)^2 / (beta * n + |w|)
+
+the same speed and the same first-order slowdown (``dv/d|w| = -1``) near ``w = 0``, but a
+sharp turn slows the robot down without stopping it: it drives the arc, as a person on a
+bending path does. ``slowdown="subtract"`` is the formula as printed.
 """
 
 from __future__ import annotations
@@ -24,7 +35,10 @@ import numpy as np
 
 from robot.types import Command
 
-__all__ = ["control_law"]
+__all__ = ["SLOWDOWNS", "control_law"]
+
+#: The linear-speed rules of :func:`control_law`.
+SLOWDOWNS = ("subtract", "inverse")
 
 
 def control_law(
@@ -35,6 +49,7 @@ def control_law(
     beta: float,
     max_v: float,
     max_w: float,
+    slowdown: str = "subtract",
 ) -> Command:
     """Turn the middle points of the path into a velocity command (4.8).
 
@@ -50,6 +65,9 @@ def control_law(
         Linear constant [m/s per middle point].
     max_v, max_w : float
         Clips of the linear [m/s] and angular [rad/s] speeds.
+    slowdown : {"subtract", "inverse"}
+        ``v = beta n - |w|`` (the thesis's formula) or ``v = (beta n)^2 / (beta n + |w|)``
+        (its prose: never a stop while middle points are seen); see the module notes.
 
     Returns
     -------
@@ -62,6 +80,8 @@ def control_law(
     for name, value in (("alpha", alpha), ("beta", beta), ("max_v", max_v), ("max_w", max_w)):
         if not value > 0:
             raise ValueError(f"{name}={value} must be > 0")
+    if slowdown not in SLOWDOWNS:
+        raise ValueError(f"slowdown={slowdown!r}; choose one of {', '.join(SLOWDOWNS)}")
     xs = np.asarray(x, dtype=np.float64).reshape(-1)
     n = xs.size
     if n == 0:
@@ -69,5 +89,7 @@ def control_law(
     # Summed offset from the centre column: sum(x) - n (W - 1) / 2. Python floats for
     # the scalars (np.clip on a scalar costs more than the whole law).
     w = -alpha * (float(xs.sum()) - n * 0.5 * (width - 1))
-    v = beta * n - abs(w)
+    speed = beta * n
+    # w before its clip: the slowdown answers how sharp a turn the path asks for
+    v = speed - abs(w) if slowdown == "subtract" else speed * speed / (speed + abs(w))
     return Command(v=min(max(v, 0.0), max_v), w=min(max(w, -max_w), max_w))

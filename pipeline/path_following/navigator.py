@@ -357,7 +357,8 @@ class PathNavigator:
             mids = every[np.sort(order[: bottom - top])]
         alpha, beta = self.gains(width, height)
         command = control_law(mids[:, 1], width, alpha=alpha, beta=beta,
-                              max_v=self.robot.follow_max_v, max_w=self.robot.follow_max_w)
+                              max_v=self.robot.follow_max_v, max_w=self.robot.follow_max_w,
+                              slowdown=self.robot.follow_slowdown)
         return command, mids
 
     def _result_info(self, result: PathResult, frame: np.ndarray, phase: str) -> dict[str, Any]:
