@@ -450,3 +450,72 @@ def test_cli_follow_view_needs_a_closed_loop(capsys, tmp_path) -> None:
     rc = main(["follow", "--images", str(tmp_path), "--view"])
     err = capsys.readouterr().err
     assert rc == 2 and "--view needs a closed loop" in err
+
+
+def test_hybrid_teleop_takes_the_page_actions_too() -> None:
+    from pipeline.cli.teach_hybrid import HYBRID_ACTIONS, HybridKeyboardTeleop
+
+    class HybridTeacher:
+        def __init__(self) -> None:
+            self.route: list = []
+            self.teacher = None
+            self.message = ""
+            self.started: list[str] = []
+
+        def start_node(self, name: str) -> None:
+            self.started.append(name)
+
+    teacher = HybridTeacher()
+    pending = [["landmarks"], [], ["quit"]]
+    teleop = HybridKeyboardTeleop(teacher, None, nodes="plaza", typed={},
+                                  extra=lambda: pending.pop(0))
+    for _ in range(3):
+        teleop(None)
+    assert teacher.started == ["plaza"] and teleop.stop_when(None)
+    assert {"landmarks", "path", "end", "typed", "quit", "forward", "stop"} <= set(HYBRID_ACTIONS)
+
+
+def _line_with(stream, text: str, lines: list[str]) -> str:
+    for line in stream:
+        lines.append(line)
+        if text in line:
+            return line
+    raise AssertionError(f"no line with {text!r} in {lines}")
+
+
+@pytest.mark.slow
+def test_cli_teach_is_driven_from_the_view_without_a_terminal(tmp_path) -> None:
+    """``exanav teach --sim plaza --view 0`` with no terminal: the page alone drives and saves."""
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pipeline", "teach", "--sim", "plaza", "--map", "web",
+         "--maps-dir", str(tmp_path), "--view", "0", "--scheme", "orb", "--period", "0.1"],
+        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        lines: list[str] = []
+        url = urlsplit(_line_with(proc.stderr, "live view: http", lines).split()[-1])
+        assert (url.hostname, url.query[:6]) == ("127.0.0.1", "token=")
+
+        class Remote:  # what `request` needs of a view
+            port = url.port
+            token = url.query[len("token="):]
+
+        def status() -> dict:
+            return json.loads(request(Remote, "GET", "/status.json")[2])
+
+        deadline = time.monotonic() + 60.0
+        assert command(Remote, "forward")[0] == 200
+        while not (status().get("v") or 0) > 0:
+            assert time.monotonic() < deadline, "the forward command never reached the robot"
+            time.sleep(0.05)
+        assert command(Remote, "quit")[0] == 200
+        out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == 0, err
+    assert "saved map web: 1 segments" in out
+    assert (tmp_path / "web.lmap").is_file()
