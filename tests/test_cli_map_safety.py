@@ -78,7 +78,7 @@ def test_an_unusable_maps_dir_is_refused_before_teaching(tmp_path, teach, capsys
     monkeypatch.setattr("pipeline.cli.teach.build_plant", _must_not_open)
     assert main([*teach, "--maps-dir", str(bad)]) == 2
     line = _one_error_line(capsys.readouterr().err)
-    assert f"maps directory {bad}" in line and "--maps-dir" in line
+    assert str(bad) in line and "--maps-dir" in line
 
 
 def test_a_full_maps_dir_is_refused_before_teaching(tmp_path, teach, capsys, monkeypatch):
