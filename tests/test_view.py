@@ -519,3 +519,23 @@ def test_cli_teach_is_driven_from_the_view_without_a_terminal(tmp_path) -> None:
     assert proc.returncode == 0, err
     assert "saved map web: 1 segments" in out
     assert (tmp_path / "web.lmap").is_file()
+
+
+def test_runs_of_one_command_share_a_view(clock: FakeClock) -> None:
+    v = LiveView(port=0, clock=clock)
+    try:
+        request(v, "GET", "/status.json")
+        for phase, shade in enumerate((40, 200)):
+            sink = v.run_sink(lambda rec, shade=shade: np.full((60, 80, 3), shade, np.uint8))
+            log = run(DrivenTeacher(), RecordingPlant(), rate_hz=5.0, max_time_s=0.2,
+                      sinks=[sink])
+            assert log.stop_reason == "time"
+            img = cv2.imdecode(np.frombuffer(request(v, "GET", "/frame.jpg")[2], np.uint8),
+                               cv2.IMREAD_COLOR)
+            assert img.shape == (60, 80, 3) and abs(int(img.mean()) - shade) <= 2, phase
+            clock.t += 1.0
+        assert request(v, "GET", "/status.json")[0] == 200  # still serving after both runs
+    finally:
+        v.close()
+    with pytest.raises(ValueError, match="draw="):
+        v.run_sink(draw="overlay")

@@ -239,12 +239,27 @@ class LiveView:
 
     def on_step(self, record: StepRecord) -> None:
         """Publish the step's status; draw and encode its overlay when a page is watching."""
+        self.publish(record, self.draw)
+
+    def run_sink(self, draw: Callable[[StepRecord], np.ndarray] | None = None) -> _RunSink:
+        """Return a sink for one of several runs that share this view (a command of phases).
+
+        The sink publishes with ``draw`` (default: the view's own); its ``close`` leaves
+        the view serving, so the page stays up between runs. Close the view itself
+        after the last run.
+        """
+        if draw is not None and not callable(draw):
+            raise ValueError(f"draw={draw!r} must be a callable draw(record) -> RGB image")
+        return _RunSink(self, draw or self.draw)
+
+    def publish(self, record: StepRecord, draw: Callable[[StepRecord], np.ndarray]) -> None:
+        """Publish ``record``'s status, and its overlay by ``draw`` when one is due."""
         status = self._status_of(record)
         now = self.clock()
         with self._lock:
             watched = now - self._watched_t <= self.config.watch_s
             due = now - self._last_frame_t >= 1.0 / self.config.max_fps
-        jpeg = self._encode(record) if watched and due else None
+        jpeg = self._encode(record, draw) if watched and due else None
         with self._lock:
             if jpeg is not None:
                 self._jpeg = jpeg
@@ -300,8 +315,10 @@ class LiveView:
             "teleop": list(self.teleop.actions) if self.teleop else [],
         }
 
-    def _encode(self, record: StepRecord) -> bytes | None:
-        draw = self.draw if record.frame.size else banner_overlay  # a stale cycle has no frame
+    def _encode(self, record: StepRecord,
+                draw: Callable[[StepRecord], np.ndarray]) -> bytes | None:
+        if not record.frame.size:
+            draw = banner_overlay  # a stale cycle has no frame to draw on
         try:
             img = np.asarray(draw(record))
             if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
@@ -316,6 +333,21 @@ class LiveView:
         bgr = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGB2BGR)
         ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, self.config.jpeg_quality])
         return buf.tobytes() if ok else None
+
+
+class _RunSink:
+    """One run's sink of a shared :class:`LiveView` (see :meth:`LiveView.run_sink`)."""
+
+    def __init__(self, view: LiveView, draw: Callable[[StepRecord], np.ndarray]) -> None:
+        self.view = view
+        self.draw = draw
+
+    def on_step(self, record: StepRecord) -> None:
+        """Publish the step on the shared view."""
+        self.view.publish(record, self.draw)
+
+    def close(self) -> None:
+        """End this run only: the view keeps serving for the next one."""
 
 
 class _Handler(BaseHTTPRequestHandler):
