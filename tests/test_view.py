@@ -539,3 +539,11 @@ def test_runs_of_one_command_share_a_view(clock: FakeClock) -> None:
         v.close()
     with pytest.raises(ValueError, match="draw="):
         v.run_sink(draw="overlay")
+
+
+def test_request_logs_leave_the_token_out(view: LiveView, caplog: pytest.LogCaptureFixture) -> None:
+    with caplog.at_level("DEBUG", logger="pipeline.view.server"):
+        assert request(view, "GET", "/status.json")[0] == 200
+        assert request(view, "GET", "/nowhere")[0] == 404
+    assert "/status.json" in caplog.text and "/nowhere" in caplog.text
+    assert view.token not in caplog.text

@@ -355,6 +355,11 @@ class _Handler(BaseHTTPRequestHandler):
     server_version = "exanav-view"
     sys_version = ""
 
+    def log_request(self, code: int | str = "-", size: int | str = "-") -> None:
+        # the path only: the query holds the token
+        _log.debug("live view %s %s %s -> %s", self.address_string(), self.command,
+                   urlsplit(getattr(self, "path", "")).path, code)
+
     def log_message(self, format: str, *args: Any) -> None:
         _log.debug("live view %s: " + format, self.address_string(), *args)
 
