@@ -149,6 +149,28 @@ def test_explore_measures_the_path_to_the_open_area(tmp_path, capsys):
     assert "--overwrite" in capsys.readouterr().err
 
 
+def test_explore_add_extends_the_map_with_a_path_leaving_where_its_walk_ends(tmp_path, capsys):
+    world = tmp_path / "yard.json"
+    world.write_text(json.dumps(STRAIGHT_WORLD))
+    d = str(tmp_path / "maps")
+    base = ["explore", "--sim", str(world), "--map", "yard", "--maps-dir", d]
+    assert main([*base, "--add"]) == 2  # nothing to extend yet
+    assert "without --add" in capsys.readouterr().err
+    assert main([*base, "--from", "gate", "--to", "yard", "--edge", "lane"]) == 0
+    assert main([*base, "--add", "--from", "gate"]) == 2  # the walk ends at yard
+    assert "--from yard" in capsys.readouterr().err
+    assert main([*base, "--add", "--to", "field", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [(e["from"], e["to"]) for e in out["edges"]] == [("gate", "yard"), ("yard", "field")]
+    assert out["untaught"] == ["field", "gate", "yard"]
+    tmap = MapStore(d).load_topological("yard")
+    assert [(s.kind, s.name) for s in tmap.route] == [("edge", "lane"), ("node", "yard"),
+                                                      ("edge", "path-2")]
+    assert tmap.edges["path-2"].length_m == pytest.approx(7.5, rel=0.05)
+    assert main([*base, "--add", "--edge", "path-2"]) == 2  # the name is taken
+    assert "already has that edge" in capsys.readouterr().err
+
+
 def test_teaching_an_explored_map_keeps_its_edges_and_teaches_only_the_areas(tmp_path, capsys):
     from maps.topological import Edge, Node, Step, TopologicalMap
 

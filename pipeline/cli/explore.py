@@ -7,6 +7,11 @@ length are written as a topological map whose open areas are not taught yet; tea
 with ``exanav teach --hybrid --map NAME`` (the edges' lengths are kept, so the operator
 teaches only the open areas).
 
+One map holds every path explored: ``--add`` extends the explored map ``NAME`` with the
+path the robot is put down on, which must leave the open area where the map's walk ends
+(``--from`` defaults to it, ``--edge`` to ``path-N``). The route then crosses that area
+and follows the new edge; ``--json``'s ``edges`` lists them all.
+
 Saving works as in ``exanav teach``: the maps directory is checked before the robot
 moves, a map of the same name is replaced only with ``--overwrite`` (the old one kept as
 ``NAME.bak``), and a map whose save fails is written to ``./exanav-unsaved-maps`` (or a
@@ -20,6 +25,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from typing import Any
 
 from pipeline.cli._mapsave import add_overwrite_argument, check_target, save_map
 from pipeline.cli._view import add_view_arguments, path_overlay, view_sinks
@@ -47,12 +53,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--map", required=True, metavar="NAME", help="name to save the map as")
     add_plant_arguments(parser)
     add_view_arguments(parser)
-    parser.add_argument("--from", dest="source", default="start", metavar="NODE",
-                        help="name of the open area the path leaves (start)")
+    parser.add_argument("--from", dest="source", default=None, metavar="NODE",
+                        help="name of the open area the path leaves (start; with --add, "
+                             "where the map's walk ends)")
     parser.add_argument("--to", dest="target", default="end", metavar="NODE",
                         help="name of the open area it reaches (end; the --from name for a "
                              "loop back to the same area)")
-    parser.add_argument("--edge", default="path-1", metavar="NAME", help="the edge's name")
+    parser.add_argument("--edge", default=None, metavar="NAME",
+                        help="the edge's name (path-1; with --add, path-N for the map's Nth)")
+    parser.add_argument("--add", action="store_true",
+                        help="add the path to the explored map NAME instead of starting one: "
+                             "put the robot on a path leaving the open area where the map's "
+                             "walk ends, and the map gains that edge")
     parser.add_argument("--pose", nargs=3, type=finite_float, default=None,
                         metavar=("X", "Y", "THETA_DEG"),
                         help="--sim only: start here [m, m, deg] instead of the world's start "
@@ -80,6 +92,32 @@ def _start(args: argparse.Namespace) -> dict:
     return {"start": Pose2D(x, y, math.radians(theta))}
 
 
+def _base_map(store: Any, args: argparse.Namespace) -> Any:
+    """With ``--add``, load the explored map to extend and fill in ``--from``/``--edge``.
+
+    Without it, the defaults are ``start`` and ``path-1``. Raises UsageError when the
+    map to extend is missing, is not a hybrid map, or cannot take the edge.
+    """
+    if not args.add:
+        args.source = args.source or "start"
+        args.edge = args.edge or "path-1"
+        return None
+    if args.map not in store.names() or store.kind(args.map) != "hybrid":
+        raise UsageError(f"--add: no explored map {args.map!r} in {store.root}; explore its "
+                         "first path without --add")
+    base = store.load_topological(args.map)
+    args.source = args.source or base.end
+    args.edge = args.edge or f"path-{len(base.edges) + 1}"
+    if args.source != base.end:
+        raise UsageError(f"--from {args.source}: map {args.map!r}'s walk ends at open area "
+                         f"{base.end!r}; put the robot on a path leaving it and pass --from "
+                         f"{base.end} (or drop --from)")
+    if args.edge in base.edges:
+        raise UsageError(f"--edge {args.edge}: map {args.map!r} already has that edge; "
+                         "name the new path otherwise")
+    return base
+
+
 def _run(args: argparse.Namespace) -> int:
     from maps.names import check_name
     from maps.store import MapStore
@@ -89,7 +127,8 @@ def _run(args: argparse.Namespace) -> int:
     from pipeline.sinks import ProgressSink
 
     store = MapStore(args.maps_dir)
-    check_target(store, args.map, overwrite=args.overwrite)
+    base = _base_map(store, args)
+    check_target(store, args.map, overwrite=args.overwrite, completing=base is not None)
     for flag, name in (("--from", args.source), ("--to", args.target), ("--edge", args.edge)):
         check_name(name, f"{flag} name")
     rate = rate_hz(args)
@@ -103,7 +142,7 @@ def _run(args: argparse.Namespace) -> int:
         why = explorer.failure or f"no open area reached ({log.stop_reason})"
         print(f"exanav explore: nothing saved: {why}", file=sys.stderr)
         return 1
-    tmap = explorer.result(args.map)
+    tmap = explorer.result(args.map, base.scheme if base else "star-brief", base=base)
     saved = save_map(store, args.map, lambda s, name: s.save_topological(name, tmap),
                      what="hybrid map")
     path = saved.path

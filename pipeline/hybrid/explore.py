@@ -135,12 +135,39 @@ class Explorer:
             info["failure"] = self.failure
         return info
 
-    def result(self, name: str, scheme: str = "star-brief") -> TopologicalMap:
-        """Return the explored map: the edge and its two (untaught) open areas."""
+    def result(self, name: str, scheme: str = "star-brief",
+               base: TopologicalMap | None = None) -> TopologicalMap:
+        """Return the explored map: the edge and its two (untaught) open areas.
+
+        With ``base`` (an explored map whose walk ends at this edge's ``source``), the
+        edge is added to it: the route crosses ``source`` (untaught) and follows the new
+        edge, so one map holds every path explored, in the order they were driven.
+
+        Raises
+        ------
+        ValueError
+            If no open area was reached, or ``base`` already has an edge of this name,
+            uses another feature scheme or its walk ends elsewhere.
+        """
         if self.length_m is None:
             raise ValueError(f"no open area was reached after {self.distance_m:.2f} m of path; "
                              "explore longer (--max-time) or check the path is visible")
-        nodes = {self.source: Node(self.source), self.target: Node(self.target)}
-        edges = {self.edge: Edge(self.edge, self.source, self.target, self.length_m,
-                                 "explored")}
-        return TopologicalMap(name, scheme, nodes, edges, [Step("edge", self.edge)])
+        edge = Edge(self.edge, self.source, self.target, self.length_m, "explored")
+        if base is None:
+            nodes = {self.source: Node(self.source), self.target: Node(self.target)}
+            return TopologicalMap(name, scheme, nodes, {self.edge: edge},
+                                  [Step("edge", self.edge)])
+        if self.edge in base.edges:
+            raise ValueError(f"map {base.name!r} already has an edge {self.edge!r}; name the "
+                             "new path otherwise (--edge)")
+        if base.scheme != scheme:
+            raise ValueError(f"map {base.name!r} uses features {base.scheme!r}, not {scheme!r}")
+        if base.end != self.source:
+            raise ValueError(f"map {base.name!r}'s walk ends at open area {base.end!r}, not "
+                             f"{self.source!r}: explore a path leaving {base.end!r} "
+                             f"(--from {base.end}) or start another map")
+        nodes = dict(base.nodes)
+        nodes.setdefault(self.target, Node(self.target))
+        return TopologicalMap(name, scheme, nodes, {**base.edges, self.edge: edge},
+                              [*base.route, Step("node", self.source), Step("edge", self.edge)],
+                              image_size=base.image_size)
