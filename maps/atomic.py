@@ -46,10 +46,15 @@ def atomic_write_bytes(
     Raises
     ------
     OSError
-        If writing, renaming or syncing fails. On an error before the rename the target
-        is left untouched and the temporary file removed.
+        If writing, renaming or syncing fails, or the target exists and is not a regular
+        file (a device such as /dev/null, a directory, a pipe: renaming over it would
+        replace it). On an error before the rename the target is left untouched and the
+        temporary file removed.
     """
     target = Path(path)
+    if (target.exists() or target.is_symlink()) and not target.is_file():
+        raise OSError(errno.EEXIST, "exists and is not a regular file; refusing to replace "
+                      "it (choose a file path)", str(target))
     _make_parents(target.parent)
     _remove_stale(target.parent, target.name)
     fd, tmp = tempfile.mkstemp(

@@ -48,3 +48,23 @@ def test_new_files_get_the_umask_mode_and_rewrites_keep_theirs(tmp_path):
         assert stat.S_IMODE(path.stat().st_mode) == 0o600
     finally:
         os.umask(old)
+
+
+def test_a_target_that_is_not_a_regular_file_is_never_replaced(tmp_path):
+    """Renaming over a device, a directory or a pipe would replace it (/dev/null as root)."""
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    dangling = tmp_path / "link"
+    dangling.symlink_to(tmp_path / "nowhere")
+    for target in (folder, fifo, dangling):
+        with pytest.raises(OSError, match="not a regular file"):
+            atomic_write_bytes(target, b"x")
+    assert folder.is_dir() and fifo.exists() and dangling.is_symlink()
+    assert not list(tmp_path.glob(".*.tmp"))
+    real = tmp_path / "real"
+    real.write_bytes(b"old")
+    (tmp_path / "to-real").symlink_to(real)
+    atomic_write_bytes(tmp_path / "to-real", b"new")  # a link to a file is still a file
+    assert (tmp_path / "to-real").read_bytes() == b"new"
