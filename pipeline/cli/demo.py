@@ -1,11 +1,13 @@
-"""``exanav demo``: the perception kernels on a bundled photograph, with pictures and timings.
+"""``exanav demo``: the whole system in the simulator, no hardware and no downloads.
 
-Runs horizon detection, median blur, HSV conversion, Quick shift and segment statistics
-(thesis 4.3 to 4.6) on a 320x240 photograph of a gravel path that ships with the package,
-then the whole path follower of chapter 4 on the same frame, as the thesis wrote it and
-with exanav's robust changes (path contour, middle points and the (v, w) command).
-Writes an annotated overlay PNG and prints per-stage timing
-tables (also saved as Markdown next to the picture).
+In the ``campus`` world a scripted operator teaches the hybrid route ``demo`` (thesis
+chapter 7: path following on the south path, landmarks where the robot turns and in the
+west plaza), then the robot replays it for 3 loops from 0.6 m right of the taught start.
+The perception kernels are also timed on a bundled photograph. The report folder
+(``--out``, default ``demo-output``) gets ``report.md`` (what was done, the final error of
+each loop, the map's size, per-stage latency on the device used, the kernel timings), a
+trajectory plot, a path-following overlay strip (figure 4.5), a landmark-replay overlay
+with its histogram (figure 5.2), the kernels' overlay, and the hybrid map in ``maps/``.
 """
 
 from __future__ import annotations
@@ -18,25 +20,44 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from maps.atomic import atomic_write_bytes, atomic_write_text
 from pipeline.cli._imagefiles import check_image_file
-from pipeline.cli.common import add_device_argument, input_file, int_in, output_dir
+from pipeline.cli.common import (
+    add_device_argument,
+    add_seed_argument,
+    input_file,
+    int_in,
+    name_text,
+    output_dir,
+)
 
-__all__ = ["register", "run_demo"]
+__all__ = ["register"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``demo`` subcommand."""
     parser = sub.add_parser(
         "demo",
-        help="run the perception kernels on a bundled photo; write an overlay and timings",
+        help="teach and replay a hybrid route in the simulator; write a report folder",
         description=__doc__,
     )
-    parser.add_argument("--image", type=input_file, default=None, help="another RGB image to use")
     parser.add_argument("--out", type=output_dir, default=Path("demo-output"),
-                        help="output folder (demo-output)")
+                        help="report folder (demo-output)")
+    parser.add_argument("--world", type=name_text, default="campus",
+                        help="simulator world (campus)")
+    parser.add_argument("--route", type=name_text, default="demo",
+                        help="a route of the world with hybrid primitives (demo)")
+    parser.add_argument("--loops", type=int_in(1, 100), default=3,
+                        help="loops replayed; more than 1 needs a closed route (3)")
+    parser.add_argument(
+        "--edge-end", choices=("odometry", "open-area"), default="odometry",
+        help="how the replay ends an edge: at its recorded odometric length (default: on "
+             "campus the open-area cue ended edges up to 2.7 m late) or where the open "
+             "area is seen ahead")
+    add_seed_argument(parser)
+    parser.add_argument("--image", type=input_file, default=None,
+                        help="another RGB image for the kernel timings (a bundled photo)")
     parser.add_argument("--repeat", type=int_in(1, 10000), default=20,
-                        help="timed repetitions per stage (20)")
+                        help="timed repetitions per kernel stage (20)")
     add_device_argument(parser)
     parser.set_defaults(func=_main)
 
@@ -58,201 +79,65 @@ def _load_image(path: Path | None) -> tuple[np.ndarray, str]:
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), name
 
 
-def _time_ms(fn, repeat: int) -> tuple[float, object]:
-    """Run ``fn`` once to compile/warm up, then ``repeat`` times; return median ms."""
-    import warp as wp
-
-    result = fn()
-    wp.synchronize_device()
-    samples = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        result = fn()
-        wp.synchronize_device()
-        samples.append((time.perf_counter() - t0) * 1e3)
-    return float(np.median(samples)), result
+def _say(text: str) -> None:
+    print(f"exanav demo: {text}", flush=True)
 
 
-def run_demo(
-    image: np.ndarray, device: str | None = None, repeat: int = 20
-) -> tuple[np.ndarray, list[tuple[str, float]], dict[str, object]]:
-    """Run the kernels on ``image`` and return (overlay RGB, timings, facts).
-
-    Parameters
-    ----------
-    image : ndarray of shape (H, W, 3), uint8
-        RGB input.
-    device : str or None
-        Warp device (see :func:`kernels.device.resolve_device`).
-    repeat : int
-        Timed repetitions per stage (after one warm-up run).
-    """
-    import warp as wp
-
-    import kernels
-    from kernels import quickshift
-    from kernels.color import rgb_to_hsv
-    from kernels.filters import median_blur
-    from kernels.horizon import detect_horizon
-    from kernels.stats import segment_stats
-    from pipeline.path_following import PathFollower
-    from pipeline.path_following.config import method_config
-
-    if repeat < 1:
-        raise ValueError(f"--repeat={repeat} must be >= 1")
-    dev = kernels.resolve_device(device)
-    timings: list[tuple[str, float]] = []
-    with wp.ScopedDevice(dev):
-        ms, horizon = _time_ms(lambda: detect_horizon(image, device=dev), repeat)
-        timings.append(("horizon", ms))
-        crop = np.ascontiguousarray(image[horizon.row :])
-        ms, blurred = _time_ms(lambda: median_blur(crop, 5, device=dev), repeat)
-        timings.append(("blur", ms))
-        ms, hsv = _time_ms(lambda: rgb_to_hsv(blurred, device=dev), repeat)
-        timings.append(("rgb2hsv", ms))
-        ms, labels = _time_ms(lambda: quickshift(blurred, device=dev), repeat)
-        timings.append(("quickshift", ms))
-        h, w = crop.shape[:2]
-        roi = (int(h * 0.75), int(w * 0.35), h, int(w * 0.65))
-        ms, stats = _time_ms(lambda: segment_stats(blurred, labels, roi=roi, device=dev), repeat)
-        timings.append(("segment_stats", ms))
-        followed = {}
-        for method in ("thesis", "robust"):
-            follower = PathFollower(method_config(method), device=dev)
-            follower.step(image)  # compile and warm up outside the timings
-            runs = []
-            for _ in range(repeat):
-                follower.reset()  # one photo, not a video: no temporal memory
-                runs.append(follower.step(image))
-            stage_ms = {
-                k: float(np.median([r.timings_ms[k] for r in runs])) for k in runs[0].timings_ms
-            }
-            followed[method] = (runs[-1], stage_ms)
-    n_segments = int(labels.max()) + 1
-    overlay = _draw(image, horizon.row, labels, stats, roi)
-    bottom = np.concatenate(
-        [_follower_panel(image, followed[m][0], m) for m in ("thesis", "robust")], axis=1
-    )
-    overlay = np.concatenate([overlay, bottom], axis=0)
-    facts = {
-        "device": dev,
-        "image": f"{image.shape[1]}x{image.shape[0]}",
-        "horizon_row": int(horizon.row),
-        "segments": n_segments,
-        "hsv_mean_hue_deg": float(np.mean(hsv[..., 0])),
-        "follower_segmenter": follower.segmenter,
-        "followers": {
-            m: {
-                "status": r.status,
-                "v": float(r.command.v),
-                "w": float(r.command.w),
-                "stages_ms": ms,
-            }
-            for m, (r, ms) in followed.items()
-        },
-    }
-    return overlay, timings, facts
-
-
-def _draw(
-    image: np.ndarray, row: int, labels: np.ndarray, stats: object, roi: tuple[int, int, int, int]
-) -> np.ndarray:
-    """Side by side: the photo with horizon and ROI, and the segments in their mean colour."""
-    left = image.copy()
-    cv2.line(left, (0, row), (left.shape[1] - 1, row), (255, 255, 0), 2)
-    right = image.copy()
-    means = np.clip(np.asarray(stats.rgb_mean), 0, 255).astype(np.uint8)
-    right[row:] = means[labels]
-    edges = np.zeros(labels.shape, bool)
-    edges[:, 1:] |= labels[:, 1:] != labels[:, :-1]
-    edges[1:, :] |= labels[1:, :] != labels[:-1, :]
-    right[row:][edges] = (255, 255, 255)
-    r0, c0, r1, c1 = roi
-    cv2.rectangle(right, (c0, row + r0), (c1 - 1, row + r1 - 1), (0, 255, 0), 2)
-    cv2.line(right, (0, row), (right.shape[1] - 1, row), (255, 255, 0), 2)
-    canvas = np.concatenate([left, right], axis=1)
-    cv2.putText(
-        canvas,
-        "horizon",
-        (6, max(row - 6, 14)),
-        cv2.FONT_HERSHEY_SIMPLEX,
-        0.45,
-        (255, 255, 0),
-        1,
-        cv2.LINE_AA,
-    )
-    cv2.putText(
-        canvas,
-        f"quick shift: {int(labels.max()) + 1} segments, ROI green",
-        (image.shape[1] + 6, 16),
-        cv2.FONT_HERSHEY_SIMPLEX,
-        0.45,
-        (255, 255, 255),
-        1,
-        cv2.LINE_AA,
-    )
-    return canvas
-
-
-def _follower_panel(image: np.ndarray, result: object, method: str) -> np.ndarray:
-    """Draw the follower's figure-4.5 overlay with its method and command as a caption."""
-    panel = np.ascontiguousarray(result.overlay(image))
-    if panel.shape != image.shape:
-        panel = cv2.resize(panel, (image.shape[1], image.shape[0]))
-    lines = [
-        f"--method {method}: {result.status}",
-        f"v {result.command.v:+.2f} m/s  w {result.command.w:+.2f} rad/s",
-    ]
-    for i, text in enumerate(lines):
-        y = 14 + 16 * i
-        cv2.putText(panel, text, (78, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
-        cv2.putText(
-            panel, text, (78, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA
-        )
-    return panel
-
-
-def _table(timings: list[tuple[str, float]], facts: dict[str, object]) -> str:
-    lines = [
-        f"exanav demo on {facts['device']}, image {facts['image']}: horizon row "
-        f"{facts['horizon_row']}, {facts['segments']} segments",
-        "",
-        "| stage | median ms |",
-        "|---|---:|",
-    ]
-    lines += [f"| {name} | {ms:.3f} |" for name, ms in timings]
-    lines.append(f"| total | {sum(ms for _, ms in timings):.3f} |")
-    followers = facts["followers"]
-    lines.append("")
-    for method, f in followers.items():
-        lines.append(
-            f"path follower --method {method} ({facts['follower_segmenter']} segmenter): "
-            f"status {f['status']}, v = {f['v']:+.3f} m/s, w = {f['w']:+.3f} rad/s"
-        )
-    methods = list(followers)
-    lines += [
-        "",
-        "| stage (figure 4.9) | " + " | ".join(f"{m} ms" for m in methods) + " |",
-        "|---|" + "---:|" * len(methods),
-    ]
-    for stage in followers[methods[0]]["stages_ms"]:
-        cells = " | ".join(f"{followers[m]['stages_ms'][stage]:.3f}" for m in methods)
-        lines.append(f"| {stage} | {cells} |")
-    totals = " | ".join(f"{sum(followers[m]['stages_ms'].values()):.3f}" for m in methods)
-    lines.append(f"| frame | {totals} |")
-    return "\n".join(lines)
+def _command(args: argparse.Namespace, device: str) -> str:
+    """Return the command line that reproduces this run, every choice spelled out."""
+    image = f" --image {args.image}" if args.image else ""
+    return (f"exanav demo --world {args.world} --route {args.route} --loops {args.loops} "
+            f"--edge-end {args.edge_end} --seed {args.seed}{image} --repeat {args.repeat} "
+            f"--device {device}")
 
 
 def _main(args: argparse.Namespace) -> int:
-    image, name = _load_image(args.image)
-    overlay, timings, facts = run_demo(image, device=args.device, repeat=args.repeat)
-    ok, png = cv2.imencode(".png", cv2.cvtColor(overlay, cv2.COLOR_RGB2BGR))
-    if not ok:
-        raise OSError("could not encode the overlay PNG")
-    out_png = atomic_write_bytes(args.out / "demo_overlay.png", png.tobytes())
-    table = _table(timings, facts)
-    atomic_write_text(args.out / "demo_timings.md", table + "\n")
-    print(f"input: {name}")
-    print(table)
-    print(f"\noverlay: {out_png}\ntimings: {args.out / 'demo_timings.md'}")
+    import warp as wp
+
+    import kernels
+    from pipeline.demo.kernel_table import kernel_table, time_kernels
+    from pipeline.demo.report import (
+        device_description,
+        report_markdown,
+        save_map,
+        write_pictures,
+        write_report,
+    )
+    from pipeline.demo.session import DemoSettings, check_route, replay_phase, teach_phase
+
+    settings = DemoSettings(world=args.world, route=args.route, loops=args.loops,
+                            seed=args.seed, edge_end=args.edge_end)
+    check_route(settings)  # a bad --world/--route/--loops fails before anything runs
+    image, image_name = _load_image(args.image)
+    device = kernels.resolve_device(args.device)
+    words = device_description(device)
+    args.out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with wp.ScopedDevice(device):
+        _say(f"teach: world {settings.world}, route {settings.route} on {words}: a scripted "
+             "operator drives the route's primitives")
+        taught = teach_phase(settings, device=device)
+        info = save_map(args.out, taught)  # kept even if the replay fails
+        edges = ", ".join(f"{e.name} {e.length_m:.2f} m" for e in info.edges)
+        _say(f"teach: done in {taught.wall_s:.0f} s, {taught.frames} frames; edges {edges}; "
+             f"map {info.path} ({info.bytes} bytes)")
+        _say(f"replay: loop 1 of {settings.loops} from {settings.start_right_m:g} m right "
+             "of the taught start")
+        replayed = replay_phase(taught, device=device, progress=_say)
+        errors = ", ".join(f"{e:.3f}" for e in replayed.loop_errors_m)
+        _say(f"replay: {replayed.status} after {replayed.wall_s:.0f} s, {replayed.frames} "
+             f"frames; final error per loop [m]: {errors}")
+        _say(f"report: kernel timings on {image_name} ({args.repeat} repetitions)")
+        overlay, timings, facts = time_kernels(image, device=device, repeat=args.repeat)
+    write_pictures(args.out, taught, replayed, overlay)
+    text = report_markdown(taught, replayed, info, device=words,
+                           kernels_md=f"Input: {image_name}.\n\n" + kernel_table(timings, facts),
+                           command=_command(args, device))
+    path = write_report(args.out, text)
+    _say(f"done in {time.perf_counter() - t0:.0f} s")
+    print(f"report: {path}")
+    if replayed.status != "done":
+        _say(f"the replay did not finish ({replayed.failure or replayed.status}); the report "
+             "says where it stopped")
+        return 1
     return 0

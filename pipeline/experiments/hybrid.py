@@ -35,8 +35,9 @@ from __future__ import annotations
 import logging
 import math
 import tempfile
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -52,7 +53,12 @@ from pipeline.landmarks.teach import TeachConfig, Teacher
 from robot.sim.offset import pose_right_of
 from robot.types import Command, Pose2D
 
-__all__ = ["EXPERIMENTS", "HybridSettings", "run_hybrid"]
+if TYPE_CHECKING:
+    from pipeline.hybrid.navigator import HybridNavigator
+    from pipeline.runner import Sink
+
+__all__ = ["EXPERIMENTS", "HybridSettings", "loop_ends", "replay_hybrid", "replay_navigator",
+           "rest", "run_hybrid", "teach_hybrid"]
 
 _log = logging.getLogger(__name__)
 
@@ -140,7 +146,7 @@ def _path_navigator(method: str, device: str | None, latency_frames: int):
                                frame_delay=latency_frames)
 
 
-def _rest(sim: Any, dt: float, n: int = 5) -> Pose2D:
+def rest(sim: Any, dt: float, n: int = 5) -> Pose2D:
     """Let the robot come to rest; return where it stopped."""
     for _ in range(n):
         sim.step(Command.stop(), dt)
@@ -176,8 +182,11 @@ class _Trace:
 # ---------------------------------------------------------------------------------- phases
 def teach_hybrid(sim: Any, settings: HybridSettings, name: str, *, device: str | None,
                  extractor: FeatureExtractor, typed: dict[str, float] | None = None,
-                 ) -> TopologicalMap:
-    """Teach the world route's primitives with the scripted operator; return the map."""
+                 sinks: Iterable[Sink] = ()) -> TopologicalMap:
+    """Teach the world route's primitives with the scripted operator; return the map.
+
+    ``sinks`` see every frame of the teach (the demo keeps the taught trajectory).
+    """
     from pipeline.hybrid.teach import HybridTeacher, ScriptedHybridOperator, edge_end_pose
     from pipeline.landmarks.operator import ScriptedOperator
     from pipeline.runner import run
@@ -198,7 +207,7 @@ def teach_hybrid(sim: Any, settings: HybridSettings, name: str, *, device: str |
         typed_lengths=typed, carry=sim.carry, end_pose=lambda p: edge_end_pose(sim.world, p),
     )
     log = run(operator, sim, rate_hz=settings.rate_hz, latency_s=settings.latency_s,
-              max_time_s=settings.max_time_s)
+              max_time_s=settings.max_time_s, sinks=sinks)
     if operator.result is None:
         raise RuntimeError(f"hybrid teach did not finish ({log.stop_reason}): "
                            f"{teacher.failure or 'time limit'}")
@@ -227,22 +236,36 @@ def explore_edges(sim: Any, settings: HybridSettings, *, device: str | None) -> 
     return lengths
 
 
-def replay_hybrid(sim: Any, tmap: TopologicalMap, settings: HybridSettings, *,
-                  device: str | None, extractor: FeatureExtractor) -> tuple[Any, _Trace]:
-    """Replay ``tmap`` for ``settings.loops`` loops; return the run log and the trace."""
+def replay_navigator(sim: Any, tmap: TopologicalMap, settings: HybridSettings, *,
+                     device: str | None, extractor: FeatureExtractor) -> HybridNavigator:
+    """Return the hybrid navigator that replays ``tmap`` in ``sim`` for ``settings.loops``."""
     from pipeline.hybrid.navigator import make_hybrid_navigator
-    from pipeline.runner import run
 
     period = 1.0 / settings.rate_hz
-    nav = make_hybrid_navigator(
+    return make_hybrid_navigator(
         tmap, extractor, replay_config(settings.speed_m_s),
         _path_navigator(settings.method, device, int(settings.latency_s // period)),
         loops=settings.loops, clock=lambda: sim.time_s, device=device,
         edge_end=settings.edge_end,
     )
+
+
+def replay_hybrid(sim: Any, tmap: TopologicalMap, settings: HybridSettings, *,
+                  device: str | None, extractor: FeatureExtractor,
+                  navigator: HybridNavigator | None = None, sinks: Iterable[Sink] = (),
+                  ) -> tuple[Any, _Trace]:
+    """Replay ``tmap`` for ``settings.loops`` loops; return the run log and the trace.
+
+    ``navigator`` is one from :func:`replay_navigator` when a sink draws from it (the
+    demo's overlays); by default it is built here. ``sinks`` see every frame too.
+    """
+    from pipeline.runner import run
+
+    nav = navigator or replay_navigator(sim, tmap, settings, device=device,
+                                        extractor=extractor)
     trace = _Trace(sim)
     log = run(nav, sim, rate_hz=settings.rate_hz, latency_s=settings.latency_s,
-              max_time_s=settings.max_time_s, sinks=[trace])
+              max_time_s=settings.max_time_s, sinks=[trace, *sinks])
     log.meta["failure"] = nav.failure
     return log, trace
 
@@ -261,10 +284,15 @@ def replay_landmarks(sim: Any, route: Route, settings: HybridSettings, loops: in
 
 
 # -------------------------------------------------------------------------------- measures
-def _loop_ends(trace: _Trace, loops: int, final: Pose2D) -> list[Pose2D]:
-    """Return the true pose where each loop ended (the last: where the robot came to rest)."""
+def loop_ends(trace: _Trace, tmap: TopologicalMap, loops: int, final: Pose2D) -> list[Pose2D]:
+    """Return the true pose where each loop ended (the last: where the robot came to rest).
+
+    A loop ends at the hand-over from the route's last step to its first.
+    """
+    last, first = tmap.route[-1], tmap.route[0]
+    closing = f"{last.kind} {last.name} -> {first.kind} {first.name}"
     ends = [trace.poses[i] for i, text, _ in trace.events
-            if isinstance(text, str) and text.startswith("node") and "-> edge" in text]
+            if isinstance(text, str) and closing in text.split("; ")]
     return [*ends, final][:loops]
 
 
@@ -366,7 +394,7 @@ def run_hybrid(seed: int = 0, device: str | None = None, **options: Any) -> dict
 
         tmap.edges = {k: replace(e, recorded="explored") if k in typed else e
                       for k, e in tmap.edges.items()}
-    teach_end = _rest(teach_sim, 1.0 / settings.rate_hz)
+    teach_end = rest(teach_sim, 1.0 / settings.rate_hz)
     with tempfile.TemporaryDirectory() as tmp:
         store = MapStore(tmp)
         store.save_topological("hybrid", tmap)
@@ -387,8 +415,8 @@ def run_hybrid(seed: int = 0, device: str | None = None, **options: Any) -> dict
     sim = make_sim(settings.world, 1000 * seed + 2, device,
                start=pose_right_of(start, settings.start_right_m))
     log, trace = replay_hybrid(sim, tmap, settings, device=device, extractor=extractor)
-    final = _rest(sim, 1.0 / settings.rate_hz)
-    ends = _loop_ends(trace, settings.loops, final)
+    final = rest(sim, 1.0 / settings.rate_hz)
+    ends = loop_ends(trace, tmap, settings.loops, final)
     result["loops"] = [{"loop": k + 1, "final_error_m": math.hypot(p.x - teach_end.x,
                                                                    p.y - teach_end.y)}
                        for k, p in enumerate(ends)]
@@ -416,12 +444,12 @@ def _landmark_only(settings: HybridSettings, seed: int, device: str | None,
     teacher = Teacher(extractor, TeachConfig(forward_speed_m_s=settings.speed_m_s),
                       name="landmarks", device=device)
     route = teach_route(sim, world_route.waypoints, teacher, dt=1.0 / settings.rate_hz)
-    end = _rest(sim, 1.0 / settings.rate_hz)
+    end = rest(sim, 1.0 / settings.rate_hz)
     replay_sim = make_sim(settings.world, 1000 * seed + 4, device,
                       start=pose_right_of(start, settings.start_right_m))
     log, trace = replay_landmarks(replay_sim, route, settings, 1, device=device,
                                   extractor=extractor)
-    final = _rest(replay_sim, 1.0 / settings.rate_hz)
+    final = rest(replay_sim, 1.0 / settings.rate_hz)
     return {
         "map_bytes": len(dumps_binary(route)),
         "landmarks": route.n_landmarks,
