@@ -324,6 +324,10 @@ def test_status_fields_of_replay_hybrid_and_a_robot() -> None:
     assert fields["primitive"] == "node plaza" and fields["segment"] == "3"
     assert fields["confidence"] == "0.50"
     assert fields["battery"] == NA and fields["link"] == NA
+    teaching = {"mode": "teaching", "primitive": "node", "name": "plaza",
+                "inner": {"mode": "forward", "segment": 0, "distance_m": 0.5}}
+    fields = status_fields(record(1, info=teaching))
+    assert fields["mode"] == "teaching: forward" and fields["distance"] == "0.50 m"
     stale = status_fields(record(1, status="stale", frame=np.zeros((0, 0, 3), np.uint8)))
     assert stale["link"].startswith("stale")
 

@@ -107,6 +107,10 @@ def status_fields(record: StepRecord, plant: Any = None) -> dict[str, str]:
     primitive = info.get("primitive")
     name = info.get("name")
     mode = _lookup(info, "mode")
+    inner = info.get("inner")
+    inner_mode = inner.get("mode") if isinstance(inner, dict) else None
+    if inner_mode is not None and inner_mode != mode:  # a hybrid teach: its own, then the node's
+        mode = inner_mode if mode is None else f"{mode}: {inner_mode}"
     return {
         "status": str(out.status),
         "command": f"v {out.command.v:+.2f} m/s  w {out.command.w:+.2f} rad/s",
