@@ -51,7 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--edge-end", choices=("odometry", "open-area"), default="odometry",
         help="how the replay ends an edge: at its recorded odometric length (default: on "
-             "campus the open-area cue ended edges up to 2.7 m late) or where the open "
+             "campus the open-area cue ended an edge 2.6 m late) or where the open "
              "area is seen ahead")
     add_seed_argument(parser)
     parser.add_argument("--image", type=input_file, default=None,

@@ -37,6 +37,13 @@ FILES = {
     "kernels": "kernels_overlay.png",
 }
 
+#: Why the demo ends edges as it does, for the report.
+_EDGE_END_WHY = {
+    "odometry": ", the demo's default: on the campus demo route the open-area cue ended the "
+                "first loop's edge into the west plaza 2.6 m late",
+    "open-area": "",
+}
+
 TAUGHT = (70, 180, 70)  # RGB
 REPLAYED = (30, 70, 220)
 ODOMETRY = (220, 60, 30)
@@ -187,7 +194,8 @@ def report_markdown(taught: Taught, replayed: Replayed, info: HybridMapInfo, *,
         f"turn-move through its waypoints. {taught.frames} frames, {taught.wall_s:.0f} s.",
         f"- Replay: {s.loops} loop{'s' * (s.loops > 1)} from {s.start_right_m:g} m right "
         "of the taught start, with another odometry error draw; each edge ended "
-        f"{edge_end[s.edge_end]} (`--edge-end {s.edge_end}`). Status `{replayed.status}`"
+        f"{edge_end[s.edge_end]} (`--edge-end {s.edge_end}`{_EDGE_END_WHY[s.edge_end]}). "
+        f"Status `{replayed.status}`"
         + (f", failure: {replayed.failure}" if replayed.failure else "")
         + f"; {replayed.frames} frames, {replayed.wall_s:.0f} s.", "",
         *_primitives(taught, info), "",
