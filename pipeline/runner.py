@@ -20,6 +20,7 @@ turn-move segments on odometry alone, ignoring the camera (dead reckoning).
 from __future__ import annotations
 
 import contextlib
+import copy
 import csv
 import io
 import itertools
@@ -76,7 +77,9 @@ class Plant(Protocol):
     :class:`robot.errors.LinkError` or :class:`OSError` is *stale input*: the loop
     commands a stop for that cycle and ends the run after ``stale_timeout_s`` of it.
     A plant may also have ``halt() -> None``; :func:`run` calls it once when the run
-    ends, for any reason (a real robot stops its motors there).
+    ends, for any reason (a real robot stops its motors there); and ``take_alerts() ->
+    sequence of str``, which :func:`run` calls once a cycle and reports in the cycle's
+    ``info["alerts"]`` (faults the plant saw: a frozen camera, link trouble).
     """
 
     def camera(self) -> np.ndarray | None:
@@ -429,7 +432,9 @@ def run(
     end it with that stop reason; the plant is not driven after such a frame.
     ``KeyboardInterrupt`` ends it with ``"interrupted"`` (the log is returned).
     ``plant.halt()``, when the plant has one, and every sink's ``close`` are called
-    once whatever ends the run, exceptions included.
+    once whatever ends the run, exceptions included. A plant with ``take_alerts() ->
+    sequence of str`` (:meth:`robot.plant.RobotPlant.take_alerts`: a frozen camera, a
+    board restart, link trouble) has them added to each cycle's ``info["alerts"]``.
     """
     if not (math.isfinite(rate_hz) and rate_hz > 0):
         raise ValueError(f"rate_hz={rate_hz!r} must be a positive camera rate in Hz")
@@ -533,6 +538,11 @@ class _Loop:
         self.stale_cycles = 0
         self.driven_since_row = False
 
+    def take_alerts(self) -> tuple[str, ...]:
+        """Return the plant's alerts since the last cycle (``take_alerts()``, if it has one)."""
+        take = getattr(self.plant, "take_alerts", None)
+        return tuple(take()) if callable(take) else ()
+
     def _inputs(self) -> tuple[np.ndarray | None, Pose2D | None, str]:
         """(frame, odometry, why stale or "")."""
         try:
@@ -560,6 +570,10 @@ class _Loop:
             self.queue.append(frame)
             seen = self.queue[0]
             out = self.navigator.step(seen, odometry)
+        alerts = self.take_alerts()
+        if alerts:  # on a copy: the navigator may keep its output and its info dict
+            out = copy.copy(out)
+            out.info = {**out.info, "alerts": list(alerts)}
         log.t.append(k * self.dt)
         log.true.append(true)
         log.odometry.append(odometry)

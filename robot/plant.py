@@ -6,6 +6,24 @@ sends each command with :meth:`robot.exabot.ExaBot.set_velocity` and paces the l
 to real time. A missing frame or a failed telemetry request is *stale input* (None),
 which the loop turns into a stop; :meth:`RobotPlant.halt` stops the motors when the
 run ends.
+
+Faults of real hardware are caught here, where the frames and the telemetry arrive:
+
+- a blind camera: a black or over-exposed frame (:func:`robot.exposure.exposure_fault`)
+  is stale input, not a picture to steer by;
+- a frozen camera (a driver handing back its last buffer): a frame identical to the
+  previous one while the robot was commanded to move is stale, and so is every identical
+  frame after it, until the picture changes. A moving robot's camera never gives the
+  same bytes twice (the view changes, and a sensor adds noise), while a robot standing
+  still may see a noiseless scene unchanged, so only motion makes a repeat suspicious;
+- a board that restarted (power dip, brown-out, a firmware reset): its clock and encoder
+  counters start again from zero, which integrated as motion would throw the odometry
+  back by the whole distance driven. A telemetry clock that runs backwards re-origins
+  the odometry at the pose it had.
+
+:meth:`RobotPlant.take_alerts` says which of these, and which link troubles (failed or
+retried requests, frames the board refused as unauthenticated, a watchdog trip), happened
+since it was last called; the run loop adds them to each cycle's status.
 """
 
 from __future__ import annotations
@@ -21,12 +39,22 @@ from robot.camera import FrameSource
 from robot.config import RobotConfig
 from robot.errors import LinkError
 from robot.exabot import ExaBot
+from robot.exposure import exposure_fault
 from robot.odometry import Odometry
+from robot.protocol import Flags, Telemetry
 from robot.types import Command, Pose2D
 
-__all__ = ["RobotPlant"]
+__all__ = ["ALERTS", "RobotPlant"]
 
 _log = logging.getLogger(__name__)
+
+#: What :meth:`RobotPlant.take_alerts` may report.
+ALERTS = ("auth_refused", "board_reset", "camera_black", "camera_frozen",
+          "camera_overexposed", "link_error", "link_retry", "watchdog_tripped")
+
+# Telemetry's clock is uint32 milliseconds: a step back by less than half its range is a
+# restart, a step back by more is the counter wrapping (every 49.7 days).
+_CLOCK_WRAP_MS = 1 << 32
 
 
 class RobotPlant:
@@ -49,6 +77,10 @@ class RobotPlant:
     ----------
     link_errors : int
         Commands and telemetry requests that failed on the link.
+    frozen_frames : int
+        Frames refused as a frozen camera's repeats.
+    board_resets : int
+        Restarts of the board seen in its telemetry clock.
     """
 
     def __init__(
@@ -70,6 +102,14 @@ class RobotPlant:
         self.clock = clock
         self.sleep = sleep
         self.link_errors = 0
+        self.frozen_frames = 0
+        self.board_resets = 0
+        self._alerts: set[str] = set()
+        self._last_frame: np.ndarray | None = None
+        self._frozen = False
+        self._moving = False
+        self._clock_ms: int | None = None
+        self._retries = 0
         self._odometry: Odometry | None = None
         self._t0: float | None = None
         self._next: float | None = None
@@ -111,9 +151,33 @@ class RobotPlant:
 
     # Plant protocol ----------------------------------------------------------------
     def camera(self) -> np.ndarray | None:
-        """Return the next RGB frame, or None when the source has none (stale)."""
+        """Return the next RGB frame, or None when there is no fresh one (stale).
+
+        None when the source has no frame; for a frozen camera's repeats (see the
+        module notes), counted in :attr:`frozen_frames` and alerted as
+        ``camera_frozen``; and for a black or over-exposed frame
+        (:func:`robot.exposure.exposure_fault`), alerted as ``camera_black`` or
+        ``camera_overexposed``.
+        """
         self._start()
-        return self.frames.read()
+        frame = self.frames.read()
+        if frame is None:
+            return None
+        exposure = exposure_fault(frame)
+        if exposure is not None:
+            self._alerts.add(f"camera_{exposure}")
+            return None
+        last = self._last_frame
+        if last is not None and (self._frozen or self._moving) and np.array_equal(frame, last):
+            if not self._frozen:
+                _log.warning("camera frozen: the same frame again while driving; stopping")
+            self._frozen = True
+            self.frozen_frames += 1
+            self._alerts.add("camera_frozen")
+            return None
+        self._frozen = False
+        self._last_frame = frame.copy()  # a source may reuse its buffer
+        return frame
 
     @property
     def odometry_pose(self) -> Pose2D | None:
@@ -122,12 +186,59 @@ class RobotPlant:
             tel = self.bot.telemetry()
         except LinkError as exc:
             self.link_errors += 1
+            self._alerts.add("link_error")
             _log.warning("robot telemetry failed: %s", exc)
             return None
-        if self._odometry is None:  # the first counts are the origin
-            self._odometry = Odometry(self.config, counts=(tel.left_count, tel.right_count))
+        finally:
+            self._note_retries()
+        self._note_flags(tel)
+        restarted = self._board_restarted(tel)
+        if self._odometry is None or restarted:  # counts start here: keep the pose
+            pose = self._odometry.pose if self._odometry is not None else None
+            self._odometry = Odometry(self.config, pose=pose,
+                                      counts=(tel.left_count, tel.right_count))
             return self._odometry.pose
         return self._odometry.update(tel.left_count, tel.right_count)
+
+    def _board_restarted(self, tel: Telemetry) -> bool:
+        """Return True when the board's clock ran backwards since the last telemetry."""
+        previous, self._clock_ms = self._clock_ms, tel.time_ms
+        if previous is None or tel.time_ms >= previous:
+            return False
+        if previous - tel.time_ms > _CLOCK_WRAP_MS // 2:
+            return False  # the uint32 clock wrapped
+        self.board_resets += 1
+        self._alerts.add("board_reset")
+        _log.warning("the board restarted (its clock went from %d ms to %d ms): odometry "
+                     "continues from the last pose", previous, tel.time_ms)
+        return True
+
+    def _note_flags(self, tel: Telemetry) -> None:
+        if tel.flags & Flags.AUTH_REFUSED:
+            self._alerts.add("auth_refused")
+        if tel.flags & Flags.WATCHDOG_TRIPPED and self._moving:
+            self._alerts.add("watchdog_tripped")
+
+    def _note_retries(self) -> None:
+        stats = getattr(self.bot, "stats", None)
+        retries = getattr(stats, "retries", 0)
+        if retries > self._retries:
+            self._alerts.add("link_retry")
+        self._retries = retries
+
+    def take_alerts(self) -> tuple[str, ...]:
+        """Return (sorted) and forget the alerts raised since the last call.
+
+        Names from :data:`ALERTS`: ``camera_frozen``, ``camera_black``,
+        ``camera_overexposed``, ``board_reset``, ``link_error`` (a
+        request failed), ``link_retry`` (a request needed another attempt),
+        ``auth_refused`` (the board refused unauthenticated frames: another sender on
+        the link), ``watchdog_tripped`` (the board stopped the motors while commanded
+        to move).
+        """
+        out = tuple(sorted(self._alerts))
+        self._alerts.clear()
+        return out
 
     @property
     def true_pose(self) -> Pose2D | None:
@@ -144,11 +255,15 @@ class RobotPlant:
         if not (math.isfinite(dt) and dt >= 0):
             raise ValueError(f"dt={dt!r} must be a finite number of seconds >= 0")
         self._start()
+        self._moving = command.v != 0.0 or command.w != 0.0
         try:
             self.bot.set_velocity(command.v, command.w)
         except LinkError as exc:
             self.link_errors += 1
+            self._alerts.add("link_error")
             _log.warning("robot command %s failed: %s", command, exc)
+        finally:
+            self._note_retries()
         assert self._next is not None
         self._next += dt
         delay = self._next - self.clock()

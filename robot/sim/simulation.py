@@ -186,6 +186,7 @@ class Simulation:
         self.time_s = 0.0
         self.frame_index = 0
         self.firmware = None
+        self._slip = (0.0, 0.0)
         # (time, true pose) after each PID period, for motion blur
         self._history: deque[tuple[float, Pose2D]] = deque([(0.0, start)], maxlen=128)
         self._illumination = self._camera.illumination(gain=self.appearance.channel_gain,
@@ -340,6 +341,23 @@ class Simulation:
         self._history.clear()
         self._history.append((self.time_s, self._true))
 
+    @property
+    def slip(self) -> tuple[float, float]:
+        """The (left, right) fraction of each track's travel lost to slip now (see set_slip)."""
+        return self._slip
+
+    def set_slip(self, left: float = 0.0, right: float = 0.0) -> None:
+        """Make the tracks slip: a fraction of each sprocket's travel does not move the ground.
+
+        0 is grip (the odometry error model alone), 1 a track spinning in place (mud,
+        ice, the robot held). The encoders still count every pulse, so the odometry
+        believes the full travel: a slip burst is ``set_slip(...)`` then ``set_slip()``.
+        """
+        for name, value in (("left", left), ("right", right)):
+            if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+                raise ValueError(f"{name}={value!r} must be a slip fraction in [0, 1]")
+        self._slip = (float(left), float(right))
+
     def advance(self, dt: float) -> None:
         """Run the drive train for ``dt`` seconds at the current setpoints."""
         period = self.config.pid_period_s
@@ -363,6 +381,8 @@ class Simulation:
         self._last_travel = travel
         if dl == 0.0 and dr == 0.0:
             return
+        dl *= 1.0 - self._slip[0]
+        dr *= 1.0 - self._slip[1]
         gl, gr = self._error.ground_motion(dl, dr, self.config.track_m)
         self._true = integrate(self._true, gl, gr, self.config.track_m)
 
