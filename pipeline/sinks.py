@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
@@ -18,6 +17,8 @@ import cv2
 import numpy as np
 
 from maps.atomic import atomic_write_bytes
+from pipeline.progress import Task
+from pipeline.progress import task as progress_task
 from pipeline.runner import StepRecord
 from robot.types import Pose2D
 
@@ -149,14 +150,25 @@ def default_progress(record: StepRecord) -> str:
 
 
 class ProgressSink:
-    """A one-line status on a terminal, rewritten every step (nothing when not a tty).
+    """The run's progress through :mod:`pipeline.progress`, its status line as the note.
+
+    On a terminal one line is rewritten as the run goes (with a bar and ETA when
+    ``fraction`` is given); elsewhere a plain line every 10 s or tenth of the run.
 
     Parameters
     ----------
     format : callable, optional
-        ``format(record) -> str``, the line (default :func:`default_progress`).
+        ``format(record) -> str``, the status (default :func:`default_progress`).
     stream : text stream, optional
-        Default ``sys.stderr`` (read when the sink is made).
+        Show on this stream with a reporter of the sink's own (a bar on a terminal,
+        plain lines otherwise). Default: the active reporter
+        (:func:`pipeline.progress.reporting`; the command line's, on stderr); none
+        active, nothing is shown.
+    fraction : callable, optional
+        ``fraction(record) -> float``, the share of the run done in [0, 1] (a taught
+        route's length driven, say); None when the end is unknown.
+    label : str
+        What the run is (the line starts with it).
     """
 
     def __init__(
@@ -164,26 +176,31 @@ class ProgressSink:
         format: Callable[[StepRecord], str] | None = None,
         *,
         stream: IO[str] | None = None,
+        fraction: Callable[[StepRecord], float] | None = None,
+        label: str = "run",
     ) -> None:
+        from pipeline.progress import Reporter
+
         self.format = format or default_progress
-        self.stream = stream if stream is not None else sys.stderr
-        isatty = getattr(self.stream, "isatty", None)
-        self.enabled = bool(isatty()) if callable(isatty) else False
-        self._written = False
+        self.fraction = fraction
+        self.label = label
+        self.stream = stream
+        self._reporter = Reporter(stream) if stream is not None else None
+        self._task: Task | None = None
 
     def on_step(self, record: StepRecord) -> None:
-        """Rewrite the status line."""
-        if not self.enabled:
-            return
-        self.stream.write("\r" + self.format(record) + " ")
-        self.stream.flush()
-        self._written = True
+        """Update the run's progress and status."""
+        if self._task is None:  # opened at the first step: the run has begun
+            total = None if self.fraction is None else 1.0
+            self._task = (self._reporter.open(self.label, total) if self._reporter is not None
+                          else progress_task(self.label, total))
+        done = None if self.fraction is None else self.fraction(record)
+        self._task.update(done, self.format(record))
 
     def close(self) -> None:
-        """End the status line."""
-        if self._written:
-            self.stream.write("\n")
-            self.stream.flush()
+        """End the run's progress (its last line, when it showed any)."""
+        if self._task is not None:
+            self._task.close()
 
 
 class OverlaySink:

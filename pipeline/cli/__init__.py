@@ -37,6 +37,9 @@ def version() -> str:
 def _add_verbose(parser: argparse.ArgumentParser, default: object) -> None:
     parser.add_argument("-v", "--verbose", action="count", default=default,
                         help="more logging (-vv: debug; a fault's traceback)")
+    parser.add_argument("-q", "--quiet", action="store_true", default=default,
+                        help="no progress on stderr (a bar on a terminal, else a line "
+                             "every 10 s or tenth of the work)")
 
 
 def _subparsers(parser: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
@@ -66,7 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
         if register is not None:
             register(sub)
     for child in _subparsers(parser):
-        # SUPPRESS: '-v' after the subcommand adds to nothing given before it
+        # SUPPRESS: '-v' or '-q' after the subcommand adds to nothing given before it
         _add_verbose(child, argparse.SUPPRESS)
     return parser
 
@@ -91,11 +94,14 @@ def _one_line(exc: BaseException) -> str:
 
 def _run(args: argparse.Namespace) -> int:
     """Run the parsed command; map every error to one line and an exit status."""
+    from pipeline.progress import Reporter, reporting
     from robot.errors import ExaBotError
 
     where = f"exanav {args.command}"
+    reporter = Reporter(sys.stderr, mode="off" if args.quiet else "auto")
     try:
-        return int(args.func(args) or 0)
+        with reporting(reporter):
+            return int(args.func(args) or 0)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

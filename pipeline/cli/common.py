@@ -12,7 +12,6 @@ import argparse
 import json
 import math
 import sys
-import time
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any, NoReturn, TextIO, TypeVar
@@ -259,29 +258,17 @@ def print_json(obj: Any, stream: TextIO | None = None) -> None:
 def progress(
     items: Iterable[T], total: int | None = None, label: str = "", stream: TextIO | None = None
 ) -> Iterator[T]:
-    """Yield ``items`` while drawing a progress bar on stderr (only on a terminal).
+    """Yield ``items`` while showing how many are done (:mod:`pipeline.progress`).
 
-    On a non-interactive stderr it prints a line every 10 % instead, so logs stay short.
+    A bar with ETA on a terminal, a plain line every 10 % or 10 s otherwise; on the
+    command line's reporter (stderr; ``-q``: nothing) unless ``stream`` is given.
     """
-    out = stream or sys.stderr
-    tty = out.isatty()
-    start = time.monotonic()
-    last_decile = -1
-    n = 0
-    for n, item in enumerate(items, start=1):
-        yield item
-        elapsed = time.monotonic() - start
-        if total:
-            frac = min(n / total, 1.0)
-            if tty:
-                bar = "#" * int(30 * frac)
-                out.write(f"\r{label} [{bar:<30}] {n}/{total} {elapsed:6.1f}s")
-                out.flush()
-            elif int(frac * 10) > last_decile:
-                last_decile = int(frac * 10)
-                out.write(f"{label} {n}/{total} ({100 * frac:.0f} %) {elapsed:.1f}s\n")
-        elif tty:
-            out.write(f"\r{label} {n} {elapsed:6.1f}s")
-            out.flush()
-    if tty and n:
-        out.write("\n")
+    from pipeline.progress import Reporter, task
+
+    unit = "items" if total else ""
+    work = (Reporter(stream).open(label, total or None, unit) if stream is not None
+            else task(label, total or None, unit))
+    with work:
+        for item in items:
+            yield item
+            work.advance()

@@ -250,7 +250,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=list(DEFAULT_COUNTS),
         help=f"features per image, comma-separated ({','.join(map(str, DEFAULT_COUNTS))})",
     )
-    parser.add_argument("--method", choices=sorted(_METHODS), default="histogram")
+    parser.add_argument(
+        "--method", choices=sorted(_METHODS), default="histogram",
+        help="heading from the matches: histogram (voting, 6.10.3; default), epipolar "
+        "(RANSAC essential matrix, 6.10.2) or both",
+    )
     parser.add_argument("--workers", type=int_in(1, 1024), default=1, help="local processes (1)")
     parser.add_argument(
         "--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address"

@@ -63,7 +63,7 @@ from pipeline.cli.common import (
     print_json,
     progress,
 )
-from pipeline.cli.plants import add_robot_key_arguments
+from pipeline.cli.plants import ROBOT_URL_HELP, add_robot_key_arguments
 
 if TYPE_CHECKING:
     from pipeline.navigator import NavigatorOutput
@@ -102,8 +102,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_from_recording_argument(src)
     parser.add_argument(
         "--robot", metavar="URL",
-        help="drive the ExaBot at URL (/dev/ttyUSB0, socket://host:port, udp://host:port) "
-        "with the frames of --camera, --video or --images",
+        help="drive the robot at URL with the frames of --camera, --video or --images: "
+        f"{ROBOT_URL_HELP}",
     )
     add_robot_key_arguments(parser)
     parser.add_argument("--rate", type=float_in(0.1, 100.0, "Hz"), default=DEFAULT_RATE_HZ,
@@ -120,7 +120,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_topic_argument(parser)
     add_view_arguments(parser)
     add_seed_argument(parser)
-    add_follower_arguments(parser, default_method="thesis")
+    add_follower_arguments(parser, default_method="robust")
     parser.add_argument(
         "--temporal",
         type=float_in(0.0, 1.0),

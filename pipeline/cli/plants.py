@@ -33,6 +33,7 @@ from pipeline.cli.common import (
 from pipeline.runner import Plant
 
 __all__ = [
+    "ROBOT_URL_HELP",
     "add_plant_arguments",
     "add_robot_key_arguments",
     "open_plant",
@@ -62,7 +63,7 @@ def add_plant_arguments(parser: argparse.ArgumentParser, *, record: bool = True)
     parser.add_argument(
         "--robot",
         metavar="URL",
-        help="ExaBot link URL, e.g. /dev/ttyUSB0, socket://host:port, udp://host:port",
+        help=f"the robot's link (robot/PROTOCOL.md): {ROBOT_URL_HELP}",
     )
     add_robot_key_arguments(parser)
     # a shorter period only makes a simulated run crawl (100 steps per simulated second)
@@ -72,6 +73,15 @@ def add_plant_arguments(parser: argparse.ArgumentParser, *, record: bool = True)
     if record:
         add_record_arguments(parser)
     add_topic_argument(parser)
+
+
+#: The link URLs :meth:`robot.exabot.ExaBot.open` takes (:func:`robot.link.open_transport`).
+ROBOT_URL_HELP = (
+    "a serial device (/dev/ttyUSB0, /dev/ttyACM0, COM3, the pty firmware-sim --pty prints), "
+    "udp://HOST:PORT (signed: needs --robot-key FILE, or --robot-insecure), "
+    "socket://HOST:PORT (TCP), rfc2217://HOST:PORT (serial over the network), loop:// "
+    "(a loopback for tests) or any other pyserial URL"
+)
 
 
 def add_robot_key_arguments(parser: argparse.ArgumentParser) -> None:

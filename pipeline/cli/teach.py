@@ -113,16 +113,19 @@ def close_plant(plant: Any) -> None:
         close()
 
 
-def build_sinks(args: argparse.Namespace, status: Callable | None = None) -> list:
+def build_sinks(args: argparse.Namespace, status: Callable | None = None, *,
+                fraction: Callable | None = None) -> list:
     """Return the sinks the arguments ask for: the status line, and ``--jsonl FILE``.
 
-    ``status`` formats the status line (:class:`pipeline.sinks.ProgressSink`; shown only
-    on a terminal).
+    ``status`` formats the status line and ``fraction(record)`` gives the share of the
+    run done, for a bar with ETA (:class:`pipeline.sinks.ProgressSink`: on stderr, a
+    line rewritten on a terminal, a plain line every 10 s otherwise).
     """
     from pipeline.cli._recording import recorder_sinks
     from pipeline.sinks import JsonLinesSink, ProgressSink
 
-    sinks: list = [ProgressSink(status)]
+    label = f"exanav {getattr(args, 'command', None) or 'run'}"
+    sinks: list = [ProgressSink(status, fraction=fraction, label=label)]
     if getattr(args, "jsonl", None) is not None:
         sinks.append(JsonLinesSink.open(args.jsonl))
     sinks.extend(recorder_sinks(args))
@@ -383,7 +386,9 @@ def _run(args: argparse.Namespace) -> int:
                 plant.route(args.route) if args.route else next(iter(plant.world.routes.values()))
             )
             operator = ScriptedOperator(teacher, route_obj.waypoints, lambda: plant.true_pose)
-            sinks = build_sinks(args, _teach_status) + view_sinks(args, plant=plant)
+            legs = len(operator.waypoints) - 1
+            sinks = (build_sinks(args, _teach_status, fraction=lambda _r: operator.leg / legs)
+                     + view_sinks(args, plant=plant))
             log = run(operator, plant, rate_hz=hz, max_time_s=math.inf, sinks=sinks,
                       meta={"map": args.map})
         else:

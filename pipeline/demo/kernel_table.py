@@ -16,6 +16,8 @@ import time
 import cv2
 import numpy as np
 
+from pipeline.annotate import draw_label, label_scale, text_size
+
 __all__ = ["kernel_table", "time_kernels"]
 
 
@@ -132,26 +134,12 @@ def _draw(
     cv2.rectangle(right, (c0, row + r0), (c1 - 1, row + r1 - 1), (0, 255, 0), 2)
     cv2.line(right, (0, row), (right.shape[1] - 1, row), (255, 255, 0), 2)
     canvas = np.concatenate([left, right], axis=1)
-    cv2.putText(
-        canvas,
-        "horizon",
-        (6, max(row - 6, 14)),
-        cv2.FONT_HERSHEY_SIMPLEX,
-        0.45,
-        (255, 255, 0),
-        1,
-        cv2.LINE_AA,
-    )
-    cv2.putText(
-        canvas,
-        f"quick shift: {int(labels.max()) + 1} segments, ROI green",
-        (image.shape[1] + 6, 16),
-        cv2.FONT_HERSHEY_SIMPLEX,
-        0.45,
-        (255, 255, 255),
-        1,
-        cv2.LINE_AA,
-    )
+    scale = label_scale(image.shape[1])
+    _, th, base = text_size("horizon", scale)
+    draw_label(canvas, "horizon", 4, max(row - th - base - 6, 2), scale=scale,
+               colour=(255, 255, 0))
+    draw_label(canvas, f"quick shift: {int(labels.max()) + 1} segments, ROI green",
+               image.shape[1] + 4, 4, scale=scale)
     return canvas
 
 
@@ -160,16 +148,10 @@ def _follower_panel(image: np.ndarray, result: object, method: str) -> np.ndarra
     panel = np.ascontiguousarray(result.overlay(image))
     if panel.shape != image.shape:
         panel = cv2.resize(panel, (image.shape[1], image.shape[0]))
-    lines = [
-        f"--method {method}: {result.status}",
-        f"v {result.command.v:+.2f} m/s  w {result.command.w:+.2f} rad/s",
-    ]
-    for i, text in enumerate(lines):
-        y = 14 + 16 * i
-        cv2.putText(panel, text, (78, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
-        cv2.putText(
-            panel, text, (78, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA
-        )
+    # the overlay itself writes the status and the command; the panel names the method
+    text = f"--method {method}"
+    scale = label_scale(image.shape[1])
+    draw_label(panel, text, panel.shape[1] - text_size(text, scale)[0] - 8, 4, scale=scale)
     return panel
 
 

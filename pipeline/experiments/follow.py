@@ -621,6 +621,7 @@ def run_start(
     RunOutcome
     """
     from pipeline.runner import run
+    from pipeline.sinks import ProgressSink
     from robot.sim import Appearance, Simulation
     from robot.sim.world import build_world
 
@@ -666,8 +667,14 @@ def run_start(
 
     meta = {"world": baked.name, "path": settings.path, "start": start.name,
             "latency_s": latency_s, "seed": seed}
+
+    def driven(_record: Any) -> float:
+        return (plant.best_s_m - settings.start_s_m) / course
+
+    progress = ProgressSink(lambda r: f"{start.name} {driven(r) * course:.1f}/{course:.1f} m",
+                            fraction=driven, label=f"start {start.name}")
     log = run(navigator, plant, rate_hz=settings.rate_hz, latency_s=latency_s,
-              max_time_s=max_time, stop_when=stop_when, meta=meta)
+              max_time_s=max_time, stop_when=stop_when, meta=meta, sinks=[progress])
     if log.stop_reason == "failed":  # the scan saw no path band: the navigator stopped
         state["reason"] = "failed"
     record = {"start": start.name,
@@ -767,8 +774,10 @@ def _run_all(
     latency_s: float | None = None,
     follower: PathFollower | None = None,
     stop_on_failure: bool = False,
+    label: str = "experiment follow",
 ) -> tuple[list[dict[str, Any]], float, str, list[float]]:
     from kernels.device import resolve_device
+    from pipeline.progress import task
     from robot.sim.world import build_world
 
     device = resolve_device(device)
@@ -785,15 +794,16 @@ def _run_all(
     starts = _select(standard_starts(line.half_width_m, settings.edge_margin_m), names)
     runs: list[dict[str, Any]] = []
     speeds: list[float] = []
-    for k, start in enumerate(starts):
-        out = run_start(start, settings, latency_s=latency_s, seed=_seed(seed, k),
-                        device=device, navigator=navigator, world=world)
-        runs.append(out.record)
-        speeds.append(out.record["distance_m"] / max(out.duration_s, 1e-9))
-        if report is not None:
-            out.log.save(report / start.name, plot=_plot(out.log, out.world, out.line))
-        if stop_on_failure and not out.record["completed"]:
-            break
+    with task(label, total=len(starts), unit="runs"):  # each run's progress is one unit
+        for k, start in enumerate(starts):
+            out = run_start(start, settings, latency_s=latency_s, seed=_seed(seed, k),
+                            device=device, navigator=navigator, world=world)
+            runs.append(out.record)
+            speeds.append(out.record["distance_m"] / max(out.duration_s, 1e-9))
+            if report is not None:
+                out.log.save(report / start.name, plot=_plot(out.log, out.world, out.line))
+            if stop_on_failure and not out.record["completed"]:
+                break
     return runs, latency_s, device, speeds
 
 
@@ -883,6 +893,7 @@ def run_beta_sweep(seed: int = 0, device: str | None = None, **options: Any) -> 
         ...], "max_beta": b or None}``.
     """
     from kernels.device import resolve_device
+    from pipeline.progress import task
     from robot.config import RobotConfig
 
     opts = dict(options)
@@ -916,18 +927,21 @@ def run_beta_sweep(seed: int = 0, device: str | None = None, **options: Any) -> 
         )
     sweep = []
     best = None
-    for beta in sorted((float(b) for b in betas), reverse=True):
-        s = FollowSettings(**{**settings.__dict__, "beta": beta})
-        sub = report / f"beta_{beta:g}" if report is not None else None
-        runs, _, _, speeds = _run_all(s, names, seed=seed, device=dev, report=sub,
-                                      latency_s=latency_s, follower=follower,
-                                      stop_on_failure=True)
-        ok = all(r["completed"] for r in runs)
-        sweep.append({"beta": beta, "all_completed": ok,
-                      "mean_speed_m_s": round(float(np.mean(speeds)), 4), "runs": runs})
-        if ok:
-            best = beta
-            break
+    grid = sorted((float(b) for b in betas), reverse=True)
+    # the total is the worst case: the sweep ends at the first beta that completes
+    with task("experiment follow-beta", total=len(grid), unit="betas (at most)"):
+        for beta in grid:
+            s = FollowSettings(**{**settings.__dict__, "beta": beta})
+            sub = report / f"beta_{beta:g}" if report is not None else None
+            runs, _, _, speeds = _run_all(s, names, seed=seed, device=dev, report=sub,
+                                          latency_s=latency_s, follower=follower,
+                                          stop_on_failure=True, label=f"beta {beta:g}")
+            ok = all(r["completed"] for r in runs)
+            sweep.append({"beta": beta, "all_completed": ok,
+                          "mean_speed_m_s": round(float(np.mean(speeds)), 4), "runs": runs})
+            if ok:
+                best = beta
+                break
     result = {
         "experiment": "follow-beta",
         "device": dev,
@@ -938,6 +952,8 @@ def run_beta_sweep(seed: int = 0, device: str | None = None, **options: Any) -> 
         "robot": dict(settings.robot),
         "sweep": sweep,
         "max_beta": best,
+        # the first beta tried is the grid's largest: completing it bounds nothing above
+        "max_beta_is_grid_top": best is not None and best == grid[0],
     }
     if report is not None:
         _write_report(report, "follow-beta", result, format_beta_table(result))
@@ -995,6 +1011,13 @@ def format_beta_table(result: dict[str, Any]) -> str:
         )
     lines.append(f"largest beta with every run completed: {result['max_beta']} "
                  f"(runs of a failing beta stop at its first failure)")
+    tried = [row["beta"] for row in result["sweep"]]
+    if result.get("max_beta_is_grid_top"):
+        lines.append(f"{result['max_beta']:g} is the largest beta of the grid, so the limit "
+                     "may be higher: try larger ones with --set betas=B1,B2,...")
+    elif result["max_beta"] is None and tried:
+        lines.append(f"no beta of the grid completed every run: the limit is below "
+                     f"{min(tried):g}; try smaller ones with --set betas=B1,B2,...")
     return "\n".join(lines)
 
 

@@ -35,7 +35,9 @@ from pipeline.landmarks.operator import ScriptedOperator
 from pipeline.landmarks.replay import ReplayConfig, Replayer
 from pipeline.landmarks.teach import TeachConfig, Teacher
 from pipeline.landmarks.uncertainty import limits
+from pipeline.progress import task
 from pipeline.runner import StepRecord, run
+from pipeline.sinks import ProgressSink
 from robot.sim.offset import pose_right_of
 from robot.types import Command, Pose2D
 
@@ -115,7 +117,10 @@ def teach_route(
         raise ValueError(f"dt={dt!r} must be a positive control period in seconds")
     operator = ScriptedOperator(teacher, waypoints, lambda: sim.true_pose, max_steps=max_steps,
                                 on_step=on_step, segment_ends=segment_ends)
-    log = run(operator, sim, rate_hz=1.0 / dt, max_time_s=math.inf)
+    legs = len(operator.waypoints) - 1
+    progress = ProgressSink(lambda _r: f"teach leg {min(operator.leg + 1, legs)}/{legs}",
+                            fraction=lambda _r: operator.leg / legs, label="teach")
+    log = run(operator, sim, rate_hz=1.0 / dt, max_time_s=math.inf, sinks=[progress])
     assert log.finished and operator.route is not None  # the operator bounds every phase
     return operator.route
 
@@ -182,7 +187,17 @@ def replay_route(
         raise ValueError(f"dt={dt!r} must be a positive control period in seconds")
     rep = Replayer(route, extractor, config, device=device, clock=lambda: sim.time_s, loops=loops)
     sink = _TraceSink(rep)
-    log = run(rep, sim, rate_hz=1.0 / dt, max_time_s=max_steps * dt, sinks=[sink])
+    n = len(route.segments)
+
+    def replayed(_record: StepRecord) -> float:
+        return (rep.loop * n + min(rep.segment_index, n)) / (loops * n)
+
+    def where(_record: StepRecord) -> str:
+        segment = min(rep.segment_index, n - 1) + 1
+        return f"replay loop {min(rep.loop + 1, loops)}/{loops} segment {segment}/{n}"
+
+    progress = ProgressSink(where, fraction=replayed, label="replay")
+    log = run(rep, sim, rate_hz=1.0 / dt, max_time_s=max_steps * dt, sinks=[sink, progress])
     trace = sink.trace
     if log.stop_reason == "time" and trace.steps % _TraceSink.POSE_EVERY == 0:
         trace.poses.append((sim.true_pose.x, sim.true_pose.y))
@@ -253,8 +268,27 @@ def run_scenario(
     them with the odometric distance counter of the thesis, and the odometry-only replay
     turns the heading correction off as well.
     """
-    extractor = extractor or default_extractor()
     config = config or replay_config()
+    repeats = 2 if algorithm5_only and config.visual_distance else 1
+    runs = 1 + repeats * len(scenario.starts_right_m) + int(odometry_only)
+    with task(f"experiment {name}", total=runs, unit="runs"):  # teach and each replay
+        return _run_scenario(name, scenario, seed=seed, device=device, extractor=extractor,
+                             config=config, odometry_only=odometry_only,
+                             algorithm5_only=algorithm5_only)
+
+
+def _run_scenario(
+    name: str,
+    scenario: Scenario,
+    *,
+    seed: int,
+    device: str | None,
+    extractor: FeatureExtractor | None,
+    config: ReplayConfig,
+    odometry_only: bool,
+    algorithm5_only: bool,
+) -> dict[str, Any]:
+    extractor = extractor or default_extractor()
     teach_sim = make_sim(scenario.world, 1000 * seed + 1, device, scenario.teach_appearance)
     world_route = (
         teach_sim.route(scenario.route)

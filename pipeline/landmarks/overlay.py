@@ -12,6 +12,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from pipeline.annotate import draw_label, label_scale
 from pipeline.landmarks.features import Features
 from pipeline.landmarks.histogram import MODE_RADIUS_PX
 from pipeline.landmarks.replay import FrameCorrection
@@ -92,8 +93,7 @@ def draw_overlay(
                 )
         _draw_histogram(out[h:], correction)
     if status:
-        cv2.putText(img, status, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 3, cv2.LINE_AA)
-        cv2.putText(img, status, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.42, _TEXT, 1, cv2.LINE_AA)
+        draw_label(img, status, 2, 2, scale=label_scale(img.shape[1]), colour=_TEXT)
     return out
 
 

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import functools
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -140,13 +140,15 @@ class PathResult(NavigatorOutput):
         """Number of middle points the control law used."""
         return int(self.midpoints.shape[0])
 
-    def overlay(self, frame: np.ndarray | None = None) -> np.ndarray:
+    def overlay(self, frame: np.ndarray | None = None, *, notes: Sequence[str] = ()) -> np.ndarray:
         """Draw figure 4.5 on a copy of the frame (see :mod:`.overlay`).
 
         Parameters
         ----------
         frame : ndarray of shape (H, W, 3), uint8, optional
             Frame to draw on; default: the frame this result was computed from.
+        notes : sequence of str
+            Lines written under the status (a score, a method).
 
         Returns
         -------
@@ -163,6 +165,10 @@ class PathResult(NavigatorOutput):
             midpoints=self.midpoints,
             v_frac=self.v / self.max_v,
             w_frac=self.w / self.max_w,
+            v=self.v,
+            w=self.w,
+            status=self.status,
+            notes=notes,
         )
 
     def to_json(self, frame_name: str | int) -> dict[str, Any]:
