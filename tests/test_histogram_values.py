@@ -231,3 +231,17 @@ def test_integer_differences_are_accepted():
     v = vote(np.array([1, 2, 3], dtype=np.int32))
     assert (v.peak_bin, v.support) == (15, 3)
     assert v.mode == pytest.approx(2.0)
+
+
+def test_differences_are_taken_in_float64():
+    d = np.array([0.1, 0.2, 0.4], dtype=np.float32)
+    v = vote(d)
+    assert v.mode == (float(d[0]) + float(d[1]) + float(d[2])) / 3.0
+    assert vote([1.0, 2.0]).mode == pytest.approx(1.5)
+
+
+def test_small_but_positive_widths_and_odd_counts_divisible_by_three():
+    v = vote(np.array([0.1, 0.2, 0.0]), n_bins=3, bin_width=0.5, radius=0.5)
+    assert v.counts.tolist() == [0, 3, 0]
+    assert v.mode == pytest.approx(0.1)
+    assert vote(np.zeros(2), n_bins=9).counts.shape == (9,)

@@ -203,3 +203,27 @@ def test_row_counts_must_be_a_non_empty_vector(shape):
         ValueError, match=r"^row_counts must be a non-empty 1-D array; got shape \("
     ):
         horizon_from_row_counts(np.zeros(shape), 1)
+
+
+def test_two_rows_get_no_taller_image_hint():
+    with pytest.raises(ValueError, match=r"^stripes=2 is too many for an image of 2 rows: .*"
+                       r"use stripes <= 1$"):
+        horizon_from_row_counts(np.ones(2), 2)
+
+
+def test_bad_device_frames_are_named_frame_dev(device):
+    four = wp.array(np.zeros((10, 8, 4), np.uint8), device=device)
+    for call in (horizon_row_counts_launch, detect_horizon_device):
+        with pytest.raises(ValueError, match=r"^frame_dev must have 3 channels; got shape "
+                           r"\(10, 8, 4\)$"):
+            call(four)
+    # the frame is checked before the stripes
+    with pytest.raises(ValueError, match=r"^frame_dev must have 3 channels"):
+        detect_horizon_device(four, 6)
+    with pytest.raises(ValueError, match=r"^frame_dev must be a 3-D warp array of uint8"):
+        horizon_row_counts_launch(wp.array(np.zeros((10, 8), np.uint8), device=device))
+
+
+def test_float_images_are_refused(device):
+    with pytest.raises(ValueError, match=r"^image "):
+        detect_horizon(np.zeros((10, 8, 3), np.float32), 2, device=device)
