@@ -141,7 +141,8 @@ class FaultyFrames:
     Attributes
     ----------
     lost : list of (start_s, end_s)
-        Where fresh frames were withheld (dropped or frozen), up to the next fresh one.
+        Where no usable frame was given (dropped, frozen, black or over-exposed), up to
+        the next usable one.
     dropped, frozen, altered : int
         Frames dropped, repeated by the freeze, and blanked, saturated or occluded.
     """
@@ -183,18 +184,26 @@ class FaultyFrames:
             self.dropped += 1
             self._lost.withheld(t)
             return None
+        blind = self._blind(frame, t)
+        if blind is not None:
+            self.altered += 1
+            self._lost.withheld(t)
+            self._last = blind
+            return blind
         self._lost.fresh(t)
-        frame = self._alter(frame, t)
+        frame = self._occluded(frame, t)
         self._last = frame
         return frame
 
-    def _alter(self, frame: np.ndarray, t: float) -> np.ndarray:
+    def _blind(self, frame: np.ndarray, t: float) -> np.ndarray | None:
+        """Return the black or over-exposed frame due at ``t``, else None."""
         if self.black is not None and t in self.black:
-            self.altered += 1
             return np.zeros_like(frame)
         if self.overexpose is not None and t in self.overexpose:
-            self.altered += 1
             return np.clip(frame.astype(np.float32) * 6.0 + 96.0, 0, 255).astype(np.uint8)
+        return None
+
+    def _occluded(self, frame: np.ndarray, t: float) -> np.ndarray:
         if self.occlude is not None and t in self.occlude:
             self.altered += 1
             out = frame.copy()
