@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tests.data_sets import require_data
+
 
 def pytest_addoption(parser: pytest.Parser) -> None:
     parser.addoption(
@@ -54,3 +56,20 @@ def cuda_device() -> str:
 def rng() -> np.random.Generator:
     """A seeded generator, fresh for each test."""
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(params=["natural", "paths-dev"])
+def photos(request: pytest.FixtureRequest) -> dict[str, np.ndarray]:
+    """Test photographs by name: scikit-image's, then the shared ``paths-dev`` set.
+
+    The ``paths-dev`` case is skipped, naming the missing folder, when the shared data is
+    not there (see :mod:`tests.data_sets`).
+    """
+    from tests import kernel_refs
+
+    if request.param == "natural":
+        return kernel_refs.natural_images()
+    require_data("paths-dev/images", pattern="*.png")
+    photos = kernel_refs.path_photos()
+    assert photos, f"no readable photograph in {kernel_refs.photo_dir()}"
+    return photos

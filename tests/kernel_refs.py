@@ -13,6 +13,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from tests.data_sets import data_root
+
 # one table of tolerances (absolute), with the reason for each
 TOL = {
     # OpenCV adds FLT_EPSILON to (max - min) and to V before dividing: ~1e-3 degrees at
@@ -31,7 +33,11 @@ TOL = {
     "stats_rel": 1e-9,
 }
 
-PHOTO_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "paths-dev" / "images"
+
+
+def photo_dir() -> Path:
+    """The shared ``paths-dev`` photographs (see :mod:`tests.data_sets`)."""
+    return data_root() / "paths-dev" / "images"
 
 
 @functools.cache
@@ -50,10 +56,11 @@ def natural_images() -> dict[str, np.ndarray]:
 def path_photos() -> dict[str, np.ndarray]:
     """Real path photographs from the shared data set, resized to 320 columns (RGB uint8).
 
-    Empty when the data set is not next to the checkout.
+    Empty when the data set is missing: tests take them through the ``photos`` fixture
+    (tests/conftest.py), which then skips and names the missing folder.
     """
     out = {}
-    for path in sorted(PHOTO_DIR.glob("*.png")):
+    for path in sorted(photo_dir().glob("*.png")):
         bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if bgr is None:
             continue
@@ -61,11 +68,6 @@ def path_photos() -> dict[str, np.ndarray]:
         small = cv2.resize(bgr, (320, round(h * 320 / w)), interpolation=cv2.INTER_AREA)
         out[path.stem] = np.ascontiguousarray(small[..., ::-1])
     return out
-
-
-def all_photos() -> dict[str, np.ndarray]:
-    """:func:`natural_images` and :func:`path_photos` together."""
-    return {**natural_images(), **path_photos()}
 
 
 def hsv_reference(rgb: np.ndarray) -> np.ndarray:

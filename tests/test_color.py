@@ -4,7 +4,7 @@ import pytest
 import warp as wp
 
 from kernels.color import rgb_to_grey, rgb_to_grey_device, rgb_to_hsv, rgb_to_hsv_device
-from tests.kernel_refs import TOL, all_photos, hsv_reference, hue_distance
+from tests.kernel_refs import TOL, hsv_reference, hue_distance
 
 
 def _assert_hsv_close(hsv: np.ndarray, ref: np.ndarray, exact: bool = False) -> None:
@@ -28,8 +28,8 @@ def test_hsv_matches_opencv_on_random_images(device, rng, shape):
     _assert_hsv_close(rgb_to_hsv(img, device=device), _cv2_hsv(img))
 
 
-def test_hsv_matches_opencv_and_numpy_on_photos(device):
-    for img in all_photos().values():
+def test_hsv_matches_opencv_and_numpy_on_photos(device, photos):
+    for img in photos.values():
         hsv = rgb_to_hsv(img, device=device)
         _assert_hsv_close(hsv, _cv2_hsv(img))
         _assert_hsv_close(hsv, hsv_reference(img), exact=True)
@@ -61,8 +61,8 @@ def test_float_input_equals_uint8_input(device, rng):
     )
 
 
-def test_grey_matches_opencv(device, rng):
-    images = [rng.integers(0, 256, (45, 67, 3), dtype=np.uint8), *all_photos().values()]
+def test_grey_matches_opencv(device, rng, photos):
+    images = [rng.integers(0, 256, (45, 67, 3), dtype=np.uint8), *photos.values()]
     for img in images:
         grey = rgb_to_grey(img, device=device)
         ref = cv2.cvtColor(img.astype(np.float32), cv2.COLOR_RGB2GRAY)

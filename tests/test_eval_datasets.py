@@ -38,11 +38,9 @@ def test_every_ordered_pair_once_with_truth_oa_minus_ob(both):
 
 
 def test_real_stromovka_layout_has_660_pairs():
-    from pathlib import Path
+    from tests.data_sets import require_data
 
-    root = Path("/work/shared/data/stromovka-5x12")
-    if not root.is_dir():
-        pytest.skip("the Stromovka dataset is not on this machine")
+    root = require_data("stromovka-5x12", pattern="ground_truth/location_1.txt")
     d = load_dataset(root)
     assert (d.n_places, d.n_seasons, len(d.pairs())) == (5, 12, 660)
     # location_1.txt: M[i][j] = A[j] - A[i]; our truth for (a, b) is A[a] - A[b]

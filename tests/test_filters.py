@@ -17,7 +17,7 @@ from kernels.filters import (
     sobel_y,
     sobel_y_device,
 )
-from tests.kernel_refs import TOL, all_photos
+from tests.kernel_refs import TOL
 
 SHAPES = [(240, 320), (37, 53), (5, 7), (2, 3), (1, 1), (1, 9), (9, 1)]
 
@@ -119,8 +119,8 @@ def test_median_matches_opencv_on_random_images(device, rng, ksize, shape, chann
 
 @pytest.mark.parametrize("method", ["auto", "network", "histogram"])
 @pytest.mark.parametrize("ksize", [3, 5])
-def test_median_matches_opencv_on_photos(device, ksize, method):
-    for img in all_photos().values():
+def test_median_matches_opencv_on_photos(device, ksize, method, photos):
+    for img in photos.values():
         np.testing.assert_array_equal(median_blur(img, ksize, method=method, device=device),
                                       cv2.medianBlur(img, ksize))  # fmt: skip
 
@@ -173,8 +173,8 @@ def test_sobel_matches_opencv(device, rng, shape):
     assert np.abs(out - ref).max() <= TOL["sobel"]
 
 
-def test_sobel_matches_opencv_on_photos(device):
-    for img in all_photos().values():
+def test_sobel_matches_opencv_on_photos(device, photos):
+    for img in photos.values():
         grey = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
         ref = cv2.Sobel(grey.astype(np.float32), cv2.CV_32F, 0, 1, ksize=3)
         assert np.abs(sobel_y(grey, device=device) - ref).max() <= TOL["sobel"]
@@ -216,8 +216,8 @@ def _between_class_variance(values: np.ndarray) -> np.ndarray:
     return np.where((c1 > 0) & (c1 < n), sigma, 0.0)
 
 
-def test_otsu_matches_opencv_on_photos_and_their_gradients(device):
-    for img in all_photos().values():
+def test_otsu_matches_opencv_on_photos_and_their_gradients(device, photos):
+    for img in photos.values():
         grey = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
         absdy = cv2.convertScaleAbs(cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3))
         for values in (grey, absdy):

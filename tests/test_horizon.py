@@ -13,7 +13,7 @@ from kernels.horizon import (
     stripe_bounds,
 )
 from tests.horizon_scenes import scene
-from tests.kernel_refs import all_photos, horizon_reference_rows
+from tests.kernel_refs import horizon_reference_rows
 
 ROWS = [37, 60, 103, 150, 191]
 
@@ -44,9 +44,9 @@ def test_winning_stripe_contains_the_true_horizon(device, horizon_row, tilt_deg,
     _assert_stripe_contains(result, img.shape[0], 10, line[img.shape[1] // 2])
 
 
-def test_counts_equal_the_opencv_pipeline(device):
+def test_counts_equal_the_opencv_pipeline(device, photos):
     rng = np.random.default_rng(7)
-    images = [scene(rng, 80, tilt_deg=2.0, trees=4)[0], *all_photos().values()]
+    images = [scene(rng, 80, tilt_deg=2.0, trees=4)[0], *photos.values()]
     for img in images:
         for stripes in (10, 7):
             result = detect_horizon(img, stripes, device=device)
@@ -122,8 +122,8 @@ def test_launch_part_replays_under_graph_capture(device):
         horizon_from_row_counts(np.zeros((2, 3)))
 
 
-def test_cpu_and_cuda_agree(cuda_device):
-    for img in all_photos().values():
+def test_cpu_and_cuda_agree(cuda_device, photos):
+    for img in photos.values():
         cpu = detect_horizon(img, device="cpu")
         gpu = detect_horizon(img, device=cuda_device)
         assert (cpu.row, cpu.stripe) == (gpu.row, gpu.stripe)
