@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.exanav-installed
 export WARP_CACHE_PATH ?= $(CURDIR)/$(VENV)/warp-cache
 
-.PHONY: venv test demo bench lint clean
+.PHONY: venv test demo bench lint mutation clean
 
 venv: $(STAMP)
 
@@ -27,6 +27,12 @@ bench: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check kernels pipeline robot maps tests bench
+
+# mutation score of the protocol, map formats, control law, histogram and horizon
+# ([tool.mutmut] in pyproject.toml; docs/RELIABILITY.md); its kernel cache stays in mutants/
+mutation: $(STAMP)
+	WARP_CACHE_PATH=$(CURDIR)/mutants/warp-cache nice -n 15 $(VENV)/bin/mutmut run --max-children 2
+	$(VENV)/bin/mutmut results
 
 clean:
 	rm -rf $(VENV) demo-output .pytest_cache .benchmarks
