@@ -243,9 +243,9 @@ class FaultyTransport:
     outage : Window, optional
         Nothing passes in either direction.
     hostile : Window, optional
-        A second sender on the link: at each new plant time in the window, when the line
-        is idle, one ``SetWheelSpeeds(20, 20)`` frame reaches the board, alternately
-        unsigned and signed with a key that is not the link's.
+        A second sender on the link: at each new plant time in the window, just before
+        the host's first frame of that time, one ``SetWheelSpeeds(20, 20)`` frame reaches
+        the board, alternately unsigned and signed with a key that is not the link's.
     seed : int
         Seeds the bit errors and the hostile sender's key.
 
@@ -308,14 +308,15 @@ class FaultyTransport:
         return encode(message, self._forger if self.hostile_frames % 2 else None)
 
     def read(self, size: int = 4096) -> bytes:
-        """Return what the board receives: the host's bytes (faulted) or a hostile frame."""
+        """Return what the board receives: the host's bytes (faulted), a hostile frame first."""
         data = self.inner.read(size)
         if self._silent():
             self.dropped_bytes += len(data)
             return b""
         if not data:
-            return self._hostile_frame()
-        return self._corrupt(data)
+            return b""
+        # the host writes whole frames, so a read that brings its bytes starts with a frame
+        return self._hostile_frame() + self._corrupt(data)
 
     def write(self, data: bytes) -> int:
         """Send the board's reply towards the host (faulted, or lost in an outage)."""

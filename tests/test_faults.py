@@ -153,21 +153,20 @@ def test_an_outage_silences_both_directions_then_passes_again():
     assert link.lost == [(1.0, 1.5)]
 
 
-def test_the_hostile_sender_speaks_when_the_line_is_idle_and_cannot_sign():
+def test_the_hostile_sender_speaks_once_per_instant_and_cannot_sign():
     wire, clock = Wire(), Clock()
     link = FaultyTransport(wire, clock, hostile=Window(0.0, 1.0), seed=2)
     board = Decoder(signing=Signing(KEY, Role.BOARD))
-    frames = []
-    for k in range(4):
+    host = Signing(KEY, Role.CONTROLLER)
+    received = []
+    for k in range(6):
         clock.t = 0.2 * k
-        frames.append(link.read())
-        assert link.read() == b""  # one frame per instant
-    wire.incoming += encode(SetWheelSpeeds(1.0, 1.0, seq=9), Signing(KEY, Role.CONTROLLER))
-    genuine = link.read()
-    assert link.hostile_frames == 4 and all(frames)
-    assert board.feed(b"".join(frames)) == []  # refused: unsigned or another key
-    assert sorted({e.kind for e in board.errors}) == ["signature", "unsigned"]
-    assert board.feed(genuine) == [SetWheelSpeeds(1.0, 1.0, seq=9)]
+        for seq in (2 * k, 2 * k + 1):  # two host frames at each instant
+            wire.incoming += encode(SetWheelSpeeds(1.0, 1.0, seq=seq), host)
+            received.append(link.read())
+    assert link.hostile_frames == 5  # 0.0 to 0.8 s: the window ends before 1.0 s
+    assert board.feed(b"".join(received)) == [SetWheelSpeeds(1.0, 1.0, seq=q) for q in range(12)]
+    assert sorted(e.kind for e in board.errors) == ["signature"] * 3 + ["unsigned"] * 2
 
 
 def test_unsafe_drive_counts_turning_wheels_inside_lost_intervals_only():
