@@ -34,11 +34,14 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
+import serial
 
 from robot.camera import FrameSource
 from robot.config import RobotConfig
+from robot.exabot import ExaBot
 from robot.firmware import FirmwareEmulator, FirmwareServer
 from robot.link import FdTransport, Transport
+from robot.plant import RobotPlant
 from robot.protocol import SetWheelSpeeds, Telemetry, encode
 from robot.signing import Role, Signing
 from robot.types import Command, Pose2D
@@ -462,11 +465,6 @@ class LinkedSimulation:
                  frames: Callable[[FrameSource], FrameSource] | None = None,
                  link: Callable[[Transport], Transport] | None = None,
                  timeout_s: float = 0.25, retries: int = 2) -> None:
-        import serial
-
-        from robot.exabot import ExaBot
-        from robot.plant import RobotPlant
-
         self.sim, self.key = sim, key
         self.config: RobotConfig = sim.config
         self.board = FirmwareEmulator(self.config, drive=sim.drive, key=key)
