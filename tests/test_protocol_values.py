@@ -762,3 +762,14 @@ def test_key_files_ignore_whitespace_up_to_1024_bytes(tmp_path):
     assert load_key(path) == KEY
     path.write_text(KEY.hex() + " " * (1024 - 64))
     assert load_key(path) == KEY
+
+
+def test_a_clock_at_the_epoch_signs_from_timestamp_zero():
+    s = Signing(KEY, Role.BOARD, clock=lambda: float(EPOCH_UNIX_S))
+    stamps = [int.from_bytes(s.sign(b"x")[1:7], "little") for _ in range(3)]
+    assert stamps == [0, 1, 2]
+
+
+def test_a_key_path_that_never_ends_is_read_bounded():
+    with pytest.raises(KeyFileError, match=r"^key file '/dev/zero' is longer than 1024 bytes"):
+        load_key("/dev/zero")
