@@ -8,13 +8,16 @@ each segment (its :class:`~pipeline.runner.RunLog` dropped: a run's log keeps a 
 frame by design, and its size per frame is reported on its own) it samples:
 
 * Python heap in use (``tracemalloc``) and the process's resident memory (VmRSS);
-* the median and 95th percentile wall time of a cycle (render, replayer, plant step);
+* the median and 95th percentile wall time of a cycle (render, replayer, plant step),
+  and its median CPU time (this process's, all threads);
 * open file descriptors and threads.
 
 The verdict compares the last sample with the first one after a warm-up segment: the
 heap may grow by at most ``HEAP_GROWTH_MB``, resident memory by ``RSS_GROWTH_MB``, file
-descriptors not at all, and the median cycle time by at most ``LATENCY_DRIFT`` times
-(the machine is shared: absolute times drift with its load).
+descriptors and threads not at all; and the median CPU time of a cycle over the last
+quarter of the samples may be at most ``LATENCY_DRIFT`` times that over the first
+quarter (CPU time, not wall time: on a shared machine the wall time of a cycle follows
+the other processes' load, and single segments swing with it).
 
     .venv/bin/python -m bench.soak --minutes 60 --out bench/runs/faults/soak_60min.json
 """
@@ -46,16 +49,18 @@ RATE_HZ = 5.0
 
 
 class _CycleTimes:
-    """A sink that keeps the wall time between consecutive cycles [s]."""
+    """A sink that keeps the wall and CPU time between consecutive cycles [s]."""
 
     def __init__(self) -> None:
-        self.times: list[float] = []
-        self._last: float | None = None
+        self.wall: list[float] = []
+        self.cpu: list[float] = []
+        self._last: tuple[float, float] | None = None
 
     def on_step(self, record: Any) -> None:
-        now = time.perf_counter()
+        now = (time.perf_counter(), time.process_time())
         if self._last is not None:
-            self.times.append(now - self._last)
+            self.wall.append(now[0] - self._last[0])
+            self.cpu.append(now[1] - self._last[1])
         self._last = now
 
     def close(self) -> None:
@@ -116,10 +121,11 @@ def soak(minutes: float, *, seed: int = 0, device: str | None = None,
     Returns
     -------
     dict
-        ``samples`` (per segment: ``t_s``, ``wall_s``, ``frames``, ``heap_mb``,
-        ``rss_mb``, ``cycle_ms_median``, ``cycle_ms_p95``, ``fds``, ``threads``),
-        ``growth`` (last sample minus the first after warm-up), ``verdict`` and the run's
-        setup.
+        ``samples`` (per segment: ``t_s``, ``wall_s``, ``frames``, ``loop``, ``heap_mb``,
+        ``rss_mb``, ``cycle_ms_median``, ``cycle_ms_p95``, ``cycle_cpu_ms_median``,
+        ``fds``, ``threads``),
+        ``growth`` (last sample minus the first after warm-up; cycle times as the ratio of
+        the last quarter's median to the first quarter's), ``verdict`` and the run's setup.
     """
     from pipeline.experiments.landmarks import make_sim, replay_config
     from pipeline.landmarks.replay import Replayer
@@ -154,7 +160,8 @@ def soak(minutes: float, *, seed: int = 0, device: str | None = None,
         else:
             del log
             gc.collect()
-        cycle = np.asarray(times.times or [math.nan]) * 1e3
+        cycle = np.asarray(times.wall or [math.nan]) * 1e3
+        cpu = np.asarray(times.cpu or [math.nan]) * 1e3
         samples.append({
             "t_s": round(sim.time_s, 3), "wall_s": round(time.perf_counter() - start_wall, 2),
             "frames": frames, "loop": nav.loop,
@@ -162,6 +169,7 @@ def soak(minutes: float, *, seed: int = 0, device: str | None = None,
             "rss_mb": round(_rss_mb(), 1),
             "cycle_ms_median": round(float(np.median(cycle)), 2),
             "cycle_ms_p95": round(float(np.percentile(cycle, 95)), 2),
+            "cycle_cpu_ms_median": round(float(np.median(cpu)), 2),
             "fds": _open_fds(), "threads": threading.active_count(),
         })
         if progress:
@@ -171,24 +179,33 @@ def soak(minutes: float, *, seed: int = 0, device: str | None = None,
                    route)
 
 
+def _drift(samples: list[dict[str, Any]], key: str) -> float:
+    """Return the median of ``key`` over the last quarter of samples over the first's."""
+    n = max(1, len(samples) // 4)
+    first = float(np.median([s[key] for s in samples[:n]]))
+    last = float(np.median([s[key] for s in samples[-n:]]))
+    return round(last / first, 3)
+
+
 def _result(minutes: float, seed: int, device: str | None, sample_s: float,
             samples: list[dict[str, Any]], status: str, log_bytes_per_frame: float | None,
             route: Any) -> dict[str, Any]:
-    """Growth from the first sample after warm-up to the last, and the verdict."""
-    first = samples[1] if len(samples) > 2 else samples[0]
-    last = samples[-1]
+    """Return the growth over the run after its warm-up segment, and the verdict."""
+    warm = samples[1:] if len(samples) > 2 else samples
+    first, last = warm[0], warm[-1]
     growth = {
         "heap_mb": round(last["heap_mb"] - first["heap_mb"], 3),
         "rss_mb": round(last["rss_mb"] - first["rss_mb"], 1),
         "fds": last["fds"] - first["fds"],
         "threads": last["threads"] - first["threads"],
-        "cycle_median_ratio": round(last["cycle_ms_median"] / first["cycle_ms_median"], 3),
+        "cycle_median_ratio": _drift(warm, "cycle_ms_median"),
+        "cycle_cpu_median_ratio": _drift(warm, "cycle_cpu_ms_median"),
     }
     verdict = {
         "heap": growth["heap_mb"] <= HEAP_GROWTH_MB,
         "rss": not growth["rss_mb"] > RSS_GROWTH_MB,  # NaN (no /proc) passes
         "fds": growth["fds"] == 0 and growth["threads"] == 0,
-        "latency": growth["cycle_median_ratio"] <= LATENCY_DRIFT,
+        "latency": growth["cycle_cpu_median_ratio"] <= LATENCY_DRIFT,
         "ran_to_the_end": status == "time",
     }
     return {
