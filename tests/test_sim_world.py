@@ -187,3 +187,12 @@ def test_in_memory_specs_are_not_confused_by_the_cache() -> None:
     wa, wb = build_world(a), build_world(b)
     assert wa.scene.ground.color.shape != wb.scene.ground.color.shape
     assert build_world(a) is wa  # same object: cached
+
+
+def test_a_route_starts_at_its_first_waypoint_facing_the_second():
+    route = build_world("plaza").routes["loop"]
+    start = route.start_pose
+    assert (start.x, start.y, start.theta) == (1.0, 0.0, 0.0)
+    demo = build_world("campus").routes["demo"]
+    (x0, y0), (x1, y1) = demo.waypoints[:2]
+    assert demo.start_pose.theta == pytest.approx(math.atan2(y1 - y0, x1 - x0))

@@ -240,6 +240,10 @@ def run_hybrid_teach(args: argparse.Namespace) -> int:
     try:
         if args.auto:
             route = _hybrid_route(plant, args.route)
+            if route.primitives[0].kind == "edge":
+                # path following starts on the path: put the robot down where the route
+                # starts, as its operator would, wherever the world's own start is
+                plant.carry(route.start_pose)
             navigator: Any = ScriptedHybridOperator(
                 teacher, route.primitives, lambda: plant.true_pose,
                 lambda t, waypoints: ScriptedOperator(t, waypoints, lambda: plant.true_pose),

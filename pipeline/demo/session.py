@@ -87,9 +87,7 @@ def route_start(route: Any) -> Pose2D:
     route : robot.sim.world.Route
         A route of at least two distinct waypoints.
     """
-    wp = np.asarray(route.waypoints, np.float64)
-    (x0, y0), (x1, y1) = wp[0], wp[1]
-    return Pose2D(float(x0), float(y0), math.atan2(y1 - y0, x1 - x0))
+    return route.start_pose
 
 
 def check_route(settings: DemoSettings) -> Any:

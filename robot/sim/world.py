@@ -241,6 +241,12 @@ class Route:
         """Length of the polyline [m]."""
         return float(np.linalg.norm(np.diff(self.waypoints, axis=0), axis=1).sum())
 
+    @property
+    def start_pose(self) -> Pose2D:
+        """Where the route starts: its first waypoint, facing the second."""
+        (x0, y0), (x1, y1) = self.waypoints[0], self.waypoints[1]
+        return Pose2D(float(x0), float(y0), math.atan2(float(y1 - y0), float(x1 - x0)))
+
     def segments(self, start_theta: float) -> list[tuple[float, float]]:
         """Turn-move segments from the first waypoint with heading ``start_theta`` [rad].
 
