@@ -287,11 +287,16 @@ class Forward:
 
 
 def drive(*, frames=None, link=None, plant=None, navigator=None, reset_at_s=None,
-          n=15, max_time_s=10.0):
-    """Drive on the linked plaza simulator with the faults given; return what happened."""
+          n=15, max_time_s=10.0, start=None):
+    """Drive on the linked plaza simulator with the faults given; return what happened.
+
+    ``navigator`` is a navigator, or a callable that makes one from the simulation.
+    """
     from robot.sim import Simulation
 
-    sim = Simulation("plaza", seed=0)
+    sim = Simulation("plaza", seed=0, start=start)
+    if callable(navigator) and not hasattr(navigator, "step"):
+        navigator = navigator(sim)
     clock = lambda: sim.time_s  # noqa: E731
     made = {}
 
@@ -431,3 +436,36 @@ def test_a_kidnapped_robot_is_stopped_at_the_end_and_never_raises():
     jumps = [math.hypot(q.x - p.x, q.y - p.y) for p, q in itertools.pairwise(r["log"].true)]
     assert max(jumps) == pytest.approx(2.0, abs=0.1)  # carried 2 m between two frames
     assert r["faulty"].kidnapped_at.y == pytest.approx(-2.0, abs=0.1)  # to the right
+
+
+def test_a_replayer_carried_away_stops_and_says_why():
+    """With ``kidnap_ratio`` the landmark replayer notices the view no longer matches."""
+    from dataclasses import replace
+
+    from pipeline.experiments.landmarks import (
+        default_extractor,
+        make_sim,
+        replay_config,
+        teach_route,
+    )
+    from pipeline.landmarks.replay import Replayer
+    from pipeline.landmarks.teach import TeachConfig, Teacher
+
+    extractor = default_extractor()
+    teach_sim = make_sim("plaza", 1, None, start=Pose2D(7.0, 0.0, 0.0))
+    route = teach_route(teach_sim, np.array([[7.0, 0.0], [9.5, 0.0]]),
+                        Teacher(extractor, TeachConfig(forward_speed_m_s=0.3)))
+    config = replace(replay_config(), kidnap_ratio=0.3)
+
+    def replayer(sim):
+        return Replayer(route, extractor, config, clock=lambda: sim.time_s)
+
+    calm = drive(navigator=replayer, start=Pose2D(7.0, 0.0, 0.0))
+    assert calm["log"].stop_reason == "done"  # no false alarm on the route as taught
+    r = drive(navigator=replayer, start=Pose2D(7.0, 0.0, 0.0), plant={"kidnap": (3.0, 2.0)})
+    assert r["log"].stop_reason == "stopped" and r["stopped"]
+    last = r["trace"].rows[-1]
+    assert last[1] == "stopped" and 3.0 < last[0] < 4.5  # within 1.5 s of being carried
+    assert r["sim"].true_pose.x < 9.0  # it did not drive on to the segment's end
+    with pytest.raises(ValueError, match=r"kidnap_ratio=1\.5 must be in"):
+        replace(config, kidnap_ratio=1.5)

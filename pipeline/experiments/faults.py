@@ -38,7 +38,7 @@ import hashlib
 import logging
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from pipeline.experiments import Experiment
@@ -90,6 +90,10 @@ class FaultSettings:
     kidnap_s, kidnap_m : float
         When the robot is carried away, in the replay's time [s] (in the plaza node), and
         how far to its right [m].
+    kidnap_ratio : float or None
+        The landmark replayer's ``ReplayConfig.kidnap_ratio``: it stops when the
+        landmarks it matches fall below this fraction of the segment's best (None: the
+        thesis's replayer, which does not).
     hostile_s : float
         How long the hostile sender sends (``hostile_sender``) [s].
     stale_timeout_s : float
@@ -116,6 +120,7 @@ class FaultSettings:
     outage_s: float = 0.5
     kidnap_s: float = 22.0
     kidnap_m: float = 2.0
+    kidnap_ratio: float | None = 0.3
     hostile_s: float = 10.0
     stale_timeout_s: float = 3.0
     max_time_s: float = 120.0
@@ -284,7 +289,8 @@ def replay_with_fault(fault: str, tmap: Any, teach_end: Pose2D, settings: FaultS
     period = 1.0 / settings.rate_hz
     path_nav = make_path_navigator(settings.method, device=device, acquire="auto",
                                    frame_delay=int(settings.latency_s // period))
-    nav = make_hybrid_navigator(tmap, extractor, replay_config(settings.speed_m_s), path_nav,
+    replay = replace(replay_config(settings.speed_m_s), kidnap_ratio=settings.kidnap_ratio)
+    nav = make_hybrid_navigator(tmap, extractor, replay, path_nav,
                                 loops=1, clock=clock, device=device,
                                 edge_end=HybridSettings().edge_end)
     trace = FaultTrace()

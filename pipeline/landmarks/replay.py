@@ -106,6 +106,16 @@ class ReplayConfig:
         anywhere within one frame's travel (6 cm at 0.3 m/s and 5 Hz), so each segment
         ends on average half a frame's travel long. This is the ``d >= s`` of Algorithm 5
         sampled at a finite frame rate, not an extra correction.
+    kidnap_ratio : float or None
+        An extension beyond Algorithm 5 (off by default): stop (``stopped``, with
+        ``info["failure"]``) when the landmarks matched stay below this fraction of the
+        most matched in a frame of the segment so far for ``kidnap_frames`` frames in a
+        row. The view then no longer looks like the map's, as when the robot was carried
+        away: a lock on the few landmarks left would bring it to the segment's end by
+        distance alone, somewhere else. None: only a lock lost for ``lost_timeout_s``
+        stops.
+    kidnap_frames : int
+        Frames in a row below ``kidnap_ratio`` that stop the replay (5).
     """
 
     gain_rad_s_per_px: float | None = None
@@ -127,6 +137,8 @@ class ReplayConfig:
     max_distance_step_m: float = 0.02
     max_track_m: float = 1.5
     arrive: bool = True
+    kidnap_ratio: float | None = None
+    kidnap_frames: int = 5
 
     def __post_init__(self) -> None:
         for name in (
@@ -149,6 +161,10 @@ class ReplayConfig:
                 f"min_matches={self.min_matches} (>= 1), margin={self.margin} (>= 0), "
                 f"max_landmarks={self.max_landmarks} (>= 1) out of range"
             )
+        if self.kidnap_ratio is not None and not 0.0 < self.kidnap_ratio < 1.0:
+            raise ValueError(f"kidnap_ratio={self.kidnap_ratio} must be in (0, 1) or None")
+        if self.kidnap_frames < 1:
+            raise ValueError(f"kidnap_frames={self.kidnap_frames} must be >= 1")
         if not 0 <= self.lost_speed_m_s <= self.speed_m_s:
             raise ValueError(
                 f"lost_speed_m_s={self.lost_speed_m_s} must be in [0, speed_m_s={self.speed_m_s}]"
@@ -347,6 +363,8 @@ class Replayer:
         self._lost_since: float | None = None
         self._last_time: float | None = None  # clock at the previous frame
         self._arriving = False  # the last frame's speed was cut to reach s: end now
+        self._best_matches = 0  # most landmarks matched in a frame of this segment
+        self._few_matches = 0  # frames in a row below kidnap_ratio of that
         self.last_correction: FrameCorrection | None = None
         self.last_features: Features | None = None
 
@@ -400,6 +418,7 @@ class Replayer:
             self._hold_theta = self._turn_target
             self._lost_since = None
             self._arriving = False
+            self._best_matches = self._few_matches = 0
         # moving along the segment
         assert self._last is not None
         self.distance_m += math.hypot(odometry.x - self._last.x, odometry.y - self._last.y)
@@ -435,6 +454,12 @@ class Replayer:
         hist = corr.histogram
         locked = hist.locked(self.config.min_matches, self.config.margin)
         cfg = self.config
+        astray = self._astray(len(corr.differences))
+        if astray is not None:
+            self._phase = "stopped"
+            _log.warning("stopped: %s", astray)
+            return NavigatorOutput(Command.stop(), "stopped", timings,
+                                   {**info, "failure": astray})
         if cfg.visual_distance and locked:
             d_vis, votes = estimate_distance(self.segment, corr, feats, max_track_m=cfg.max_track_m)
             info.update(distance_votes=votes, visual_distance_m=d_vis)
@@ -489,6 +514,19 @@ class Replayer:
         )
         timings["total"] = 1e3 * (time.perf_counter() - t0)
         return NavigatorOutput(Command(v, w), status, timings, info)
+
+    def _astray(self, matches: int) -> str | None:
+        """Return why the view no longer matches the map (``kidnap_ratio``), else None."""
+        ratio = self.config.kidnap_ratio
+        if ratio is None:
+            return None
+        self._best_matches = max(self._best_matches, matches)
+        self._few_matches = self._few_matches + 1 if matches < ratio * self._best_matches else 0
+        if self._few_matches < self.config.kidnap_frames:
+            return None
+        return (f"the view no longer matches the map: {matches} landmarks matched against "
+                f"{self._best_matches} earlier in segment {self.segment_index}, for "
+                f"{self._few_matches} frames (carried away, or the scene changed)")
 
     def _hold(self, odometry: Pose2D) -> float:
         """Steer back to the held odometric heading (no vision)."""
