@@ -40,9 +40,12 @@ def _old_map(root: Path) -> Route:
 
 
 def _one_error_line(err: str) -> str:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in err, err
-    return lines[0]
+    """The one error line on stderr; a run's progress lines before it are not errors."""
+    assert "Traceback" not in err, err
+    errors = [line for line in err.strip().splitlines() if ": error: " in line]
+    assert len(errors) == 1, err
+    assert err.strip().splitlines()[-1] == errors[0], err  # nothing after it
+    return errors[0]
 
 
 def test_teach_refuses_to_replace_a_map_before_the_robot_moves(tmp_path, teach, capsys,
