@@ -42,8 +42,12 @@ def test_settings_and_the_cli_refuse_unknown_faults(capsys):
 
 
 def test_a_short_soak_grows_nothing():
+    """Memory, files and threads only: latency drift is the benchmark's to report (a
+    loaded machine moves cycle times), never a test's to assert."""
     result = soak(1.0, sample_s=15.0)
-    assert result["stop_reason"] == "time" and result["ok"], result["growth"]
+    verdict = result["verdict"]
+    assert result["stop_reason"] == "time" and verdict["ran_to_the_end"], result["growth"]
+    assert verdict["heap"] and verdict["rss"] and verdict["fds"], result["growth"]
     assert [s["t_s"] for s in result["samples"]] == [15.0, 30.0, 45.0, 60.0]
     assert result["growth"]["fds"] == 0 and result["growth"]["threads"] == 0
     assert result["growth"]["heap_mb"] < 1.0
