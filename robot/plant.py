@@ -81,6 +81,9 @@ class RobotPlant:
         Frames refused as a frozen camera's repeats.
     board_resets : int
         Restarts of the board seen in its telemetry clock.
+    last_telemetry : Telemetry or None
+        The board's newest telemetry (battery, sensors, flags), kept for the run's
+        displays; None before the first reply.
     """
 
     def __init__(
@@ -104,6 +107,7 @@ class RobotPlant:
         self.link_errors = 0
         self.frozen_frames = 0
         self.board_resets = 0
+        self.last_telemetry: Telemetry | None = None
         self._alerts: set[str] = set()
         self._last_frame: np.ndarray | None = None
         self._frozen = False
@@ -191,6 +195,7 @@ class RobotPlant:
             return None
         finally:
             self._note_retries()
+        self.last_telemetry = tel
         self._note_flags(tel)
         restarted = self._board_restarted(tel)
         if self._odometry is None or restarted:  # counts start here: keep the pose

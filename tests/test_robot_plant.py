@@ -20,11 +20,11 @@ from maps.landmarks import Route, Segment
 from maps.store import MapStore
 from pipeline.cli import main
 from pipeline.navigator import NavigatorOutput
-from pipeline.runner import run
+from pipeline.runner import StepRecord, run
 from robot.camera import CameraSource, ImageFolderSource, VideoSource, open_frames
 from robot.config import RobotConfig
 from robot.exabot import ExaBot
-from robot.firmware import FirmwareEmulator, FirmwareServer
+from robot.firmware import FirmwareEmulator, FirmwareServer, SensorReadings
 from robot.link import FdTransport
 from robot.odometry import velocity_to_pulse_rates
 from robot.plant import RobotPlant
@@ -146,6 +146,23 @@ def test_a_silent_link_ends_the_run_stale(rig) -> None:
     assert log.odometry[5] is None and rig.plant.link_errors >= 3
     # nothing reaches the board now; its watchdog stopped the wheels
     assert rig.fw.stats.watchdog_trips >= 1 and rig.fw.drive.pulse_rates == (0.0, 0.0)
+
+
+def test_the_plant_keeps_the_boards_last_telemetry_for_the_view(rig) -> None:
+    from pipeline.view import status_fields
+
+    assert rig.plant.last_telemetry is None  # nothing asked yet
+    probe = WheelProbe(rig.fw, {3: lambda: rig.fw.set_sensors(SensorReadings(
+        battery_motor_v=6.25))})
+    log = run(Forward(6), rig.plant, rate_hz=10.0, sinks=[probe])
+    assert log.stop_reason == "done"
+    tel = rig.plant.last_telemetry
+    assert tel is not None and tel.battery_motor_v == pytest.approx(6.25)
+    assert tel.left_count > 0  # the reply the odometry integrated, not a default
+    record = StepRecord(0, 0.0, np.zeros((2, 2, 3), np.uint8), None, None,
+                        NavigatorOutput(Command(0.0, 0.0), "ok"))
+    fields = status_fields(record, rig.plant)
+    assert fields["battery"] == "6.25 V" and fields["link"] == "ok"
 
 
 def test_the_end_of_the_video_is_stale_input(tmp_path) -> None:
