@@ -445,3 +445,42 @@ def test_open_area_estimate_resists_two_misread_frames_before_it_is_kept():
     assert cue.estimate_m == pytest.approx(good, abs=0.1)
     cue.update(_band_mask(2.0, open_from_m=0.3), 5.8)  # too near to read: kept
     assert cue.estimate_m == pytest.approx(good, abs=0.1)
+
+
+class Turning(MaskPath):
+    """Drives straight to ``turn_at_m``, then along an arc of ``radius_m`` (0: on the spot)."""
+
+    def __init__(self, plant, turn_at_m, radius_m):
+        super().__init__(plant, 1e9)
+        self.turn_at_m, self.radius_m = turn_at_m, radius_m
+        self.travelled, self.last = 0.0, None
+
+    def step(self, frame, odometry):
+        super().step(frame, odometry)
+        if self.last is not None:
+            self.travelled += math.hypot(odometry.x - self.last.x, odometry.y - self.last.y)
+        self.last = odometry
+        if self.travelled < self.turn_at_m:
+            return NavigatorOutput(Command(0.3, 0.0), "ok")
+        if self.radius_m == 0:
+            return NavigatorOutput(Command(0.02, 1.0), "ok")  # turns back, creeping
+        return NavigatorOutput(Command(0.3, 0.3 / self.radius_m), "ok")
+
+
+def test_explorer_ends_the_edge_where_it_turns_back_on_itself():
+    plant = UnicyclePlant()
+    explorer = Explorer(Turning(plant, 5.0, 0.0))
+    log = run(explorer, plant, rate_hz=5.0, max_time_s=60)
+    assert log.finished and explorer.phase == "done"
+    assert explorer.length_m == pytest.approx(5.0, abs=0.1)  # where the turn began
+    assert plant.halted  # stopped there
+
+
+def test_a_hairpin_bend_is_followed_not_taken_for_the_path_turning_back():
+    plant = UnicyclePlant()
+    explorer = Explorer(Turning(plant, 5.0, 2.5))  # the plaza loop's 180 degree bend
+    run(explorer, plant, rate_hz=5.0, max_time_s=40)
+    assert explorer.phase == "follow" and explorer.length_m is None
+    assert plant.pose.y > 4.5 and plant.pose.theta > math.radians(150)  # most of the way round
+    with pytest.raises(ValueError, match="turn_back_deg"):
+        Explorer(FakePath(), turn_back_deg=0)

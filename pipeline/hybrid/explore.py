@@ -10,7 +10,11 @@ depth. The edge's length is the odometric distance travelled plus the distance a
 where the area begins; the robot follows on to that point and stops. A path can also just
 end, into ground the follower does not take for path: when the follower loses the path
 (``no_path``, or its acquisition scan starts) after ``min_edge_m`` of following, the edge
-ends there, at the odometric distance of the first frame without a path.
+ends there, at the odometric distance of the first frame without a path. And a path
+that ends where the follower still takes the ground under the robot for path makes it
+turn back on itself: once the odometric heading has turned by more than ``turn_back_deg``
+within ``turn_back_m`` of travel (a bend of a path turns far less: the plaza's hairpin, of
+2.5 m radius, turns 46 degrees in 2 m), the edge ends where that turn began.
 """
 
 from __future__ import annotations
@@ -48,6 +52,9 @@ class Explorer:
         Of the :class:`~pipeline.hybrid.open_area.OpenAreaCue`.
     min_edge_m : float
         Losing the path before this much following is not an end [m] (the start).
+    turn_back_deg, turn_back_m : float
+        Turning by more than ``turn_back_deg`` within ``turn_back_m`` of travel, while
+        following, is turning back where the path ended [deg, m].
 
     Notes
     -----
@@ -69,10 +76,19 @@ class Explorer:
         confirm_frames: int = 3,
         max_range_m: float = 12.0,
         min_edge_m: float = 2.0,
+        turn_back_deg: float = 100.0,
+        turn_back_m: float = 2.0,
     ) -> None:
         if not (math.isfinite(min_edge_m) and min_edge_m >= 0):
             raise ValueError(f"min_edge_m={min_edge_m!r} must be >= 0 metres")
+        if not (math.isfinite(turn_back_deg) and 0 < turn_back_deg <= 180):
+            raise ValueError(f"turn_back_deg={turn_back_deg!r} must be in (0, 180] degrees")
+        if not (math.isfinite(turn_back_m) and turn_back_m > 0):
+            raise ValueError(f"turn_back_m={turn_back_m!r} must be > 0 metres")
         self.min_edge_m = float(min_edge_m)
+        self.turn_back_rad = math.radians(turn_back_deg)
+        self.turn_back_m = float(turn_back_m)
+        self._headings: list[tuple[float, float]] = []  # (distance, heading) while following
         self._ended_m: float | None = None
         self.nav = path_navigator
         self.source, self.target, self.edge = source, target, edge
@@ -119,12 +135,43 @@ class Explorer:
             _log.info("explore: path %s lost after %.2f m: it ends there", self.edge,
                       self.distance_m)
             return NavigatorOutput(Command.stop(), "done", out.timings_ms, self._info())
+        if out.status == "ok" and self.distance_m >= self.min_edge_m:
+            began = self._turned_back(odometry.theta)
+            if began is not None:
+                self._ended_m = began
+                self.phase = "done"
+                _log.info("explore: turned back on path %s after %.2f m: it ends there",
+                          self.edge, began)
+                return NavigatorOutput(Command.stop(), "done", out.timings_ms, self._info())
         result = getattr(self.nav, "last_result", None)
         if out.status == "ok" and result is not None:
             self.cue.update(result.mask, self.distance_m)
         status = "arriving" if self.length_m is not None else out.status
         return NavigatorOutput(out.command, status, out.timings_ms,
                                {**self._info(), "inner": out.info})
+
+    def _turned_back(self, theta: float) -> float | None:
+        """Where a turn back began [m], once the heading turned past the limit; else None.
+
+        The heading is unwrapped along the way, so the turn is the net rotation over the
+        last ``turn_back_m`` of travel, not an angle folded into (-180, 180].
+        """
+        if self._headings:
+            last = self._headings[-1][1]
+            theta = last + math.remainder(theta - last, math.tau)
+        self._headings.append((self.distance_m, theta))
+        while self.distance_m - self._headings[0][0] > self.turn_back_m:
+            self._headings.pop(0)
+        start = self._headings[0][1]
+        if abs(theta - start) <= self.turn_back_rad:
+            return None
+        # the turn began at the last heading still within a tenth of the limit of the
+        # window's first: the robot drove straight up to there
+        began = self._headings[0][0]
+        for d, h in self._headings:
+            if abs(h - start) <= 0.1 * self.turn_back_rad:
+                began = d
+        return began
 
     def _info(self) -> dict[str, Any]:
         info: dict[str, Any] = {"phase": self.phase, "distance_m": self.distance_m,
