@@ -3,8 +3,14 @@ its one-line errors, and the trajectory plot's legend."""
 
 from __future__ import annotations
 
+import http.client
+import json
 import re
+import subprocess
+import sys
+import time
 from pathlib import Path
+from urllib.parse import SplitResult, urlsplit
 
 import cv2
 import numpy as np
@@ -19,18 +25,61 @@ from pipeline.demo.session import DemoSettings, check_route, route_start
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _get(url: SplitResult, path: str) -> tuple[int, bytes]:
+    """GET ``path`` from the live view at ``url`` with its token."""
+    conn = http.client.HTTPConnection(url.hostname, url.port, timeout=10)
+    try:
+        conn.request("GET", f"{path}?{url.query}")
+        response = conn.getresponse()
+        return response.status, response.read()
+    finally:
+        conn.close()
+
+
+def _watch_view(proc: subprocess.Popen) -> dict:
+    """Read the view's address from the demo's stderr; return its first status with a step."""
+    url = None
+    for line in proc.stderr:
+        if line.startswith("live view: http"):
+            url = urlsplit(line.split()[-1])
+            break
+    assert url is not None, "the demo printed no live view address"
+    assert url.hostname == "127.0.0.1" and url.query.startswith("token=")
+    assert _get(url, "/status.json")[0] == 200
+    unauthorised = http.client.HTTPConnection(url.hostname, url.port, timeout=10)
+    unauthorised.request("GET", "/status.json")
+    assert unauthorised.getresponse().status in (401, 403)  # the token is needed
+    unauthorised.close()
+    deadline = time.monotonic() + 120.0
+    while time.monotonic() < deadline:
+        code, body = _get(url, "/status.json")
+        status = json.loads(body)
+        if code == 200 and status["index"] >= 0:
+            return status
+        time.sleep(0.2)
+    raise AssertionError("the live view never showed a step of the demo")
+
+
 @pytest.fixture(scope="module")
 def spur_report(tmp_path_factory):
-    """Run the demo once on the plaza's short hybrid route (6 m of path, a 2 m node)."""
-    out = tmp_path_factory.mktemp("demo")
-    import contextlib
-    import io
+    """Run the demo once on the plaza's short hybrid route (6 m of path, a 2 m node).
 
-    stdout = io.StringIO()
-    with contextlib.redirect_stdout(stdout):
-        code = main(["demo", "--world", "plaza", "--route", "spur", "--loops", "1",
-                     "--repeat", "1", "--device", "cpu", "--out", str(out)])
-    return code, stdout.getvalue(), out
+    It runs as a user runs it, with ``--view 0``, and its live view is read over HTTP
+    while the teach drives.
+    """
+    out = tmp_path_factory.mktemp("demo")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pipeline", "demo", "--world", "plaza", "--route", "spur",
+         "--loops", "1", "--repeat", "1", "--device", "cpu", "--out", str(out),
+         "--view", "0"],
+        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        status = _watch_view(proc)
+        stdout, _ = proc.communicate(timeout=600)
+    finally:
+        proc.kill()
+        proc.wait()
+    return proc.returncode, stdout, out, status
 
 
 def _png(path: Path) -> np.ndarray:
@@ -40,7 +89,7 @@ def _png(path: Path) -> np.ndarray:
 
 
 def test_demo_prints_a_line_per_phase_and_the_report_path(spur_report):
-    code, stdout, out = spur_report
+    code, stdout, out, _ = spur_report
     assert code == 0
     lines = stdout.splitlines()
     for phase in ("teach:", "replay:", "report:"):
@@ -48,8 +97,17 @@ def test_demo_prints_a_line_per_phase_and_the_report_path(spur_report):
     assert lines[-1] == f"report: {out / 'report.md'}"
 
 
+def test_demo_serves_its_run_on_the_live_view(spur_report):
+    code, _, _, status = spur_report
+    assert code == 0
+    fields = status["fields"]
+    assert fields["status"] in ("teaching", "following", "ok", "turning", "done"), fields
+    assert fields["primitive"].split()[0] in ("edge", "node"), fields
+    assert fields["command"].startswith("v ")
+
+
 def test_demo_report_says_what_was_done_and_measured(spur_report):
-    _, _, out = spur_report
+    _, _, out, _ = spur_report
     text = (out / "report.md").read_text()
     for section in ("## What was done", "## Final error per loop", "## Map",
                     "## Per-stage latency on cpu", "## Pictures",
@@ -69,7 +127,7 @@ def test_demo_report_says_what_was_done_and_measured(spur_report):
 
 
 def test_demo_pictures_are_real_images(spur_report):
-    _, _, out = spur_report
+    _, _, out, _ = spur_report
     trajectory = _png(out / FILES["trajectory"])
     assert trajectory.shape[1] == 1000 and trajectory.shape[0] > 200
     strip = _png(out / FILES["strip"])
@@ -83,7 +141,7 @@ def test_demo_pictures_are_real_images(spur_report):
 
 
 def test_demo_map_loads_and_matches_the_report(spur_report):
-    _, _, out = spur_report
+    _, _, out, _ = spur_report
     store = MapStore(out / "maps")
     tmap = store.load_topological("demo")
     assert list(tmap.edges) == ["east-straight"] and tmap.nodes["lawn"].taught

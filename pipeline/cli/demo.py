@@ -16,11 +16,13 @@ import argparse
 import time
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from pipeline.cli._imagefiles import check_image_file
+from pipeline.cli._view import add_view_arguments, open_view
 from pipeline.cli.common import (
     add_device_argument,
     add_seed_argument,
@@ -29,6 +31,10 @@ from pipeline.cli.common import (
     name_text,
     output_dir,
 )
+
+if TYPE_CHECKING:
+    from pipeline.demo.session import DemoSettings
+    from pipeline.view import LiveView
 
 __all__ = ["register"]
 
@@ -59,6 +65,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--repeat", type=int_in(1, 10000), default=20,
                         help="timed repetitions per kernel stage (20)")
     add_device_argument(parser)
+    add_view_arguments(parser)
     parser.set_defaults(func=_main)
 
 
@@ -92,9 +99,28 @@ def _command(args: argparse.Namespace, device: str) -> str:
 
 
 def _main(args: argparse.Namespace) -> int:
+    import kernels
+    from pipeline.demo.session import DemoSettings, check_route
+
+    settings = DemoSettings(world=args.world, route=args.route, loops=args.loops,
+                            seed=args.seed, edge_end=args.edge_end)
+    check_route(settings)  # a bad --world/--route/--loops fails before anything runs
+    image, image_name = _load_image(args.image)
+    device = kernels.resolve_device(args.device)
+    args.out.mkdir(parents=True, exist_ok=True)
+    view = open_view(args)  # serves both phases; closed when the demo ends
+    try:
+        return _run(args, settings, image, image_name, device, view)
+    finally:
+        if view is not None:
+            view.close()
+
+
+def _run(args: argparse.Namespace, settings: DemoSettings, image: np.ndarray, image_name: str,
+         device: str, view: LiveView | None) -> int:
+    """Teach, replay, time the kernels and write the report; return the exit status."""
     import warp as wp
 
-    import kernels
     from pipeline.demo.kernel_table import kernel_table, time_kernels
     from pipeline.demo.report import (
         device_description,
@@ -103,27 +129,21 @@ def _main(args: argparse.Namespace) -> int:
         write_pictures,
         write_report,
     )
-    from pipeline.demo.session import DemoSettings, check_route, replay_phase, teach_phase
+    from pipeline.demo.session import replay_phase, teach_phase
 
-    settings = DemoSettings(world=args.world, route=args.route, loops=args.loops,
-                            seed=args.seed, edge_end=args.edge_end)
-    check_route(settings)  # a bad --world/--route/--loops fails before anything runs
-    image, image_name = _load_image(args.image)
-    device = kernels.resolve_device(args.device)
     words = device_description(device)
-    args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     with wp.ScopedDevice(device):
         _say(f"teach: world {settings.world}, route {settings.route} on {words}: a scripted "
              "operator drives the route's primitives")
-        taught = teach_phase(settings, device=device)
+        taught = teach_phase(settings, device=device, view=view)
         info = save_map(args.out, taught)  # kept even if the replay fails
         edges = ", ".join(f"{e.name} {e.length_m:.2f} m" for e in info.edges)
         _say(f"teach: done in {taught.wall_s:.0f} s, {taught.frames} frames; edges {edges}; "
              f"map {info.path} ({info.bytes} bytes)")
         _say(f"replay: loop 1 of {settings.loops} from {settings.start_right_m:g} m right "
              "of the taught start")
-        replayed = replay_phase(taught, device=device, progress=_say)
+        replayed = replay_phase(taught, device=device, progress=_say, view=view)
         errors = ", ".join(f"{e:.3f}" for e in replayed.loop_errors_m)
         _say(f"replay: {replayed.status} after {replayed.wall_s:.0f} s, {replayed.frames} "
              f"frames; final error per loop [m]: {errors}")

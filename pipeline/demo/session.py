@@ -12,7 +12,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -28,6 +28,9 @@ from pipeline.experiments.hybrid import (
 from pipeline.experiments.landmarks import default_extractor, make_sim
 from robot.sim.offset import pose_right_of
 from robot.types import Pose2D
+
+if TYPE_CHECKING:
+    from pipeline.view import LiveView
 
 __all__ = [
     "DemoSettings",
@@ -212,7 +215,8 @@ class Replayed:
     wall_s: float = 0.0
 
 
-def teach_phase(settings: DemoSettings, *, device: str | None) -> Taught:
+def teach_phase(settings: DemoSettings, *, device: str | None,
+                view: LiveView | None = None) -> Taught:
     """Teach the route with the scripted hybrid operator, from the route's first waypoint.
 
     Parameters
@@ -220,24 +224,31 @@ def teach_phase(settings: DemoSettings, *, device: str | None) -> Taught:
     settings : DemoSettings
     device : str or None
         Warp device of the renderer, the path follower and the landmark matching.
+    view : pipeline.view.LiveView, optional
+        Shows the teach (the frame under its status banner); it keeps serving after
+        the phase (the caller closes it).
     """
     t0 = time.perf_counter()
     route = check_route(settings)
     start = route_start(route)
     sim = make_sim(settings.world, 1000 * settings.seed + 1, device, start=start)
     recorder = _Recorder()
+    sinks = [recorder] if view is None else [recorder, view.run_sink()]
     tmap = teach_hybrid(sim, settings.hybrid(), settings.map_name, device=device,
-                        extractor=default_extractor(), sinks=[recorder])
+                        extractor=default_extractor(), sinks=sinks)
     end = rest(sim, 1.0 / settings.hybrid().rate_hz)
     return Taught(settings, route, start, tmap, end, recorder.true, len(recorder.true),
                   time.perf_counter() - t0)
 
 
 def replay_phase(taught: Taught, *, device: str | None,
-                 progress: Callable[[str], None] | None = None) -> Replayed:
+                 progress: Callable[[str], None] | None = None,
+                 view: LiveView | None = None) -> Replayed:
     """Replay the taught map for the settings' loops from the offset start.
 
-    ``progress`` is called with a line as each loop ends.
+    ``progress`` is called with a line as each loop ends. ``view``, a
+    :class:`pipeline.view.LiveView`, shows the replay's hybrid overlay; it keeps
+    serving after the phase (the caller closes it).
     """
     t0 = time.perf_counter()
     settings = taught.settings
@@ -247,8 +258,13 @@ def replay_phase(taught: Taught, *, device: str | None,
     extractor = default_extractor()
     nav = replay_navigator(sim, taught.tmap, hybrid, device=device, extractor=extractor)
     recorder = _Recorder(nav, progress)
+    sinks: list[Any] = [recorder]
+    if view is not None:
+        from pipeline.hybrid.overlay import draw_hybrid_overlay
+
+        sinks.append(view.run_sink(lambda r: draw_hybrid_overlay(r.frame, nav, r.output)))
     log, trace = replay_hybrid(sim, taught.tmap, hybrid, device=device, extractor=extractor,
-                               navigator=nav, sinks=[recorder])
+                               navigator=nav, sinks=sinks)
     final = rest(sim, 1.0 / hybrid.rate_hz)
     ends = loop_ends(trace, taught.tmap, settings.loops, final)
     errors = [math.hypot(p.x - taught.end.x, p.y - taught.end.y) for p in ends]
