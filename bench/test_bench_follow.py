@@ -141,7 +141,7 @@ def _write_results():
         "`rgb2hsv` is the frame upload; `rgb2hsv2` is done inside `detect_segments`. "
         "`peer`: OpenCV graph segmentation (t = 140) of the whole frame, median [ms], "
         "same run; `ratio` = median frame / peer (drifts less than absolute times). "
-        "`, robust`: `--method robust` of issue 6 (docs/PATHS.md).",
+        "`, robust`: `--method robust`, the shadow- and clutter-tolerant method (docs/PATHS.md).",
         "",
         f"| device | segmenter | size | {head} | total | median | peer | ratio | N |",
         "|" + "---|" * (len(STAGES) + 8),

@@ -1,4 +1,4 @@
-"""The closed-loop path navigator's frame latency and cycle cost on simulator frames (issue 8).
+"""The closed-loop path navigator's frame latency and cycle cost on simulator frames.
 
 Run: ``.venv/bin/pytest bench/test_bench_follow_closed_loop.py --device all``.
 

@@ -1,4 +1,4 @@
-"""Frames per second of the simulator's camera (issue 4 goal: >= 60 fps at 320x240, one core).
+"""Frames per second of the simulator's camera (goal: >= 60 fps at 320x240, one core).
 
 Run: ``.venv/bin/pytest bench/test_bench_render.py --device all``. The ``campus`` world is
 baked and the kernel compiled (one warm-up frame) before timing. Each timed call renders

@@ -296,7 +296,7 @@ def match_segments(
         the threshold: equation 4.3 with a block-diagonal covariance.
     veto : ndarray of shape (K, M), bool, optional
         Segment-model pairs that must not match whatever their distance (e.g.
-        :func:`.shadow.not_a_shadow`; issue 6).
+        :func:`.shadow.not_a_shadow`).
 
     Returns
     -------
@@ -363,7 +363,7 @@ def blanket_models(
     *,
     min_width_frac: float = 0.95,
 ) -> np.ndarray:
-    """Kept models whose matches cover the crop like a blanket (issue 6).
+    """Kept models whose matches cover the crop like a blanket.
 
     A model is a blanket when the segments it matches cover at least ``min_width_frac``
     of the crop's width on more than ``max_rows`` of its rows. A path seen from on it

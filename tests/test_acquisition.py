@@ -1,4 +1,4 @@
-"""Tests of the path-acquisition scan (issue 8): geometry, view score, state machine.
+"""Tests of the path-acquisition scan: geometry, view score, state machine.
 
 The ground geometry is checked against the simulator's own camera projection; the view
 score on synthetic masks with known answers and on rendered campus views (facing along

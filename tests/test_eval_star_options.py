@@ -1,4 +1,4 @@
-"""STAR parameters, pair selection and grey conversion of the feature study (issue 9)."""
+"""STAR parameters, pair selection and grey conversion of the feature study."""
 
 from __future__ import annotations
 

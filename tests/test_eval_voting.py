@@ -1,4 +1,4 @@
-"""k-nearest-neighbour histogram voting (pipeline.evaluation.voting, issue 9)."""
+"""k-nearest-neighbour histogram voting (pipeline.evaluation.voting)."""
 
 from __future__ import annotations
 

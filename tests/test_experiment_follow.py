@@ -1,4 +1,4 @@
-"""Tests of the closed-loop path following experiment (issue 8).
+"""Tests of the closed-loop path following experiment.
 
 The pieces (centre line geometry, the sampling plant, the latency measurement, the
 settings and the navigator they build) are tested against fakes; the navigator itself
@@ -75,7 +75,7 @@ def test_centre_line_rejects_bad_input():
         _line().pose_at(20.0)
 
 
-def test_standard_starts_cover_issue_8():
+def test_standard_starts_are_centre_offsets_edges_and_a_changed_appearance():
     starts = {s.name: s for s in standard_starts(1.0, 0.1)}
     assert starts["centre"].lateral_m == 0.0
     assert starts["left_0.5m"].lateral_m == 0.5
@@ -362,10 +362,10 @@ def test_short_beta_sweep_reports_the_largest_completing_beta(tmp_path):
 
 
 def test_short_closed_loop_through_the_tree_shadows_of_the_changed_appearance():
-    """6 m of the low-sun run across the tree shadow at ~26 m that issue 8's run lost.
+    """6 m of the low-sun run across the tree shadow at ~26 m (lost before shadow matching).
 
     With the robust method's shadow matching off, the same run leaves the path within
-    4.3 m (measured: lateral max 3.05 m); docs/FOLLOW.md.
+    4.3 m (measured: lateral max 3.05 m); bench/results/follow-history.md.
     """
     result = run_follow(seed=0, device="cpu", starts=["appearance_autumn_low_sun"],
                         start_s_m=23.0, end_s_m=29.0, size=(160, 120), latency_s=0.04)

@@ -1,4 +1,4 @@
-"""Tests of the issue 6 evaluation: labelled-row IoU, implied sign, ``exanav eval-paths``."""
+"""Scoring on labelled photos: labelled-row IoU, implied sign, ``exanav eval-paths``."""
 
 from __future__ import annotations
 

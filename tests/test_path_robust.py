@@ -157,7 +157,7 @@ def test_reset_forgets_the_sequence_and_a_still_frame_is_a_fixed_point(campus, d
     assert smooth.step(big).mask.shape == (240, 320)
 
 
-# -- the veto and blanket models (issue 6, freiburg_nb2) ---------------------------------------
+# -- the veto and blanket models (freiburg_nb2) ------------------------------------------------
 def _two_segments() -> tuple[SegmentModels, PathModel]:
     cov = np.zeros((2, 3, 3))
     segs = SegmentModels(

@@ -1,4 +1,4 @@
-"""Tests of shadow-tolerant matching (:mod:`pipeline.path_following.shadow`; issues 6, 8).
+"""Tests of shadow-tolerant matching (:mod:`pipeline.path_following.shadow`).
 
 Unit tests of the chromaticity match on hand-made colours, and the follower on rendered
 frames of the closed-loop course (``exanav experiment follow``) under its changed

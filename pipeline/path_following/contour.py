@@ -116,10 +116,10 @@ def extract_path_contour(
         Side [px] of the square structuring element of the opening; 0 disables it.
     roi : tuple of 4 int, optional
         ``(r0, c0, r1, c1)`` in mask coordinates: choose the patch overlapping the ROI
-        most instead of the largest perimeter (issue 6; the thesis found the perimeter
-        more robust on its data).
+        most instead of the largest perimeter (a shadow or the lawn beside the path can
+        outgrow the path's patch; the thesis found the perimeter more robust on its data).
     widen : float, optional
-        Perspective prior (issue 6): a path narrows towards the horizon, so going up
+        Perspective prior: a path narrows towards the horizon, so going up
         from the bottom row, the region is cut at the first row whose width exceeds
         ``widen`` times the narrowest row below it (see :func:`cut_where_widening`).
         None (the thesis) keeps the whole region.

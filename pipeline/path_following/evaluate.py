@@ -1,4 +1,4 @@
-"""Scoring the path follower on photographs with hand-drawn path masks (issue 6).
+"""Scoring the path follower on photographs with hand-drawn path masks.
 
 A dataset folder holds ``images/NAME.*`` with ``masks/NAME.png`` (single channel,
 255 = path) and optionally ``unlabelled/`` images (overlays only), as in

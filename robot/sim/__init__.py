@@ -1,4 +1,4 @@
-"""The simulator: worlds, a Warp-rendered camera and a simulated ExaBot (issue 4).
+"""The simulator: worlds, a Warp-rendered camera and a simulated ExaBot.
 
 >>> from robot.sim import Simulation
 >>> sim = Simulation("campus", seed=0)          # doctest: +SKIP
