@@ -109,3 +109,52 @@ def test_follow_beta_flags_a_first_beta_that_completes(capsys) -> None:
                  "--set", "latency_s=0.04"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["max_beta"] == 0.014 and result["max_beta_is_grid_top"] is True
+
+
+SPUR = ["--device", "cpu", "--json", "--set", "route=spur", "--set", "loops=1"]
+
+
+def _progress_lines(captured, label: str, unit_count: str) -> list[str]:
+    """Check that stderr holds only ``label``'s progress, ending with ``unit_count``."""
+    lines = captured.err.splitlines()
+    assert lines, "no progress on stderr"
+    assert all(line.startswith(f"experiment {label}") for line in lines), lines
+    assert lines[-1].startswith(f"experiment {label}: finished, {unit_count} in "), lines
+    return lines
+
+
+def test_experiment_hybrid_shows_its_phases_on_stderr_only(capsys) -> None:
+    assert main(["experiment", "hybrid", *SPUR, "--set", "landmark_only=false"]) == 0
+    captured = capsys.readouterr()
+    result = json.loads(captured.out)  # stdout is exactly one JSON object
+    assert result["experiment"] == "hybrid" and result["status"] == "done"
+    lines = _progress_lines(captured, "hybrid", "2/2 phases")
+    assert any("teach step" in line for line in lines[:-1])
+    assert any("replay loop 1/1 step 2/2 node lawn" in line for line in lines[:-1])
+
+
+def test_experiment_hybrid_mc_counts_the_teach_and_every_replay(capsys) -> None:
+    assert main(["experiment", "hybrid-mc", *SPUR, "--set", "runs=3",
+                 "--set", "orders=path-first"]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["experiment"] == "hybrid-mc"
+    lines = _progress_lines(captured, "hybrid-mc", "4/4 runs")
+    for run in (1, 2, 3):
+        assert any(f"path-first run {run} loop 1/1" in line for line in lines), lines
+
+
+def test_experiment_explore_counts_its_paths(capsys) -> None:
+    from pipeline.experiments.explore import area_entry_m
+    from pipeline.experiments.follow import path_line
+    from robot.sim.world import build_world
+
+    world = build_world("plaza")
+    s0, s1 = area_entry_m(world, path_line(world, "loop path"))
+    margin = s1 - s0 - 1.5  # start 1.5 m before the open area: a short run
+    assert main(["experiment", "explore", "--device", "cpu", "--json", "--set",
+                 "cases=plaza:loop path", "--set", f"start_margin_m={margin:.3f}"]) == 0
+    captured = capsys.readouterr()
+    (edge,) = json.loads(captured.out)["edges"]
+    assert edge["path"] == "loop path"
+    lines = _progress_lines(captured, "explore", "1/1 paths")
+    assert any("plaza:loop path" in line for line in lines[:-1]), lines

@@ -79,11 +79,7 @@ def run_explore(seed: int = 0, device: str | None = None, **options: Any) -> dic
     Options: ``start_margin_m`` (start this far past the area's edge, default 0.5),
     ``rate_hz`` (5), ``cases`` (comma-separated ``world:path`` names).
     """
-    from pipeline.hybrid.explore import Explorer
-    from pipeline.path_following.navigator import make_path_navigator
-    from pipeline.runner import run
-    from robot.sim import Simulation
-    from robot.sim.world import build_world
+    from pipeline.progress import task
 
     margin = float(options.pop("start_margin_m", 0.5))
     rate = float(options.pop("rate_hz", 5.0))
@@ -102,26 +98,44 @@ def run_explore(seed: int = 0, device: str | None = None, **options: Any) -> dic
             raise ValueError(f"cases={missing} unknown; choose from {', '.join(known)}")
         cases = [known[n] for n in wanted]
     edges = []
-    for k, case in enumerate(cases):
-        world = build_world(case.world)
-        line = path_line(world, case.path)
-        s0, s1 = area_entry_m(world, line)
-        start = line.pose_at(min(s0 + margin, s1))
-        sim = Simulation(world, seed=1000 * seed + 10 + k, device=device, start=start)
-        explorer = Explorer(make_path_navigator("robust", device=device), edge=case.path)
-        log = run(explorer, sim, rate_hz=rate, max_time_s=4.0 * (s1 - s0) / 0.2 + 60.0)
-        truth = s1 - (s0 + margin)
-        length = explorer.length_m
-        edges.append({
-            "world": case.world, "path": case.path, "world_length_m": round(truth, 3),
-            "length_m": None if length is None else round(length, 3),
-            "error_percent": None if length is None else round(100 * (length - truth) / truth, 2),
-            "status": explorer.phase, "stop_reason": log.stop_reason,
-            "failure": explorer.failure,
-        })
+    with task("experiment explore", total=len(cases), unit="paths"):  # a run per path
+        for k, case in enumerate(cases):
+            edges.append(_explore_case(case, k, seed=seed, margin=margin, rate=rate,
+                                       device=device))
     errors = [abs(e["error_percent"]) for e in edges if e["error_percent"] is not None]
     return {"experiment": "explore", "seed": seed, "edges": edges,
             "max_abs_error_percent": max(errors) if errors else None}
+
+
+def _explore_case(case: Any, k: int, *, seed: int, margin: float, rate: float,
+                  device: str | None) -> dict[str, Any]:
+    """Explore one case's path from ``margin`` past the area's edge; return its entry."""
+    from pipeline.hybrid.explore import Explorer
+    from pipeline.path_following.navigator import make_path_navigator
+    from pipeline.runner import run
+    from pipeline.sinks import ProgressSink
+    from robot.sim import Simulation
+    from robot.sim.world import build_world
+
+    world = build_world(case.world)
+    line = path_line(world, case.path)
+    s0, s1 = area_entry_m(world, line)
+    start = line.pose_at(min(s0 + margin, s1))
+    sim = Simulation(world, seed=1000 * seed + 10 + k, device=device, start=start)
+    explorer = Explorer(make_path_navigator("robust", device=device), edge=case.path)
+    progress = ProgressSink(lambda _r: f"{case.world}:{case.path} {explorer.phase}",
+                            label=f"{case.world}:{case.path}")
+    log = run(explorer, sim, rate_hz=rate, max_time_s=4.0 * (s1 - s0) / 0.2 + 60.0,
+              sinks=[progress])
+    truth = s1 - (s0 + margin)
+    length = explorer.length_m
+    return {
+        "world": case.world, "path": case.path, "world_length_m": round(truth, 3),
+        "length_m": None if length is None else round(length, 3),
+        "error_percent": None if length is None else round(100 * (length - truth) / truth, 2),
+        "status": explorer.phase, "stop_reason": log.stop_reason,
+        "failure": explorer.failure,
+    }
 
 
 def _table(result: dict[str, Any]) -> str:

@@ -58,7 +58,7 @@ if TYPE_CHECKING:
     from pipeline.runner import Sink
 
 __all__ = ["EXPERIMENTS", "HybridSettings", "loop_ends", "replay_hybrid", "replay_navigator",
-           "rest", "run_hybrid", "teach_hybrid"]
+           "replay_progress", "rest", "run_hybrid", "teach_hybrid", "teach_progress"]
 
 _log = logging.getLogger(__name__)
 
@@ -180,6 +180,54 @@ class _Trace:
 
 
 # ---------------------------------------------------------------------------------- phases
+def teach_progress(primitives: int, label: str = "teach") -> Sink:
+    """Return a progress sink for a scripted hybrid teach of ``primitives`` route steps.
+
+    The share done is the steps already taught (the teacher's ``steps`` counts the one
+    being taught too); the note names the step being taught.
+    """
+    from pipeline.sinks import ProgressSink
+
+    total = max(int(primitives), 1)
+
+    def fraction(record: Any) -> float:
+        return max(int(record.output.info.get("steps", 0)) - 1, 0) / total
+
+    def where(record: Any) -> str:
+        info = record.output.info
+        step = min(int(info.get("steps", 0)), total)
+        kind, name = info.get("primitive"), info.get("name")
+        return f"{label} step {max(step, 1)}/{total}" + (f" {kind} {name}" if kind else "")
+
+    return ProgressSink(where, fraction=fraction, label=label)
+
+
+def replay_progress(tmap: TopologicalMap, loops: int, label: str = "replay") -> Sink:
+    """Return a progress sink for a hybrid replay of ``tmap`` for ``loops`` loops.
+
+    The share done is the route steps finished over all loops, read from the
+    navigator's ``loop`` and ``step`` in each cycle's status.
+    """
+    from pipeline.sinks import ProgressSink
+
+    n = max(len(tmap.route), 1)
+    loops = max(int(loops), 1)
+
+    def fraction(record: Any) -> float:
+        info = record.output.info
+        return (int(info.get("loop", 0)) * n + int(info.get("step", 0))) / (loops * n)
+
+    def where(record: Any) -> str:
+        info = record.output.info
+        loop = min(int(info.get("loop", 0)) + 1, loops)
+        step = int(info.get("step", 0)) + 1
+        kind, name = info.get("primitive"), info.get("name")
+        return (f"{label} loop {loop}/{loops} step {step}/{n}"
+                + (f" {kind} {name}" if kind else ""))
+
+    return ProgressSink(where, fraction=fraction, label=label)
+
+
 def teach_hybrid(sim: Any, settings: HybridSettings, name: str, *, device: str | None,
                  extractor: FeatureExtractor, typed: dict[str, float] | None = None,
                  sinks: Iterable[Sink] = ()) -> TopologicalMap:
@@ -218,21 +266,25 @@ def explore_edges(sim: Any, settings: HybridSettings, *, device: str | None) -> 
     """Explore every edge of the route by path following; return the measured lengths."""
     from pipeline.hybrid.explore import Explorer
     from pipeline.hybrid.teach import edge_end_pose
+    from pipeline.progress import task
     from pipeline.runner import run
+    from pipeline.sinks import ProgressSink
 
     lengths = {}
-    for prim in sim.route(settings.route).primitives:
-        if prim.kind != "edge":
-            continue
-        explorer = Explorer(_path_navigator(settings.method, device, 0), source=prim.source,
-                            target=prim.target, edge=prim.name)
-        run(explorer, sim, rate_hz=settings.rate_hz, latency_s=settings.latency_s,
-            max_time_s=settings.max_time_s)
-        if explorer.length_m is None:
-            raise RuntimeError(f"exploring edge {prim.name!r} found no open area: "
-                               f"{explorer.failure or 'time limit'}")
-        lengths[prim.name] = explorer.length_m
-        sim.carry(edge_end_pose(sim.world, prim))  # on to the next edge's start, by hand
+    edges = [p for p in sim.route(settings.route).primitives if p.kind == "edge"]
+    with task("explore", total=len(edges) or None, unit="edges"):
+        for prim in edges:
+            explorer = Explorer(_path_navigator(settings.method, device, 0), source=prim.source,
+                                target=prim.target, edge=prim.name)
+            progress = ProgressSink(lambda _r, name=prim.name: f"explore edge {name}",
+                                    label="explore")
+            run(explorer, sim, rate_hz=settings.rate_hz, latency_s=settings.latency_s,
+                max_time_s=settings.max_time_s, sinks=[progress])
+            if explorer.length_m is None:
+                raise RuntimeError(f"exploring edge {prim.name!r} found no open area: "
+                                   f"{explorer.failure or 'time limit'}")
+            lengths[prim.name] = explorer.length_m
+            sim.carry(edge_end_pose(sim.world, prim))  # on to the next edge's start, by hand
     return lengths
 
 
@@ -274,12 +326,18 @@ def replay_landmarks(sim: Any, route: Route, settings: HybridSettings, loops: in
                      device: str | None, extractor: FeatureExtractor) -> tuple[Any, _Trace]:
     """Replay a landmark-only route (chapter 5) for ``loops`` loops."""
     from pipeline.runner import run
+    from pipeline.sinks import ProgressSink
 
     rep = Replayer(route, extractor, replay_config(settings.speed_m_s), device=device,
                    clock=lambda: sim.time_s, loops=loops)
     trace = _Trace(sim)
+    n = len(route.segments)
+    progress = ProgressSink(
+        lambda _r: f"landmark replay loop {min(rep.loop + 1, loops)}/{loops}",
+        fraction=lambda _r: (rep.loop * n + min(rep.segment_index, n)) / (loops * max(n, 1)),
+        label="landmark replay")
     log = run(rep, sim, rate_hz=settings.rate_hz, latency_s=settings.latency_s,
-              max_time_s=settings.max_time_s, sinks=[trace])
+              max_time_s=settings.max_time_s, sinks=[trace, progress])
     return log, trace
 
 
@@ -376,9 +434,17 @@ def run_hybrid(seed: int = 0, device: str | None = None, **options: Any) -> dict
     dict
         See the module notes.
     """
-    from maps.store import MapStore
+    from pipeline.progress import task
 
     settings = _options(dict(options))
+    phases = 2 + int(settings.explore) + 2 * int(settings.landmark_only)
+    with task("experiment hybrid", total=phases, unit="phases"):  # each phase's run a unit
+        return _run_hybrid(settings, seed, device)
+
+
+def _run_hybrid(settings: HybridSettings, seed: int, device: str | None) -> dict[str, Any]:
+    from maps.store import MapStore
+
     extractor = default_extractor()
     teach_sim = make_sim(settings.world, 1000 * seed + 1, device)
     start = teach_sim.true_pose
@@ -388,7 +454,7 @@ def run_hybrid(seed: int = 0, device: str | None = None, **options: Any) -> dict
         typed = explore_edges(make_sim(settings.world, 1000 * seed + 5, device), settings,
                               device=device)
     tmap = teach_hybrid(teach_sim, settings, "hybrid", device=device, extractor=extractor,
-                        typed=typed)
+                        typed=typed, sinks=[teach_progress(len(world_route.primitives))])
     if typed:  # lengths measured by exploring, not typed by a person
         from dataclasses import replace
 
@@ -414,7 +480,8 @@ def run_hybrid(seed: int = 0, device: str | None = None, **options: Any) -> dict
     }
     sim = make_sim(settings.world, 1000 * seed + 2, device,
                start=pose_right_of(start, settings.start_right_m))
-    log, trace = replay_hybrid(sim, tmap, settings, device=device, extractor=extractor)
+    log, trace = replay_hybrid(sim, tmap, settings, device=device, extractor=extractor,
+                               sinks=[replay_progress(tmap, settings.loops)])
     final = rest(sim, 1.0 / settings.rate_hz)
     ends = loop_ends(trace, tmap, settings.loops, final)
     result["loops"] = [{"loop": k + 1, "final_error_m": math.hypot(p.x - teach_end.x,

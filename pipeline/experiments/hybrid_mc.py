@@ -37,7 +37,9 @@ from pipeline.experiments.hybrid import (
     HybridSettings,
     _side_points,
     replay_hybrid,
+    replay_progress,
     teach_hybrid,
+    teach_progress,
 )
 from pipeline.experiments.landmarks import default_extractor, make_sim
 from pipeline.experiments.params import parameters_of
@@ -121,12 +123,23 @@ def _options(options: dict[str, Any]) -> tuple[MonteCarloSettings, HybridSetting
 
 def run_hybrid_mc(seed: int = 0, device: str | None = None, **options: Any) -> dict[str, Any]:
     """Teach once, replay ``runs`` times per start order from random starts; see the notes."""
-    from pipeline.hybrid.teach import edge_end_pose
+    from pipeline.progress import task
 
     mc, settings = _options(dict(options))
+    # one unit for the teach and one per replay, each unit a run's own progress
+    with task("experiment hybrid-mc", total=1 + len(mc.orders) * mc.runs, unit="runs"):
+        return _run_hybrid_mc(mc, settings, seed, device)
+
+
+def _run_hybrid_mc(mc: MonteCarloSettings, settings: HybridSettings, seed: int,
+                   device: str | None) -> dict[str, Any]:
+    from pipeline.hybrid.teach import edge_end_pose
+
     extractor = default_extractor()
     teach_sim = make_sim(settings.world, 1000 * seed + 1, device)
-    tmap = teach_hybrid(teach_sim, settings, "hybrid", device=device, extractor=extractor)
+    primitives = len(teach_sim.route(settings.route).primitives)
+    tmap = teach_hybrid(teach_sim, settings, "hybrid", device=device, extractor=extractor,
+                        sinks=[teach_progress(primitives)])
     edge_prim = next(p for p in teach_sim.route(settings.route).primitives if p.kind == "edge")
     starts = {"path-first": (teach_sim.world.start, tmap),
               "plaza-first": (edge_end_pose(teach_sim.world, edge_prim), _rotated(tmap))}
@@ -141,7 +154,9 @@ def run_hybrid_mc(seed: int = 0, device: str | None = None, **options: Any) -> d
             dx, dy = rng.normal(0.0, mc.sigma_m, 2)
             pose = Pose2D(start.x + dx, start.y + dy, start.theta)
             sim = make_sim(settings.world, 1000 * seed + 100 + k, device, start=pose)
-            _, trace = replay_hybrid(sim, walk, settings, device=device, extractor=extractor)
+            progress = replay_progress(walk, settings.loops, label=f"{order} run {k + 1}")
+            _, trace = replay_hybrid(sim, walk, settings, device=device, extractor=extractor,
+                                     sinks=[progress])
             sides["start"].append([pose.x, pose.y])
             for s in _side_points(trace):
                 sides.setdefault(s["side"], []).append([s["x"], s["y"]])
