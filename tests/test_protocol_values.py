@@ -288,6 +288,18 @@ def test_wheel_speed_must_be_a_finite_number(value):
     assert str(info.value) == f"right={value!r} must be a finite number"
 
 
+@pytest.mark.parametrize(("speed", "ok"), [(327.67, True), (-327.68, True), (327.68, False),
+                                           (-327.69, False)])
+def test_right_wheel_speed_range(speed, ok):
+    if ok:
+        (m,) = Decoder().feed(encode(SetWheelSpeeds(0, speed)))
+        assert (m.left, m.right) == (0.0, speed)
+    else:
+        with pytest.raises(ValueError) as info:
+            encode(SetWheelSpeeds(0, speed))
+        assert str(info.value) == f"right={speed!r} must be in [-327.68, 327.67]"
+
+
 @pytest.mark.parametrize(("kwargs", "text"), [
     ({"time_ms": -1}, "time_ms=-1 must be an integer in [0, 4294967295]"),
     ({"time_ms": 2**32}, "time_ms=4294967296 must be an integer in [0, 4294967295]"),
@@ -377,8 +389,10 @@ def test_crc_error_text():
 
 @pytest.mark.parametrize(("version", "shown"), [(0, 0), (2, 2), (0x7F, 0x7F), (0x82, 2)])
 def test_version_errors(version, shown):
-    e = error_of(decode_frame, raw(version, 7, 0x02))
+    frame = raw(version, 7, 0x02)
+    e = error_of(decode_frame, frame)
     assert (e.kind, e.detail, e.seq) == ("version", f"version {shown} != supported 1", 7)
+    assert e.frame == frame
 
 
 def test_type_and_length_errors():
@@ -454,6 +468,19 @@ def test_signing_errors_from_decode_frame():
     assert e.detail == "timestamp 100000000 is not after 100000000"
 
 
+def test_signing_errors_carry_the_frame_and_its_seq():
+    host, board = pair()
+    unsigned = raw(1, 3, 0x02)
+    e = error_of(decode_frame, unsigned, board)
+    assert (e.kind, e.frame, e.seq) == ("unsigned", unsigned, 3)
+    signed = unframe(encode(Stop(seq=4), signing=host))
+    e = error_of(decode_frame, signed)
+    assert (e.kind, e.frame, e.seq) == ("nokey", signed, 4)
+    short = raw(1 | SIGNED, 5, 0x02, bytes(SIGNATURE_BYTES - 1))
+    e = error_of(decode_frame, short, board)
+    assert (e.kind, e.frame, e.seq) == ("signature", short, 5)
+
+
 def test_signed_block_is_cut_before_the_payload_is_read():
     host, board = pair()
     frame = unframe(encode(Ack(7, seq=1), signing=board))
@@ -526,6 +553,57 @@ def test_partial_frames_and_reset():
     assert d.error_counts == {}
 
 
+def test_reset_drops_the_partial_frame_and_starts_afresh():
+    d = Decoder()
+    frame = encode(Heartbeat(seq=3))
+    assert d.feed(frame[:-3]) == []
+    d.reset()
+    # the bytes after a reset begin a new frame: neither joined to the dropped part
+    # nor discarded up to the next delimiter
+    assert d.feed(frame[1:]) == [Heartbeat(seq=3)]
+    assert d.error_counts == {}
+    d.feed(b"\x01" * (MAX_FRAME_BYTES + 1))
+    assert d.error_counts == {"overflow": 1}
+    d.reset()
+    assert d.feed(frame[1:]) == [Heartbeat(seq=3)]
+
+
+def test_an_empty_unstuffed_frame_reports_its_stuffed_bytes():
+    d = Decoder()
+    assert d.feed(b"\x00\x01\x00") == []
+    (e,) = d.errors
+    assert (e.kind, e.detail, e.frame) == ("length", "0 bytes is shorter than a header + CRC",
+                                           b"\x01")
+
+
+class _BrokenVerifier:
+    """A signing object whose check fails with a bug rather than an AuthError."""
+
+    def verify(self, data: bytes, block: bytes) -> None:
+        raise RuntimeError("verifier bug")
+
+
+def test_an_unexpected_exception_is_reported_as_internal():
+    host, _ = pair()
+    seen = []
+    d = Decoder(on_error=seen.append, signing=_BrokenVerifier())
+    frames = [encode(Stop(seq=2), signing=host), encode(Stop(seq=3), signing=host)]
+    assert d.feed(b"".join(frames)) == []
+    assert [(e.kind, e.detail, e.frame) for e in seen] == [
+        ("internal", "RuntimeError('verifier bug')", frame[1:-1]) for frame in frames
+    ]
+    assert d.error_counts == {"internal": 2} and list(d.errors) == seen
+    assert str(seen[0]) == "internal: RuntimeError('verifier bug')"
+
+
+def test_dropped_frames_are_logged_at_debug_level(caplog):
+    with caplog.at_level(logging.DEBUG, logger="robot.protocol"):
+        Decoder().feed(b"\x00\x05\x01\x00")
+    assert [(r.name, r.levelno, r.getMessage()) for r in caplog.records] == [
+        ("robot.protocol", logging.DEBUG, "dropped frame: cobs: code 5 at 0 overruns 2 bytes")
+    ]
+
+
 def test_overflow_boundary():
     d = Decoder()
     # exactly MAX_FRAME_BYTES without a delimiter is still one (bad) frame
@@ -543,6 +621,12 @@ def test_overflow_boundary():
     assert d.error_counts == {"overflow": 1}
     assert d.feed(b"\x00" + encode(Stop(seq=2))) == [Stop(seq=2)]
     assert d.error_counts == {"overflow": 1}
+    # the report keeps the first 32 bytes of the buffer and of the chunk that overflowed
+    d = Decoder()
+    d.feed(bytes(range(1, 41)))
+    d.feed(b"\x07" * MAX_FRAME_BYTES)
+    (e,) = d.errors
+    assert e.frame == bytes(range(1, 33)) + b"\x07" * 32
 
 
 def test_decoder_with_signing_accepts_only_the_peer():
