@@ -16,6 +16,13 @@ Faults of real hardware are caught here, where the frames and the telemetry arri
   frame after it, until the picture changes. A moving robot's camera never gives the
   same bytes twice (the view changes, and a sensor adds noise), while a robot standing
   still may see a noiseless scene unchanged, so only motion makes a repeat suspicious;
+- a person or an object close to the lens: a large share of the frame suddenly unlike
+  the frame before (:data:`OCCLUSION_SHARE` of a coarse grid of cells changing by more
+  than :data:`OCCLUSION_LEVEL` grey levels in one frame) is reported, not refused: the
+  navigators cope with part of the view covered, and a sudden change of light looks
+  the same. A moving robot's view drifts by a few cells' worth per frame (in the faults
+  experiment's fault-free replay at most 2 % of the cells changed between two frames,
+  15 % while the tracks slipped; the pedestrian's arrival changed 38 %);
 - a board that restarted (power dip, brown-out, a firmware reset): its clock and encoder
   counters start again from zero, which integrated as motion would throw the odometry
   back by the whole distance driven. A telemetry clock that runs backwards re-origins
@@ -33,6 +40,7 @@ import math
 import time
 from collections.abc import Callable
 
+import cv2
 import numpy as np
 
 from robot.camera import FrameSource
@@ -50,7 +58,15 @@ _log = logging.getLogger(__name__)
 
 #: What :meth:`RobotPlant.take_alerts` may report.
 ALERTS = ("auth_refused", "board_reset", "camera_black", "camera_frozen",
-          "camera_overexposed", "link_error", "link_retry", "watchdog_tripped")
+          "camera_occluded", "camera_overexposed", "link_error", "link_retry",
+          "watchdog_tripped")
+
+#: The occlusion check's grid (rows, columns) of mean grey cells.
+OCCLUSION_CELLS = (6, 8)
+#: A cell has changed when its mean grey moved by more than this between two frames.
+OCCLUSION_LEVEL = 25.0
+#: ``camera_occluded`` when at least this share of the cells changed at once.
+OCCLUSION_SHARE = 0.3
 
 # Telemetry's clock is uint32 milliseconds: a step back by less than half its range is a
 # restart, a step back by more is the counter wrapping (every 49.7 days).
@@ -111,6 +127,7 @@ class RobotPlant:
         self._alerts: set[str] = set()
         self._last_frame: np.ndarray | None = None
         self._frozen = False
+        self._cells: np.ndarray | None = None
         self._moving = False
         self._clock_ms: int | None = None
         self._retries = 0
@@ -181,7 +198,22 @@ class RobotPlant:
             return None
         self._frozen = False
         self._last_frame = frame.copy()  # a source may reuse its buffer
+        self._note_occlusion(frame)
         return frame
+
+    def _note_occlusion(self, frame: np.ndarray) -> None:
+        """Alert ``camera_occluded`` when much of the frame changed since the last one."""
+        grey = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY)
+        rows, cols = OCCLUSION_CELLS
+        cells = cv2.resize(grey, (cols, rows), interpolation=cv2.INTER_AREA).astype(np.float32)
+        previous, self._cells = self._cells, cells
+        if previous is None:
+            return
+        share = float(np.mean(np.abs(cells - previous) > OCCLUSION_LEVEL))
+        if share >= OCCLUSION_SHARE:
+            self._alerts.add("camera_occluded")
+            _log.warning("camera: %.0f %% of the view changed at once (something close to "
+                         "the lens, or the light)", 100 * share)
 
     @property
     def odometry_pose(self) -> Pose2D | None:
@@ -235,7 +267,8 @@ class RobotPlant:
         """Return (sorted) and forget the alerts raised since the last call.
 
         Names from :data:`ALERTS`: ``camera_frozen``, ``camera_black``,
-        ``camera_overexposed``, ``board_reset``, ``link_error`` (a
+        ``camera_overexposed``, ``camera_occluded`` (much of the view changed at once:
+        see the module notes), ``board_reset``, ``link_error`` (a
         request failed), ``link_retry`` (a request needed another attempt),
         ``auth_refused`` (the board refused unauthenticated frames: another sender on
         the link), ``watchdog_tripped`` (the board stopped the motors while commanded

@@ -165,6 +165,38 @@ def test_the_plant_keeps_the_boards_last_telemetry_for_the_view(rig) -> None:
     assert fields["battery"] == "6.25 V" and fields["link"] == "ok"
 
 
+class Frames:
+    """A frame source handing out the given frames in order."""
+
+    def __init__(self, frames: list[np.ndarray]) -> None:
+        self.frames = list(frames)
+
+    def read(self) -> np.ndarray | None:
+        return self.frames.pop(0) if self.frames else None
+
+    def close(self) -> None:
+        pass
+
+
+def test_half_the_view_suddenly_covered_is_reported_not_refused() -> None:
+    rng = np.random.default_rng(3)
+    scene = cv2.resize(rng.integers(0, 256, (12, 16, 3), dtype=np.uint8), (160, 120),
+                       interpolation=cv2.INTER_LINEAR)
+    drifting = [np.roll(scene, 2 * k, axis=1) for k in range(6)]  # a robot turning slowly
+    covered = drifting[-1].copy()
+    covered[:, :80] = (52, 46, 64)  # a dark coat over the left half
+    brighter = np.clip(drifting[-1].astype(int) + 10, 0, 255).astype(np.uint8)
+    plant = RobotPlant(Frames([*drifting, covered, covered, drifting[-1], brighter]),
+                       bot=None, config=CFG)
+    alerts = []
+    for _ in range(10):
+        frame = plant.camera()
+        assert frame is not None  # reported, never withheld
+        alerts.append("camera_occluded" in plant.take_alerts())
+    # the coat's arrival and its leaving; not the drift, the steady coat or a small light change
+    assert alerts == [False] * 6 + [True, False, True, False]
+
+
 def test_the_end_of_the_video_is_stale_input(tmp_path) -> None:
     r = Rig(tmp_path, frames=4)
     try:
