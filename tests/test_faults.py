@@ -379,6 +379,7 @@ def test_a_pedestrian_over_half_the_view_leaves_the_path_follower_on_the_path():
     assert r["stopped"] and r["unsafe_s"] == 0.0
     assert all(abs(p.y) < 0.5 for p in r["log"].true if p is not None)  # on the 2 m path
     assert r["sim"].true_pose.x > 2.2  # and it kept going
+    assert "camera_occluded" in alerts_of(r["trace"])  # and it was said
 
 
 def test_a_slip_burst_moves_the_robot_less_than_its_odometry_believes():
