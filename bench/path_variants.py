@@ -5,7 +5,8 @@ Usage::
     .venv/bin/python bench/path_variants.py '{"classify_floor": [144, 0.02, 0.03]}' \
         [--method robust] [--dataset ../shared/data/paths-dev] [--quick]
 
-The JSON object holds :class:`PathFollowerConfig` fields set on top of ``--method``.
+The JSON object holds settings on top of ``--method``: ``"stage.field"`` keys or the flat
+names of :data:`pipeline.path_following.config.FLAT_KEYS`.
 For each segmenter it prints the mean IoU on the labelled photographs with the per-image
 IoU (``+`` / ``X``: steering sign right / wrong where the mask is clearly off-centre),
 and, unless ``--quick``: the minimum IoU over the synthetic scenes (graph 320x240, Quick

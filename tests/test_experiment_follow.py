@@ -238,7 +238,8 @@ def test_settings_pick_the_followers_method():
     from pipeline.path_following.config import ROBUST
 
     cfg = FollowSettings(method="robust", follower={"opening_ksize": 5}).follower_config()
-    assert cfg == ROBUST.replace(opening_ksize=5) and ROBUST.opening_ksize != 5
+    assert cfg == ROBUST.override(opening_ksize=5) and ROBUST.region.opening_ksize != 5
+    assert cfg.region.opening_ksize == 5
 
 
 def test_settings_robot_overrides():

@@ -106,6 +106,6 @@ def test_robust_method_keeps_the_synthetic_scenes(device):
         result = follower.step(scene.image)
         assert iou(result.mask, scene.mask) >= 0.9, kind
     assert method_config("robust") == ROBUST != method_config("thesis")
-    assert method_config("robust", segmenter="graph") == ROBUST.replace(segmenter="graph")
+    assert method_config("robust", segmenter="graph") == ROBUST.override(segmenter="graph")
     with pytest.raises(ValueError, match="method='magic'"):
         method_config("magic")

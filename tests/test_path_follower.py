@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from pipeline.navigator import Navigator, NavigatorOutput
-from pipeline.path_following import PathFollower, PathFollowerConfig, PathResult
+from pipeline.path_following import PathFollower, PathResult
+from pipeline.path_following.config import THESIS
 from pipeline.path_following.follower import STAGES, resolve_blur
 from pipeline.path_following.segmentation import graph_segment, resolve_segmenter
 from robot.types import Pose2D
@@ -26,7 +27,7 @@ SCENES = [k for k in KINDS if k != "black"]
 
 def _follower(segmenter: str, device: str) -> PathFollower:
     # Cheap: kernels compile once per process (Warp's module cache), not per follower.
-    return PathFollower(PathFollowerConfig(segmenter=segmenter), device=device)
+    return PathFollower(THESIS.override(segmenter=segmenter), device=device)
 
 
 def _sign(x: float) -> int:
@@ -133,7 +134,7 @@ def test_result_is_a_navigator_output_with_stage_timings(device):
 def test_injected_clock_gives_exact_timings(device):
     ticks = iter(np.arange(0, 100, 0.002))
     follower = PathFollower(
-        PathFollowerConfig(segmenter="graph"), device=device, clock=lambda: float(next(ticks))
+        THESIS.override(segmenter="graph"), device=device, clock=lambda: float(next(ticks))
     )
     out = follower.step(make_scene("straight", 160, 120).image)
     # The blur and the HSV of the crop run inside the segment stage's device work.
@@ -180,8 +181,8 @@ def test_graph_segmentation_of_four_noisy_quadrants(rng):
 
 def test_opencv_and_kernel_blur_give_identical_results():
     scene = make_scene("shadow", 160, 120, seed=6)
-    a = PathFollower(PathFollowerConfig(segmenter="graph", blur="kernels"), device="cpu")
-    b = PathFollower(PathFollowerConfig(segmenter="graph", blur="opencv"), device="cpu")
+    a = PathFollower(THESIS.override(segmenter="graph", blur="kernels"), device="cpu")
+    b = PathFollower(THESIS.override(segmenter="graph", blur="opencv"), device="cpu")
     assert (a.blur_backend, b.blur_backend) == ("kernels", "opencv")
     ra, rb = a.step(scene.image), b.step(scene.image)
     assert ra.command == rb.command and (ra.mask == rb.mask).all()
@@ -190,14 +191,14 @@ def test_opencv_and_kernel_blur_give_identical_results():
     assert resolve_blur("auto", "cuda:0", "graph") == "kernels"
     with pytest.raises(ValueError, match="blur='opencv' runs on the host"):
         resolve_blur("opencv", "cuda:0", "graph")
-    with pytest.raises(ValueError, match="blur='median' is not known"):
-        PathFollowerConfig(blur="median")
+    with pytest.raises(ValueError, match=r"blur\.backend='median' is not known"):
+        THESIS.override(blur="median")
 
 
 @requires_graph
 def test_low_confidence_when_few_midpoints_or_little_roi_explained(device):
     scene = make_scene("straight", 160, 120, seed=8)
-    strict_rows = PathFollowerConfig(segmenter="graph", min_midpoints_frac=0.99)
+    strict_rows = THESIS.override(segmenter="graph", min_midpoints_frac=0.99)
     r = PathFollower(strict_rows, device=device).step(scene.image)
     assert r.status == "low_confidence" and r.info["reason"] == "few middle points"
     assert r.v > 0  # the command is still the control law's

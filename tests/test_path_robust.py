@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.path_following import PathFollower, PathFollowerConfig
+from pipeline.path_following import PathFollower
 from pipeline.path_following.config import method_config
 from pipeline.path_following.follower import centre_weighted_roi_count
 from pipeline.path_following.model import PathModel, SegmentModels, build_path_model
@@ -63,14 +63,14 @@ def test_centre_weighting_drops_verge_at_the_roi_side_below_coverage():
     ("field", "value", "match"),
     [
         ("roi_weighting", "gauss", "roi_weighting='gauss'"),
-        ("classify_floor_gain", 0.0, "classify_floor_gain=0.0 must be > 0, or None"),
-        ("horizon_prior_frac", -1.0, r"horizon_prior_frac=-1.0 must be in \[0, 1\), or None"),
+        ("classify_floor_gain", 0.0, "classify.floor_gain=0.0 must be > 0, or None"),
+        ("horizon_prior_frac", -1.0, r"horizon.prior_frac=-1.0 must be in \[0, 1\), or None"),
         ("temporal_alpha", 1.5, "temporal_alpha=1.5"),
     ],
 )
 def test_new_config_fields_are_validated(field, value, match):
     with pytest.raises(ValueError, match=match):
-        PathFollowerConfig(**{field: value})
+        method_config("thesis", **{field: value})
 
 
 # -- rendered campus frames -------------------------------------------------------------------

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.path_following import PathFollower, PathFollowerConfig
+from pipeline.path_following import PathFollower
 from pipeline.path_following.config import method_config
 from tests.path_refs import (
     ChromaModels,
@@ -85,20 +85,20 @@ def test_shadow_match_validates(kw, match):
 
 @pytest.mark.parametrize(
     ("field", "value", "match"),
-    [("shadow_tolerance", 1.5, "shadow_tolerance=1.5"),
-     ("shadow_min_ratio", 0.5, "shadow_min_ratio=0.5"),
-     ("shadow_max_ratio", 0.9, "shadow_max_ratio=0.9"),
-     ("shadow_min_sum", 800.0, "shadow_min_sum=800.0"),
-     ("shadow_min_blue_shift", 1.0, "shadow_min_blue_shift=1.0")],
+    [("shadow_tolerance", 1.5, r"shadow\.tolerance=1.5"),
+     ("shadow_min_ratio", 0.5, r"shadow\.min_ratio=0.5"),
+     ("shadow_max_ratio", 0.9, r"shadow\.max_ratio=0.9"),
+     ("shadow_min_sum", 800.0, r"shadow\.min_sum=800.0"),
+     ("shadow_min_blue_shift", 1.0, r"shadow\.min_blue_shift=1.0")],
 )
 def test_shadow_config_fields_are_validated(field, value, match):
     with pytest.raises(ValueError, match=match):
-        PathFollowerConfig(**{field: value})
+        method_config("robust", **{field: value})
 
 
 def test_thesis_method_keeps_shadow_matching_off():
-    assert method_config("thesis").shadow_tolerance is None
-    assert method_config("robust").shadow_tolerance > 0.0
+    assert method_config("thesis").classify.shadow is None
+    assert method_config("robust").classify.shadow.tolerance > 0.0
 
 
 # -- rendered frames of the follow course under the changed appearance -------------------------
@@ -199,17 +199,20 @@ def test_same_surface_in_one_light_or_in_sun_and_shade_but_not_another_material(
 
 @pytest.mark.parametrize(
     ("field", "value", "match"),
-    [("shadow_veto_shift", -0.01, "shadow_veto_shift=-0.01"),
-     ("blanket_rows", 1.0, "blanket_rows=1.0"),
-     ("shadow_veto_shift", 0.02, "shadow_veto_shift=0.02 needs shadow_tolerance")],
+    [("shadow_veto_shift", -0.01, r"shadow\.veto_shift=-0.01"),
+     ("blanket_rows", 1.0, r"classify\.blanket_rows=1.0")],
 )
 def test_veto_and_blanket_fields_are_validated(field, value, match):
     with pytest.raises(ValueError, match=match):
-        PathFollowerConfig(**{field: value})
+        method_config("robust", **{field: value})
 
 
 def test_thesis_method_keeps_the_veto_and_the_blanket_test_off():
     thesis = method_config("thesis")
-    assert thesis.shadow_veto_shift is None and thesis.blanket_rows is None
+    assert thesis.classify.shadow is None and thesis.classify.blanket_rows is None
     robust = method_config("robust")
-    assert robust.shadow_veto_shift is not None and robust.blanket_rows is not None
+    assert robust.classify.shadow.veto_shift is not None
+    assert robust.classify.blanket_rows is not None
+    # The veto is part of the shadow test: it cannot be set while the test is off.
+    with pytest.raises(ValueError, match=r"shadow_veto_shift=0\.02 needs shadow matching"):
+        method_config("thesis", shadow_veto_shift=0.02)

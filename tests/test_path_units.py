@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.path_following.config import PathFollowerConfig
+from pipeline.path_following.config import THESIS
 from pipeline.path_following.contour import (
     extract_path_contour,
     middle_points,
@@ -35,18 +35,18 @@ def _models(means, variances, counts, roi=None) -> SegmentModels:
 
 # -- config ------------------------------------------------------------------------------
 def test_config_defaults_follow_the_thesis():
-    cfg = PathFollowerConfig()
-    assert cfg.horizon_stripes == 10
-    assert cfg.graph_k == 140.0
-    assert (cfg.quickshift_sigma, cfg.quickshift_tau) == (2.0, 8.0)
-    assert cfg.mahalanobis_threshold == 1.0
+    cfg = THESIS
+    assert cfg.horizon.stripes == 10
+    assert cfg.segment.graph_k == 140.0
+    assert (cfg.segment.quickshift_sigma, cfg.segment.quickshift_tau) == (2.0, 8.0)
+    assert cfg.path_model.mahalanobis_threshold == 1.0
 
 
 @pytest.mark.parametrize(
     ("field", "value", "match"),
     [
-        ("blur_ksize", 4, "blur_ksize=4 must be 3 or 5"),
-        ("segmenter", "slic", "segmenter='slic' is not known"),
+        ("blur_ksize", 4, "blur.ksize=4 must be 3 or 5"),
+        ("segmenter", "slic", "segment.algorithm='slic' is not known"),
         ("coverage", 1.5, r"coverage=1.5 must be in \[0, 1\)"),
         ("roi_width_frac", 0.0, r"roi_width_frac=0.0 must be in \(0, 1\]"),
         ("merge_floor", (1.0, -1.0, 0.0), "merge_floor="),
@@ -57,7 +57,7 @@ def test_config_defaults_follow_the_thesis():
 )
 def test_config_rejects_bad_values(field, value, match):
     with pytest.raises(ValueError, match=match):
-        PathFollowerConfig(**{field: value})
+        THESIS.override(**{field: value})
 
 
 # -- models ------------------------------------------------------------------------------
@@ -427,7 +427,7 @@ def test_perspective_cut_removes_what_widens_above_a_neck():
     with pytest.raises(ValueError, match=r"widen=1\.0"):
         cut_where_widening(region, 1.0)
     with pytest.raises(ValueError, match=r"widen=0\.5"):
-        PathFollowerConfig(widen=0.5)
+        THESIS.override(widen=0.5)
 
 
 def test_the_inverse_slowdown_slows_for_a_turn_but_never_stops():

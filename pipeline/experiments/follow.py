@@ -282,7 +282,9 @@ class FollowSettings:
         ``"thesis"`` (chapter 4 as written) or ``"robust"`` (with the changes measured on
         real photos, docs/PATHS.md).
     follower : dict
-        Other :class:`PathFollowerConfig` fields, set on top of ``method``.
+        Settings on top of ``method``, by name: ``"stage.field"`` keys
+        (``"segment.algorithm"``) or the flat names of
+        :data:`pipeline.path_following.config.FLAT_KEYS` (``segmenter``, ``opening_ksize``).
     robot : dict
         :class:`robot.config.RobotConfig` fields of the simulated robot and of the
         navigator's profile (default: the ExaBot; ``{"no_load_rpm": 400}`` is the faster
@@ -346,6 +348,7 @@ class FollowSettings:
             raise ValueError(f"acquisition={self.acquisition}: {bad} are not acquisition "
                              f"options; use {', '.join(ACQUISITION_OPTIONS)}")
         self.robot_config()  # validates the profile with the gains set here
+        self.follower_config()  # and the follower's settings, before any run starts
 
     def follower_config(self) -> PathFollowerConfig:
         """Return the segmentation follower's configuration (``method`` and ``follower``)."""

@@ -2,7 +2,8 @@
 
 :class:`PathFollower` runs horizon detection, median blur, segmentation (graph-based or
 Quick shift), segment Gaussian models, the ROI path model, classification, contour
-extraction and the control law; :class:`PathFollowerConfig` holds every threshold.
+extraction and the control law; :class:`PathFollowerConfig` holds every threshold, one
+small config per stage (:mod:`pipeline.path_following.config`).
 :class:`PathNavigator` (built by :func:`make_path_navigator`) is the follower in closed
 loop: the control law on a look-ahead band with the robot profile's gains, behind the
 path-acquisition scan.

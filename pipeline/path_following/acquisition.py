@@ -239,16 +239,7 @@ def band_score(
     m = np.asarray(mask)
     if m.ndim != 2 or min(m.shape) < 2:
         raise ValueError(f"mask has shape {m.shape}; pass an (H, W) path mask, H, W >= 2")
-    if not max_range_m > 0:
-        raise ValueError(f"max_range_m={max_range_m} must be > 0")
-    if not 0 <= min_width_m < max_width_m:
-        raise ValueError(
-            f"min_width_m={min_width_m}, max_width_m={max_width_m}: need 0 <= min < max"
-        )
-    if not width_ratio >= 1:
-        raise ValueError(f"width_ratio={width_ratio} must be >= 1")
-    if width_slope is not None and not width_slope > 0:
-        raise ValueError(f"width_slope={width_slope} must be > 0 (None: no penalty)")
+    _check_band_options(max_range_m, min_width_m, max_width_m, width_ratio, width_slope)
     camera = camera or GroundCamera()
     h, w = m.shape
     edges, lateral = camera.rows(w, h)
@@ -268,15 +259,45 @@ def band_score(
     depth = far - near
     score = float(np.sum(depth[bounded]))
     if width_slope is not None and bounded.sum() >= 2:
-        x, y, wt = near[bounded], width_m[bounded], depth[bounded]
-        dx = x - np.average(x, weights=wt)
-        var = float(np.average(dx * dx, weights=wt))
-        if var > 0:
-            slope = float(np.average(dx * (y - np.average(y, weights=wt)), weights=wt)) / var
-            score *= math.exp(-abs(slope) / width_slope)
+        score *= _width_change_factor(near[bounded], width_m[bounded], depth[bounded],
+                                      width_slope)  # fmt: skip
     footprint = np.abs(lateral[rows, 0] - lateral[rows, w - 1])
     lawn = (first == 0) & (last == w - 1) & (footprint > median)
     return max(score - float(np.sum(depth[lawn])), 0.0)
+
+
+def _check_band_options(
+    max_range_m: float, min_width_m: float, max_width_m: float, width_ratio: float,
+    width_slope: float | None,
+) -> None:
+    """Validate :func:`band_score`'s options; errors name the option, its value and the rule."""
+    if not max_range_m > 0:
+        raise ValueError(f"max_range_m={max_range_m} must be > 0")
+    if not 0 <= min_width_m < max_width_m:
+        raise ValueError(
+            f"min_width_m={min_width_m}, max_width_m={max_width_m}: need 0 <= min < max"
+        )
+    if not width_ratio >= 1:
+        raise ValueError(f"width_ratio={width_ratio} must be >= 1")
+    if width_slope is not None and not width_slope > 0:
+        raise ValueError(f"width_slope={width_slope} must be > 0 (None: no penalty)")
+
+
+def _width_change_factor(
+    near_m: np.ndarray, width_m: np.ndarray, depth_m: np.ndarray, width_slope: float
+) -> float:
+    """Return ``exp(-|slope| / width_slope)``, 1 when the rows all lie at one distance.
+
+    ``slope`` is the depth-weighted least-squares change of the rows' ground width per
+    metre ahead.
+    """
+    dx = near_m - np.average(near_m, weights=depth_m)
+    var = float(np.average(dx * dx, weights=depth_m))
+    if not var > 0:
+        return 1.0
+    slope = float(np.average(dx * (width_m - np.average(width_m, weights=depth_m)),
+                             weights=depth_m)) / var  # fmt: skip
+    return math.exp(-abs(slope) / width_slope)
 
 
 def best_heading(

@@ -217,6 +217,46 @@ def _write_png(path: Path, rgb: np.ndarray) -> None:
     atomic_write_bytes(path, buf.tobytes())
 
 
+def _score_frame(
+    follower: PathFollower, name: str, path: Path, mask_path: Path | None
+) -> tuple[FrameScore, np.ndarray]:
+    """Run the follower on one photograph; return its score and its overlay."""
+    image = _read_rgb(path)
+    follower.reset()  # unrelated photographs: no temporal state carries over
+    result = follower.step(image)
+    iou = expected = ok = None
+    overlay = result.overlay() if mask_path is None else None
+    if mask_path is not None:
+        truth = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE)
+        if truth is None or truth.shape != image.shape[:2]:
+            raise ValueError(
+                f"{mask_path}: mask must be a single-channel PNG of the image's size "
+                f"{image.shape[1]}x{image.shape[0]}"
+            )
+        iou = labelled_iou(result.mask, truth)
+        overlay = result.overlay(notes=[f"IoU {iou:.3f} (labelled rows)"])
+        expected = implied_steering_sign(truth)
+        ok = None if expected == 0 else bool(np.sign(result.w) == expected)
+        contours, _ = cv2.findContours(
+            (truth > 127).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE
+        )
+        cv2.drawContours(overlay, contours, -1, _RED, max(1, image.shape[1] // 320))
+    score = FrameScore(
+        frame=name,
+        labelled=mask_path is not None,
+        iou=None if iou is None else round(iou, 6),
+        v=round(result.v, 6),
+        w=round(result.w, 6),
+        status=result.status,
+        horizon_row=int(result.horizon_row),
+        expected_sign=expected,
+        sign_ok=ok,
+        width=int(image.shape[1]),
+        height=int(image.shape[0]),
+    )
+    return score, overlay
+
+
 def evaluate_dataset(
     follower: PathFollower,
     root: str | Path,
@@ -247,41 +287,8 @@ def evaluate_dataset(
     scores: list[FrameScore] = []
     with task("eval-paths", total=max(len(frames), 1), unit="images") as progress:
         for name, path, mask_path in frames:
-            image = _read_rgb(path)
-            follower.reset()  # unrelated photographs: no temporal state carries over
-            result = follower.step(image)
-            iou = expected = ok = None
-            overlay = result.overlay() if mask_path is None else None
-            if mask_path is not None:
-                truth = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE)
-                if truth is None or truth.shape != image.shape[:2]:
-                    raise ValueError(
-                        f"{mask_path}: mask must be a single-channel PNG of the image's size "
-                        f"{image.shape[1]}x{image.shape[0]}"
-                    )
-                iou = labelled_iou(result.mask, truth)
-                overlay = result.overlay(notes=[f"IoU {iou:.3f} (labelled rows)"])
-                expected = implied_steering_sign(truth)
-                ok = None if expected == 0 else bool(np.sign(result.w) == expected)
-                contours, _ = cv2.findContours(
-                    (truth > 127).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE
-                )
-                cv2.drawContours(overlay, contours, -1, _RED, max(1, image.shape[1] // 320))
-            scores.append(
-                FrameScore(
-                    frame=name,
-                    labelled=mask_path is not None,
-                    iou=None if iou is None else round(iou, 6),
-                    v=round(result.v, 6),
-                    w=round(result.w, 6),
-                    status=result.status,
-                    horizon_row=int(result.horizon_row),
-                    expected_sign=expected,
-                    sign_ok=ok,
-                    width=int(image.shape[1]),
-                    height=int(image.shape[0]),
-                )
-            )
+            score, overlay = _score_frame(follower, name, path, mask_path)
+            scores.append(score)
             if out_dir is not None:
                 _write_png(out_dir / f"{Path(name).stem}.png", overlay)
             progress.advance(note=name)

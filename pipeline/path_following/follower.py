@@ -29,6 +29,7 @@ segment table, the ROI's labels and the mask come back to the host.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 from collections.abc import Callable, Sequence
@@ -314,7 +315,8 @@ class PathFollower:
     Parameters
     ----------
     config : PathFollowerConfig, optional
-        Thresholds and constants (default: the thesis's values).
+        Thresholds and constants, one config per stage (default: the thesis's values,
+        :data:`~pipeline.path_following.config.THESIS`).
     device : str, optional
         Warp device for the kernels (``"cpu"``, ``"cuda:0"``; default: see
         :func:`kernels.device.resolve_device`).
@@ -323,7 +325,7 @@ class PathFollower:
 
     Examples
     --------
-    >>> follower = PathFollower(PathFollowerConfig(segmenter="graph"), device="cpu")
+    >>> follower = PathFollower(method_config("thesis", segmenter="graph"), device="cpu")
     >>> result = follower.step(frame)          # doctest: +SKIP
     >>> result.command, result.status          # doctest: +SKIP
     """
@@ -343,18 +345,16 @@ class PathFollower:
             )
         cfg = self.config
         self.device = resolve_device(device)
-        self.segmenter = resolve_segmenter(cfg.segmenter, self.device)
-        self.blur_backend = resolve_blur(cfg.blur, self.device, self.segmenter)
+        self.segmenter = resolve_segmenter(cfg.segment.algorithm, self.device)
+        self.blur_backend = resolve_blur(cfg.blur.backend, self.device, self.segmenter)
         self._clock = clock
         self._memory: _Memory | None = None
-        self._shadow = None if cfg.shadow_tolerance is None else ShadowParams(
-            tolerance=cfg.shadow_tolerance, min_ratio=cfg.shadow_min_ratio,
-            max_ratio=cfg.shadow_max_ratio, min_sum=cfg.shadow_min_sum,
-            min_blue_shift=cfg.shadow_min_blue_shift, veto_shift=cfg.shadow_veto_shift,
-        )  # fmt: skip
+        shadow = cfg.classify.shadow
+        self._shadow = None if shadow is None else ShadowParams(**dataclasses.asdict(shadow))
+        seg = cfg.segment
         self._frame = DeviceFrame(
-            Scheduler(self.device), blur_ksize=cfg.blur_ksize,
-            quickshift=(cfg.quickshift_sigma, cfg.quickshift_tau, cfg.quickshift_ratio),
+            Scheduler(self.device), blur_ksize=cfg.blur.ksize,
+            quickshift=(seg.quickshift_sigma, seg.quickshift_tau, seg.quickshift_ratio),
         )  # fmt: skip
 
     def reset(self) -> None:
@@ -410,9 +410,10 @@ class PathFollower:
             crop_mask = self._remember(crop_mask, row, path, own_rgb, memory, (h, w))
         t5 = clock()
         t["classify"] = t5 - t4
+        region_cfg = self.config.region
         region = extract_path_contour(
-            crop_mask, self.config.opening_ksize,
-            roi=roi if self.config.region == "roi_overlap" else None, widen=self.config.widen,
+            crop_mask, region_cfg.opening_ksize,
+            roi=roi if region_cfg.select == "roi_overlap" else None, widen=region_cfg.widen,
         )  # fmt: skip
         t6 = clock()
         t["contour"] = t6 - t5
@@ -423,21 +424,20 @@ class PathFollower:
 
     def _horizon(self, frame: np.ndarray, memory: _Memory | None) -> int:
         """Return the crop's first row: the detected horizon, its band and prior, smoothed."""
-        cfg = self.config
+        cfg, alpha = self.config.horizon, self.config.temporal_alpha
         h = frame.shape[0]
-        hz = horizon.horizon_from_row_counts(self._frame.horizon_counts(frame),
-                                             cfg.horizon_stripes)  # fmt: skip
+        hz = horizon.horizon_from_row_counts(self._frame.horizon_counts(frame), cfg.stripes)
         row = int(hz.row)
-        implausible = not cfg.horizon_min_frac * h <= row <= cfg.horizon_max_frac * h
-        if (hz.stripe < 0 or implausible) and cfg.horizon_prior_frac is not None:
-            row = round(cfg.horizon_prior_frac * h)
+        implausible = not cfg.min_frac * h <= row <= cfg.max_frac * h
+        if (hz.stripe < 0 or implausible) and cfg.prior_frac is not None:
+            row = round(cfg.prior_frac * h)
         if memory is not None:
-            row = round(cfg.temporal_alpha * row + (1.0 - cfg.temporal_alpha) * memory.row)
+            row = round(alpha * row + (1.0 - alpha) * memory.row)
         return int(np.clip(row, 0, max(h - cfg.min_crop_rows, 0)))
 
     def _roi(self, crop_rows: int, width: int) -> tuple[int, int, int, int]:
         """Return the ROI rectangle at the bottom centre of the crop, in crop coordinates."""
-        cfg = self.config
+        cfg = self.config.path_model
         roi_h = max(1, round(cfg.roi_height_frac * crop_rows))
         roi_w = max(1, round(cfg.roi_width_frac * width))
         c0 = (width - roi_w) // 2
@@ -445,7 +445,7 @@ class PathFollower:
 
     def _segment(self, row: int, roi: tuple[int, int, int, int]) -> SegmentedCrop:
         """Return the crop's segment statistics (blur and segmentation on the device or host)."""
-        cfg = self.config
+        cfg = self.config.segment
         if self.segmenter == "quickshift":
             return self._frame.segment(row, roi)
 
@@ -458,7 +458,7 @@ class PathFollower:
     def _segment_table(self, crop: SegmentedCrop, roi: tuple[int, int, int, int]) -> SegmentModels:
         """Return the segments' Gaussian models (centre-weighted ROI counts when configured)."""
         segments = SegmentModels.from_stats(crop.stats)
-        if self.config.roi_weighting != "centre":
+        if self.config.path_model.roi_weighting != "centre":
             return segments
         r0, c0, r1, c1 = roi
         weighted = centre_weighted_roi_count(crop.roi_labels, (0, c0, r1 - r0, c1), crop.n_labels)
@@ -466,7 +466,7 @@ class PathFollower:
 
     def _path_model(self, segments: SegmentModels, roi: tuple[int, int, int, int]) -> PathModel:
         """Merge the ROI's segments and keep the models covering more than ``c`` (4.6.2)."""
-        cfg = self.config
+        cfg = self.config.path_model
         return build_path_model(
             segments, (roi[2] - roi[0]) * (roi[3] - roi[1]), merge_floor=cfg.merge_floor,
             coverage=cfg.coverage, threshold=cfg.mahalanobis_threshold,
@@ -482,17 +482,18 @@ class PathFollower:
         Returns the mask, the path model without the models dropped as blankets, and the
         kept models' mean colours.
         """
-        cfg = self.config
-        floor = np.asarray(cfg.classify_floor, dtype=np.float64)
-        if cfg.classify_floor_gain is not None:
+        cfg, distance = self.config.classify, self.config.path_model
+        floor = np.asarray(cfg.floor, dtype=np.float64)
+        if cfg.floor_gain is not None:
             # Floors that follow the ROI's own spread, never below the fixed ones.
-            floor = np.maximum(floor, cfg.classify_floor_gain * roi_spread(path))
+            floor = np.maximum(floor, cfg.floor_gain * roi_spread(path))
         kept = [g for g, k in zip(path.groups, path.kept, strict=True) if k]
         own_rgb = pool_colours(crop.stats.rgb_mean, segments.count, kept)
         classes = _classes(path.models, own_rgb, memory)
         mask, drop = self._frame.classify(
             classes.mean, classes.cov, classes.rgb, floor=floor,
-            threshold=cfg.mahalanobis_threshold, min_saturation_for_hue=cfg.min_saturation_for_hue,
+            threshold=distance.mahalanobis_threshold,
+            min_saturation_for_hue=distance.min_saturation_for_hue,
             shadow=self._shadow, blanket_rows=cfg.blanket_rows,
         )  # fmt: skip
         own = drop[: classes.own]
@@ -521,7 +522,7 @@ class PathFollower:
         region: Any, n_labels: int,
     ) -> PathResult:
         """Return the full-frame result: middle points, control law (4.8), status."""
-        cfg = self.config
+        cfg = self.config.control
         h, w = frame.shape[:2]
         mids = middle_points_of_contour(region.contour)  # = middle_points(region.mask)
         status, reason = self._status(path, region.found, mids.shape[0], h - row)
@@ -547,7 +548,7 @@ class PathFollower:
 
     def _status(self, path: PathModel, found: bool, n_mid: int, crop_rows: int) -> tuple[str, str]:
         """Return ``(status, reason)`` for one frame."""
-        cfg = self.config
+        cfg = self.config.control
         kept = path.models
         if len(kept) == 0:
             return "no_path", "no ROI model covers more than c of the ROI"
