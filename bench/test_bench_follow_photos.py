@@ -79,7 +79,7 @@ def test_follow_frame_cycling_real_photos(benchmark, photos, size, device):
         f"CPU {platform.processor() or platform.machine()} (1 core)")
     benchmark.extra_info.update(
         device=name, warp=wp.__version__, commit=git_commit(), method="robust",
-        segmenter=follower.config.segmenter, photos=len(frames), cycles=CYCLES,
+        segmenter=follower.config.segment.algorithm, photos=len(frames), cycles=CYCLES,
         frame_median_ms=round(1e3 * benchmark.stats.stats.median, 4),
         per_photo_median_ms={k: round(float(np.median(v)), 3) for k, v in per_photo.items()},
     )
