@@ -448,12 +448,13 @@ def test_open_area_estimate_resists_two_misread_frames_before_it_is_kept():
 
 
 class Turning(MaskPath):
-    """Drives straight to ``turn_at_m``, then along an arc of ``radius_m`` (0: on the spot)."""
+    """Drives straight to ``turn_at_m``, then along an arc of ``radius_m``; or, with radius
+    0, turns back on the spot and drives back, turning forward again after ``back_m``."""
 
-    def __init__(self, plant, turn_at_m, radius_m):
+    def __init__(self, plant, turn_at_m, radius_m, back_m=math.inf):
         super().__init__(plant, 1e9)
-        self.turn_at_m, self.radius_m = turn_at_m, radius_m
-        self.travelled, self.last = 0.0, None
+        self.turn_at_m, self.radius_m, self.back_m = turn_at_m, radius_m, back_m
+        self.travelled, self.last, self.phase, self.mark = 0.0, None, "out", 0.0
 
     def step(self, frame, odometry):
         super().step(frame, odometry)
@@ -462,9 +463,21 @@ class Turning(MaskPath):
         self.last = odometry
         if self.travelled < self.turn_at_m:
             return NavigatorOutput(Command(0.3, 0.0), "ok")
-        if self.radius_m == 0:
-            return NavigatorOutput(Command(0.02, 1.0), "ok")  # turns back, creeping
-        return NavigatorOutput(Command(0.3, 0.3 / self.radius_m), "ok")
+        if self.radius_m:
+            return NavigatorOutput(Command(0.3, 0.3 / self.radius_m), "ok")
+        facing_back = math.cos(odometry.theta) < -0.99
+        facing_out = math.cos(odometry.theta) > 0.99
+        if self.phase == "out":
+            self.phase = "turn back"
+        if self.phase == "turn back" and facing_back:
+            self.phase, self.mark = "back", self.travelled
+        if self.phase == "back" and self.travelled - self.mark >= self.back_m:
+            self.phase = "turn out"
+        if self.phase == "turn out" and facing_out:
+            self.phase = "on"
+        if self.phase in ("turn back", "turn out"):
+            return NavigatorOutput(Command(0.02, 1.0), "ok")  # on the spot, creeping
+        return NavigatorOutput(Command(0.3, 0.0), "ok")
 
 
 def test_explorer_ends_the_edge_where_it_turns_back_on_itself():
@@ -474,6 +487,14 @@ def test_explorer_ends_the_edge_where_it_turns_back_on_itself():
     assert log.finished and explorer.phase == "done"
     assert explorer.length_m == pytest.approx(5.0, abs=0.1)  # where the turn began
     assert plant.halted  # stopped there
+
+
+def test_turning_back_and_forward_again_is_a_detour_not_the_end():
+    plant = UnicyclePlant()
+    explorer = Explorer(Turning(plant, 5.0, 0.0, back_m=1.5))  # back 1.5 m, then on
+    run(explorer, plant, rate_hz=5.0, max_time_s=60)
+    assert explorer.phase == "follow" and explorer.length_m is None
+    assert plant.pose.x > 6.0  # past the turn, going on
 
 
 def test_a_hairpin_bend_is_followed_not_taken_for_the_path_turning_back():

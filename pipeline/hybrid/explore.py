@@ -14,7 +14,10 @@ ends there, at the odometric distance of the first frame without a path. And a p
 that ends where the follower still takes the ground under the robot for path makes it
 turn back on itself: once the odometric heading has turned by more than ``turn_back_deg``
 within ``turn_back_m`` of travel (a bend of a path turns far less: the plaza's hairpin, of
-2.5 m radius, turns 46 degrees in 2 m), the edge ends where that turn began.
+2.5 m radius, turns 46 degrees in 2 m) and the robot has followed on for ``confirm_m``
+without facing the old way again, the edge ends where that turn began. (A follower that
+turns at a shadow across the path and comes back to it has made a detour; its length
+stays in the edge's odometric length.)
 """
 
 from __future__ import annotations
@@ -55,6 +58,9 @@ class Explorer:
     turn_back_deg, turn_back_m : float
         Turning by more than ``turn_back_deg`` within ``turn_back_m`` of travel, while
         following, is turning back where the path ended [deg, m].
+    confirm_m : float
+        A turn back counts once the robot has followed on this far without facing the
+        old way again [m]; the edge ends where the turn began.
 
     Notes
     -----
@@ -78,6 +84,7 @@ class Explorer:
         min_edge_m: float = 2.0,
         turn_back_deg: float = 100.0,
         turn_back_m: float = 2.0,
+        confirm_m: float = 3.0,
     ) -> None:
         if not (math.isfinite(min_edge_m) and min_edge_m >= 0):
             raise ValueError(f"min_edge_m={min_edge_m!r} must be >= 0 metres")
@@ -85,10 +92,14 @@ class Explorer:
             raise ValueError(f"turn_back_deg={turn_back_deg!r} must be in (0, 180] degrees")
         if not (math.isfinite(turn_back_m) and turn_back_m > 0):
             raise ValueError(f"turn_back_m={turn_back_m!r} must be > 0 metres")
+        if not (math.isfinite(confirm_m) and confirm_m >= 0):
+            raise ValueError(f"confirm_m={confirm_m!r} must be >= 0 metres")
         self.min_edge_m = float(min_edge_m)
         self.turn_back_rad = math.radians(turn_back_deg)
         self.turn_back_m = float(turn_back_m)
+        self.confirm_m = float(confirm_m)
         self._headings: list[tuple[float, float]] = []  # (distance, heading) while following
+        self._turn: tuple[float, float, float] | None = None  # began, heading before, seen
         self._ended_m: float | None = None
         self.nav = path_navigator
         self.source, self.target, self.edge = source, target, edge
@@ -151,10 +162,13 @@ class Explorer:
                                {**self._info(), "inner": out.info})
 
     def _turned_back(self, theta: float) -> float | None:
-        """Where a turn back began [m], once the heading turned past the limit; else None.
+        """Where a confirmed turn back began [m]; None while there is none (yet).
 
-        The heading is unwrapped along the way, so the turn is the net rotation over the
-        last ``turn_back_m`` of travel, not an angle folded into (-180, 180].
+        The heading is unwrapped along the way, so a turn is the net rotation over the
+        last ``turn_back_m`` of travel, not an angle folded into (-180, 180]. A turn back
+        is confirmed once the robot has followed on for ``confirm_m`` without turning
+        forward again: a follower that turned at a shadow across the path and comes back
+        to it has made a detour, not found the path's end.
         """
         if self._headings:
             last = self._headings[-1][1]
@@ -162,6 +176,15 @@ class Explorer:
         self._headings.append((self.distance_m, theta))
         while self.distance_m - self._headings[0][0] > self.turn_back_m:
             self._headings.pop(0)
+        if self._turn is not None:
+            began, before, seen_at = self._turn
+            if abs(math.remainder(theta - before, math.tau)) < 0.5 * math.pi:
+                # facing the old way again (either way round): a detour; the turn
+                # forward is not a new turn back, so the window starts afresh
+                self._turn = None
+                self._headings = [(self.distance_m, theta)]
+                return None
+            return began if self.distance_m - seen_at >= self.confirm_m else None
         start = self._headings[0][1]
         if abs(theta - start) <= self.turn_back_rad:
             return None
@@ -171,7 +194,8 @@ class Explorer:
         for d, h in self._headings:
             if abs(h - start) <= 0.1 * self.turn_back_rad:
                 began = d
-        return began
+        self._turn = (began, start, self.distance_m)
+        return None
 
     def _info(self) -> dict[str, Any]:
         info: dict[str, Any] = {"phase": self.phase, "distance_m": self.distance_m,
