@@ -162,10 +162,14 @@ def test_cobs_vectors(data, encoded):
 def test_cobs_errors():
     e = error_of(cobs_decode, b"\x05\x01\x02")
     assert (e.kind, e.detail, e.frame) == ("cobs", "code 5 at 0 overruns 3 bytes", b"\x05\x01\x02")
+    # a zero as the next code, and a zero inside a block
     e = error_of(cobs_decode, b"\x02\x01\x00")
-    assert (e.kind, e.detail) == ("cobs", "zero byte inside a COBS block")
-    e = error_of(cobs_decode, b"\x03\x00\x01")
-    assert (e.kind, e.detail) == ("cobs", "zero byte inside a COBS block")
+    assert (e.kind, e.detail, e.frame) == ("cobs", "zero byte inside a COBS block",
+                                           b"\x02\x01\x00")
+    e = error_of(cobs_decode, bytearray(b"\x03\x00\x01"))
+    assert (e.kind, e.detail, e.frame) == ("cobs", "zero byte inside a COBS block",
+                                           b"\x03\x00\x01")
+    assert type(e.frame) is bytes
     assert str(e) == "cobs: zero byte inside a COBS block"
     # a code that ends exactly at the end is fine
     assert cobs_decode(b"\x03\x01\x02") == b"\x01\x02"
@@ -398,8 +402,10 @@ def test_version_errors(version, shown):
 def test_type_and_length_errors():
     e = error_of(decode_frame, raw(1, 8, 0x42))
     assert (e.kind, e.detail, e.seq) == ("type", "unknown message type 0x42", 8)
+    assert e.frame == raw(1, 8, 0x42)
     e = error_of(decode_frame, raw(1, 8, 0x80))
     assert (e.kind, e.detail, e.seq) == ("length", "Ack payload is 0 bytes, expected 1", 8)
+    assert e.frame == raw(1, 8, 0x80)
     e = error_of(decode_frame, raw(1, 8, 0x02, b"\x00"))
     assert e.detail == "Stop payload is 1 bytes, expected 0"
 
