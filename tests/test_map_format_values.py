@@ -499,6 +499,8 @@ def test_sealed_golden_body_is_the_golden_file():
     (13, "Descriptor:\t" + "0" * 31 + "2", "line 17 (segment 0, landmark 0): descriptor must "
      "be 32 characters 0/1, got 32 characters"),
     (0, "Name golden", "line 4 (header): expected 'Name', found 'Name golden'"),
+    (13, "Descripter:\t" + "0" * 32, "line 17 (segment 0, landmark 0): expected "
+     "'Descriptor', found 'Descripter:\\t" + "0" * 32 + "'"),
 ])
 def test_text_errors_name_line_record_and_problem(index, new, problem):
     assert message(loads_text, edited(index, new), "t.txt") == f"map file t.txt: {problem}"
@@ -674,6 +676,21 @@ def test_version_1_text_variants(caplog):
     )
 
 
+def test_version_1_text_errors_name_the_file_line_and_record():
+    v1 = (FIXTURES / "golden_v1.txt").read_text(encoding="utf-8")
+    assert v1.startswith(f"{TITLE}\nFormat version:\t1\nName:\tgolden\n")
+    # a blank first line: the version 1 reader, which tolerates it, reads this head
+    text = "\n" + v1.replace("Format version:\t1", "Format version:\tone")
+    assert message(loads_text, text, "v1.txt") == (
+        "map file v1.txt: line 3 (header): 'Format version' expects 1 int value(s), got 'one'"
+    )
+    # the segment's own check, after the parser's, still names the file
+    text = v1.replace("Initial turn and length:\t0.0, 2.5", "Initial turn and length:\t0.0, -1.0")
+    assert message(loads_text, text, "v1.txt") == (
+        "map file v1.txt: segment 0: alpha=0.0, s=-1.0: both finite and s >= 0"
+    )
+
+
 def test_strict_head_with_version_1_reads_as_version_1(caplog):
     v1 = (FIXTURES / "golden_v1.txt").read_text(encoding="utf-8")
     assert v1.startswith(f"{TITLE}\nFormat version:\t1\n")
@@ -715,6 +732,13 @@ def test_writers_refuse_image_sizes(size):
         with pytest.raises(ValueError, match=rf"^image_size=\({size[0]}, {size[1]}\) must be "
                            r"\(width, height\) in 1\.\.65536 pixels$"):
             dump(route)
+
+
+@pytest.mark.parametrize("size", [(1, 1), (65536, 65536), (1, 65536)])
+def test_writers_accept_image_sizes_at_their_bounds(size):
+    route = Route([one_landmark_segment()], scheme="s", image_size=size, name="m")
+    assert loads_binary(dumps_binary(route)).image_size == size
+    assert loads_text(dumps_text(route)).image_size == size
 
 
 def test_writers_accept_the_largest_image_and_descriptor():
@@ -830,6 +854,15 @@ def test_loads_map_detects_the_format_from_the_magic():
     assert message(loads_map, data, "p", format="text").startswith(
         "map file p: byte "
     )
+
+
+def test_load_map_takes_the_format_it_is_given(tmp_path):
+    binary, text = FIXTURES / "golden_v2.lmap", FIXTURES / "golden_v2.txt"
+    assert message(load_map, text, format="binary") == (
+        f"map file {text}: header: not an exanav binary landmark map (bad magic)"
+    )
+    assert message(load_map, binary, format="text").startswith(f"map file {binary}: ")
+    assert load_map(binary, format="binary").equals(load_map(text, format="text"))
 
 
 def test_missing_file_is_file_not_found(tmp_path):
