@@ -492,6 +492,8 @@ def test_sealed_golden_body_is_the_golden_file():
      "needs 0 <= f <= g, got f=2.0, g=1.0"),
     (12, "First and last visible distance:\t-0.5, 1.0", "line 16 (segment 0, landmark 0): "
      "needs 0 <= f <= g, got f=-0.5, g=1.0"),
+    (12, "First and last visible distance:\t0.5, inf", "line 16 (segment 0, landmark 0): "
+     "'First and last visible distance' has a non-finite value '0.5, inf'"),
     (13, "Descriptor:\t" + "0" * 31, "line 17 (segment 0, landmark 0): descriptor must be 32 "
      "characters 0/1, got 31 characters"),
     (13, "Descriptor:\t" + "0" * 33, "line 17 (segment 0, landmark 0): descriptor must be 32 "
