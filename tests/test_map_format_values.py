@@ -501,6 +501,8 @@ def test_sealed_golden_body_is_the_golden_file():
     (13, "Descriptor:\t" + "0" * 31 + "2", "line 17 (segment 0, landmark 0): descriptor must "
      "be 32 characters 0/1, got 32 characters"),
     (0, "Name golden", "line 4 (header): expected 'Name', found 'Name golden'"),
+    (3, "Descriptr:\tbinary, 4", "line 7 (header): expected 'Descriptor', found "
+     "'Descriptr:\\tbinary, 4'"),
     (13, "Descripter:\t" + "0" * 32, "line 17 (segment 0, landmark 0): expected "
      "'Descriptor', found 'Descripter:\\t" + "0" * 32 + "'"),
 ])
@@ -596,6 +598,49 @@ def test_blank_lines_in_the_body_are_skipped():
     body = golden_body()
     spaced = [*body[:5], "", "   ", *body[5:], ""]
     assert loads_text(seal(spaced)).equals(loads_text(seal(body)))
+
+
+LONG = "x" * 59 + "yz"  # 61 characters: an excerpt keeps the first 60
+
+
+@pytest.mark.parametrize(("index", "new", "problem"), [
+    (2, "Image size:\t" + LONG, f"line 6 (header): 'Image size' expects 2 int value(s), got "
+     f"{LONG[:60]!r}"),
+    (6, "Initial turn and length:\tinf, 1." + "0" * 60, "line 10 (segment 0): 'Initial turn "
+     f"and length' has a non-finite value {('inf, 1.' + '0' * 60)[:60]!r}"),
+    (3, "Descriptor:\t" + LONG, "line 7 (header): 'Descriptor' must be 'binary, D' or "
+     f"'float32, D' with D in 1..4096, got {LONG[:60]!r}"),
+])
+def test_text_errors_quote_at_most_60_characters(index, new, problem):
+    assert message(loads_text, edited(index, new), "t.txt") == f"map file t.txt: {problem}"
+
+
+def test_head_and_trailing_text_errors_quote_at_most_60_characters():
+    body = "\n".join(golden_body()) + "\n"
+    version = f"Format version:\t{LONG}"
+    assert message(loads_text, f"{TITLE}\n{version}\nBody CRC-32:\t0\n{body}", "t") == (
+        f"map file t: line 2: damaged version line {version[:60]!r}"
+    )
+    crc_line = f"Body CRC-32:\t{LONG}"
+    assert message(loads_text, f"{TITLE}\nFormat version:\t2\n{crc_line}\n{body}", "t") == (
+        "map file t: line 3: expected 'Body CRC-32:<tab><8 lowercase hex digits>', got "
+        f"{crc_line[:60]!r}"
+    )
+    assert message(loads_text, seal([*golden_body(), LONG]), "t").endswith(
+        f": unexpected text after the last segment: {LONG[:60]!r}"
+    )
+
+
+def test_one_blank_line_before_a_key_is_skipped():
+    body = golden_body()
+    assert loads_text(seal([*body[:1], "", *body[1:]])).equals(loads_text(seal(body)))
+
+
+def test_values_may_hold_colons():
+    route = Route([one_landmark_segment()], scheme="star:brief", image_size=(320, 240),
+                  name="a:b")
+    back = loads_text(dumps_text(route))
+    assert (back.name, back.scheme) == ("a:b", "star:brief")
 
 
 def test_text_after_the_last_segment():
