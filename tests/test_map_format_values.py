@@ -476,6 +476,8 @@ def test_sealed_golden_body_is_the_golden_file():
     (6, "Initial turn and length:\tinf, 1.0", "line 10 (segment 0): 'Initial turn and "
      "length' has a non-finite value 'inf, 1.0'"),
     (7, "Landmarks:\t99", "line 11 (segment 0): 'Landmarks' is 99, which is not in 0..4"),
+    (8, "Landmark 1:", "line 12 (segment 0, landmark 0): expected 'Landmark 0', found "
+     "'Landmark 1:'"),
     (9, "Detections:\t0\tk", "line 13 (segment 0, landmark 0): 'Detections' is 0, which is "
      "not in 1..2147483647"),
     (9, "Detections:\t2147483648\tk", "line 13 (segment 0, landmark 0): 'Detections' is "
