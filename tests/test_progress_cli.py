@@ -143,10 +143,17 @@ def test_experiment_hybrid_mc_counts_the_teach_and_every_replay(capsys) -> None:
         assert any(f"path-first run {run} loop 1/1" in line for line in lines), lines
 
 
-def test_experiment_explore_counts_its_paths(capsys) -> None:
+def test_experiment_explore_counts_its_paths(capsys, monkeypatch) -> None:
+    import functools
+
+    import pipeline.progress
     from pipeline.experiments.explore import area_entry_m
     from pipeline.experiments.follow import path_line
     from robot.sim.world import build_world
+
+    # a line every 10 s would leave a run this short without one: write them at once
+    monkeypatch.setattr(pipeline.progress, "Reporter",
+                        functools.partial(pipeline.progress.Reporter, interval_s=1e-3))
 
     world = build_world("plaza")
     s0, s1 = area_entry_m(world, path_line(world, "loop path"))
