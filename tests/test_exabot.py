@@ -409,8 +409,11 @@ def test_firmware_sim_cli_in_real_time(mode, tmp_path):
         assert main(["keygen", str(key_file)]) == 0
         key = load_key(key_file)
         args += ["127.0.0.1:0", "--key", str(key_file)]
+    # a suite started in the background of a script inherits SIGINT ignored, and so would
+    # the board; give it the default so that SIGINT is its Ctrl-C, however pytest was run
     proc = subprocess.Popen(
-        args, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        args, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         where = proc.stdout.readline().strip()
