@@ -517,6 +517,18 @@ def loads_binary(data: bytes, path: str = "<bytes>", *, checked: bool = False) -
                  name=header["name"])
 
 
+def loads_strict_json(raw: bytes) -> Any:
+    """Parse UTF-8 JSON refusing what a map file never holds: repeated keys, NaN, Infinity.
+
+    Raises
+    ------
+    UnicodeDecodeError, ValueError, RecursionError
+        As :func:`json.loads`, and ValueError naming a repeated key or a non-JSON constant.
+    """
+    return json.loads(raw.decode("utf-8"), object_pairs_hook=_no_duplicates,
+                      parse_constant=_no_constants)
+
+
 def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict:
     out = {}
     for key, value in pairs:
@@ -537,9 +549,7 @@ def _binary_header(raw: bytes, path: str) -> dict:
         return MapFormatError(path, "header", problem)
 
     try:
-        header = json.loads(
-            raw.decode("utf-8"), object_pairs_hook=_no_duplicates, parse_constant=_no_constants
-        )
+        header = loads_strict_json(raw)
     except (UnicodeDecodeError, ValueError, RecursionError) as exc:
         raise bad(f"damaged JSON header ({exc})") from None
     if not isinstance(header, dict) or sorted(header) != sorted(_HEADER_KEYS):

@@ -61,7 +61,7 @@ from pathlib import Path, PurePosixPath
 from typing import Any
 
 from maps.atomic import atomic_write_bytes
-from maps.io import BINARY_SUFFIX, MapFormatError, dumps_binary, loads_binary
+from maps.io import BINARY_SUFFIX, MapFormatError, dumps_binary, loads_binary, loads_strict_json
 from maps.topological import Edge, Node, Step, TopologicalMap
 
 __all__ = [
@@ -305,19 +305,6 @@ class _Body:
         return float(value)
 
 
-def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict:
-    out = {}
-    for key, value in pairs:
-        if key in out:
-            raise ValueError(f"duplicate key {key!r}")
-        out[key] = value
-    return out
-
-
-def _no_constants(token: str) -> None:
-    raise ValueError(f"{token} is not a number JSON allows")
-
-
 def _read_body(data: bytes, path: str) -> Any:
     """Check the two header lines and the CRC; return the parsed JSON body."""
     first = data.find(b"\n")
@@ -355,9 +342,7 @@ def _read_body(data: bytes, path: str) -> Any:
             f"checksum mismatch: the {len(body)}-byte JSON body is damaged or truncated",
         )
     try:
-        return json.loads(
-            body.decode("utf-8"), object_pairs_hook=_no_duplicates, parse_constant=_no_constants
-        )
+        return loads_strict_json(body)
     except (UnicodeDecodeError, ValueError) as exc:
         raise MapFormatError(path, "body", f"not valid JSON ({exc})") from None
 
