@@ -488,17 +488,11 @@ class ChromaModels:
         groups : list of ndarray of int
             Segment labels of each model (empty groups give black).
         """
-        rgb = np.asarray(rgb_mean, dtype=np.float64)
-        n = np.asarray(count, dtype=np.float64)
-        out = np.zeros((len(groups), 3))
-        for m, g in enumerate(groups):
-            if len(g) == 0:
-                continue
-            ng = n[g]
-            total = ng.sum()
-            if total > 0:
-                out[m] = (ng[:, None] * rgb[g]).sum(axis=0) / total
-        return cls(out)
+        # the product's pooling (host code, no kernel twin needed): the tests' fixed
+        # values then check it
+        from pipeline.path_following.model import pool_colours
+
+        return cls(pool_colours(rgb_mean, count, groups))
 
     def concat(self, other: ChromaModels) -> ChromaModels:
         """Return this model's rows, then ``other``'s."""
