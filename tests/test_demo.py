@@ -20,7 +20,7 @@ from maps.store import MapStore
 from pipeline.cli import build_parser, main
 from pipeline.demo.plots import PlotLine, image_strip, trajectory_plot
 from pipeline.demo.report import FILES, latency_medians
-from pipeline.demo.session import DemoSettings, check_route, route_start
+from pipeline.demo.session import DemoSettings, check_route
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -175,7 +175,7 @@ def test_the_campus_demo_route_is_a_short_closed_hybrid_loop_starting_on_its_pat
     assert kinds == ["edge", "node", "edge", "node"]  # path, turn, path, plaza
     assert route.primitives[0].source == route.primitives[-1].name  # closed
     assert route.length_m < 40  # 3 loops and the teach fit the 3-minute budget
-    start = route_start(route)
+    start = route.start_pose
     world = build_world("campus")
     assert world.on_path(start.x, start.y)
     last = np.asarray(route.primitives[-1].waypoints[-1])

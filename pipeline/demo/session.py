@@ -38,7 +38,6 @@ __all__ = [
     "Taught",
     "check_route",
     "replay_phase",
-    "route_start",
     "teach_phase",
 ]
 
@@ -80,17 +79,6 @@ class DemoSettings:
         return HybridSettings(world=self.world, route=self.route, loops=self.loops,
                               start_right_m=self.start_right_m, landmark_only=False,
                               edge_end=self.edge_end)
-
-
-def route_start(route: Any) -> Pose2D:
-    """Return where a route starts: its first waypoint, facing the second.
-
-    Parameters
-    ----------
-    route : robot.sim.world.Route
-        A route of at least two distinct waypoints.
-    """
-    return route.start_pose
 
 
 def check_route(settings: DemoSettings) -> Any:
@@ -230,7 +218,7 @@ def teach_phase(settings: DemoSettings, *, device: str | None,
     """
     t0 = time.perf_counter()
     route = check_route(settings)
-    start = route_start(route)
+    start = route.start_pose
     sim = make_sim(settings.world, 1000 * settings.seed + 1, device, start=start)
     recorder = _Recorder()
     sinks = [recorder] if view is None else [recorder, view.run_sink()]
