@@ -1,7 +1,8 @@
 """Fuzzing every reader of files from outside: landmark maps (text and binary), hybrid
 manifests, world files and dataset directories. Only the documented errors come out
-(MapFormatError; ValueError or FileNotFoundError for worlds and datasets), and no input
-makes a reader hang."""
+(MapFormatError; ValueError or FileNotFoundError for worlds and datasets), no input
+makes a reader hang, and none makes it allocate more than a few MiB (a header that claims
+a huge count must be refused before anything of that size is allocated)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import json
 import logging
 import signal
 import struct
+import tracemalloc
 import zlib
 from collections.abc import Iterator
 from pathlib import Path
@@ -29,6 +31,9 @@ from robot.sim.world import WORLD_DIR, load_world, parse_world
 
 FIXTURES = Path(__file__).parent / "fixtures" / "maps"
 _SLOW_S = 5  # [s] far beyond any honest parse of these small inputs
+# Far beyond what an honest parse of these inputs (< 1 KiB, or a few small images for the
+# dataset loaders) needs: a reader that trusts a count from the file allocates GiBs.
+_MAX_PEAK_BYTES = 32 * 2**20
 
 
 @contextlib.contextmanager
@@ -41,10 +46,32 @@ def _no_hang(seconds: int = _SLOW_S) -> Iterator[None]:
     previous = signal.signal(signal.SIGALRM, alarm)
     signal.alarm(seconds)
     try:
-        yield
+        with _bounded_memory():
+            yield
     finally:
         signal.alarm(0)
         signal.signal(signal.SIGALRM, previous)
+
+
+@contextlib.contextmanager
+def _bounded_memory(limit: int = _MAX_PEAK_BYTES) -> Iterator[None]:
+    """Fail if the block's Python and NumPy allocations peak above ``limit`` bytes.
+
+    NumPy reports its array buffers to tracemalloc, so an array sized from a field of
+    the input counts too. Only what the block allocates counts (the peak is reset).
+    """
+    started = not tracemalloc.is_tracing()
+    if started:
+        tracemalloc.start()
+    tracemalloc.reset_peak()
+    base = tracemalloc.get_traced_memory()[0]
+    try:
+        yield
+    finally:
+        peak = tracemalloc.get_traced_memory()[1] - base
+        if started:
+            tracemalloc.stop()
+    assert peak <= limit, f"the reader allocated {peak / 2**20:.1f} MiB (> {limit / 2**20:.0f})"
 
 
 @pytest.fixture(autouse=True)
@@ -261,3 +288,12 @@ def test_fuzz_inputs_include_a_valid_map():
     text = "\n".join(_V2_TEXT) + "\n"
     assert loads_map(text.encode(), "golden").name == "golden"
     assert dumps_text(loads_map(text.encode())) == text
+
+
+def test_memory_bound_catches_an_allocation_sized_from_the_input():
+    """The bound is live: an array sized by a claimed count (here 40 MiB) fails it."""
+    claimed = 40 * 2**20
+    with pytest.raises(AssertionError, match=r"allocated 40\.0 MiB"), _bounded_memory():
+        np.ones(claimed, np.uint8)
+    with _bounded_memory():  # and a small honest parse passes
+        np.ones(2**20, np.uint8)
