@@ -7,29 +7,48 @@ from the first labelled row (the first row holding path in the mask) down, and t
 steering sign a mask implies is the sign opposite to the mean of (row middle point -
 width / 2) over its rows with path, when that mean exceeds 5 % of the width (REP-103:
 w > 0 turns left); otherwise the mask implies no sign.
+
+:func:`cross_validate_paths` scores a grid of follower settings (:class:`Candidate`) on
+the labelled photographs and cross-validates choosing among them by leave-one-source-out
+(:func:`pipeline.evaluation.cross_validation.leave_one_group_out`): photographs of one
+source (one place, one camera) are alike, so a setting chosen on them is scored on the
+other sources only. A photograph's source is :func:`photo_source` of its name unless a
+groups file (:func:`read_groups`) says otherwise.
 """
 
 from __future__ import annotations
 
+import json
 import logging
-from dataclasses import asdict, dataclass
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from maps.atomic import atomic_write_bytes, atomic_write_text
+from pipeline.evaluation.cross_validation import CVResult, leave_one_group_out
+from pipeline.path_following.config import PathFollowerConfig, method_config
 from pipeline.path_following.contour import middle_points
 from pipeline.path_following.follower import PathFollower
 from pipeline.progress import task
 
 __all__ = [
+    "Candidate",
     "EvalReport",
     "FrameScore",
+    "PathsCVReport",
+    "cross_validate_paths",
+    "default_candidates",
     "evaluate_dataset",
     "find_frames",
     "implied_steering_sign",
     "labelled_iou",
+    "photo_source",
+    "read_candidates",
+    "read_groups",
 ]
 
 _log = logging.getLogger(__name__)
@@ -292,19 +311,451 @@ def evaluate_dataset(
             if out_dir is not None:
                 _write_png(out_dir / f"{Path(name).stem}.png", overlay)
             progress.advance(note=name)
-    ious = [s.iou for s in scores if s.iou is not None]
-    signs = [s.sign_ok for s in scores if s.sign_ok is not None]
-    report = EvalReport(
-        mean_iou=float(np.mean(ious)) if ious else float("nan"),
-        sign_accuracy=float(np.mean(signs)) if signs else float("nan"),
-        frames=scores,
-        method=method,
-    )
+    report = _report(scores, method)
     if out_dir is not None:
-        import json
-
         atomic_write_text(out_dir / "report.json", json.dumps(report.to_json(), indent=1))
         atomic_write_text(
             out_dir / "report.md", f"# Path detection: {method}\n\n{report.table()}\n"
         )
     return report
+
+
+def _report(scores: list[FrameScore], method: str) -> EvalReport:
+    """Return the report of ``scores``: the means over the frames that have them."""
+    ious = [s.iou for s in scores if s.iou is not None]
+    signs = [s.sign_ok for s in scores if s.sign_ok is not None]
+    return EvalReport(
+        mean_iou=float(np.mean(ious)) if ious else float("nan"),
+        sign_accuracy=float(np.mean(signs)) if signs else float("nan"),
+        frames=scores,
+        method=method,
+    )
+
+
+def photo_source(name: str) -> str:
+    """Return the source (place) of a photograph: its file stem up to the first ``_``.
+
+    ``freiburg_nb3.png`` -> ``freiburg``, ``umd_corridor_A00001.png`` -> ``umd``; a stem
+    without ``_`` is its own source.
+    """
+    return Path(name).stem.split("_", 1)[0]
+
+
+def read_groups(path: str | Path) -> dict[str, str]:
+    """Read a groups file: one ``NAME SOURCE`` per line (``#`` starts a comment).
+
+    ``NAME`` is a photograph's file name or stem; photographs it does not name keep
+    :func:`photo_source`. Returns ``{NAME: SOURCE}`` as written.
+
+    Raises
+    ------
+    ValueError
+        For a line that is not two words, or a name given twice.
+    OSError
+        If the file cannot be read.
+    """
+    out: dict[str, str] = {}
+    text = Path(path).read_text(encoding="utf-8")
+    for number, line in enumerate(text.splitlines(), start=1):
+        words = line.split("#", 1)[0].split()
+        if not words:
+            continue
+        if len(words) != 2:
+            raise ValueError(
+                f"groups file {path}, line {number}: {line.strip()!r} must be 'NAME SOURCE' "
+                "(a photograph's file name and its source, separated by spaces)"
+            )
+        name, source = words
+        if name in out:
+            raise ValueError(f"groups file {path}, line {number}: {name!r} is given twice")
+        out[name] = source
+    return out
+
+
+def _sources(names: Sequence[str], overrides: Mapping[str, str] | None) -> dict[str, str]:
+    """Return every photograph's source: ``overrides`` by name or stem, else the prefix."""
+    given = dict(overrides or {})
+    out = {}
+    for name in names:
+        key = name if name in given else Path(name).stem
+        out[name] = given.pop(key, None) or photo_source(name)
+    if given:
+        unknown = sorted(given)[0]
+        raise ValueError(
+            f"groups names {unknown!r}, which is no labelled photograph of the dataset; "
+            f"use a file name or stem of images/ ({', '.join(names[:3])}, ...)"
+        )
+    return out
+
+
+def _tupled(value: object) -> object:
+    """JSON lists as tuples (a config's floors are tuples)."""
+    return tuple(_tupled(v) for v in value) if isinstance(value, list) else value
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A follower setting to score: a preset with overrides by name.
+
+    Attributes
+    ----------
+    name : str
+        Label in tables and JSON.
+    method : str
+        Preset (``"thesis"`` or ``"robust"``, :data:`.config.PRESETS`).
+    overrides : dict
+        Settings on top, as :meth:`.PathFollowerConfig.override` takes them
+        (``"stage.field"`` keys or flat names).
+    """
+
+    name: str
+    method: str
+    overrides: dict[str, object] = field(default_factory=dict)
+
+    def config(self, segmenter: str | None = None) -> PathFollowerConfig:
+        """Return the configuration; ``segmenter`` applies unless the overrides set one.
+
+        Raises
+        ------
+        ValueError
+            For an unknown method or setting, or a value a stage rejects.
+        """
+        changes = dict(self.overrides)
+        if segmenter is not None and not {"segmenter", "segment.algorithm"} & set(changes):
+            changes["segmenter"] = segmenter
+        return method_config(self.method, **changes)
+
+    @classmethod
+    def from_json(cls, name: str, obj: object, *, default_method: str, where: str) -> Candidate:
+        """Build a candidate from a JSON object of overrides (``"method"`` picks the preset).
+
+        Raises
+        ------
+        ValueError
+            Naming ``where`` and the candidate, when ``obj`` is no object or a setting is
+            refused.
+        """
+        if not name:
+            raise ValueError(f"{where}: a candidate needs a name")
+        if not isinstance(obj, dict):
+            raise ValueError(
+                f"{where}: candidate {name!r} must be a JSON object of settings "
+                f'(e.g. {{"method": "robust", "path_model.coverage": 0.2}}); got {obj!r}'
+            )
+        overrides = {k: _tupled(v) for k, v in obj.items() if k != "method"}
+        method = obj.get("method", default_method)
+        candidate = cls(name, str(method), overrides)
+        try:
+            candidate.config()
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{where}: candidate {name!r}: {exc}") from None
+        return candidate
+
+
+def _no_repeats(pairs: list[tuple[str, object]]) -> dict[str, object]:
+    keys = [k for k, _ in pairs]
+    repeated = sorted({k for k in keys if keys.count(k) > 1})
+    if repeated:
+        raise ValueError(f"{repeated[0]!r} is given twice")
+    return dict(pairs)
+
+
+def read_candidates(path: str | Path, *, default_method: str = "robust") -> list[Candidate]:
+    """Read a candidates file: a JSON object ``{NAME: {settings}, ...}``, in file order.
+
+    Each value is an object of :meth:`.PathFollowerConfig.override` settings, with an
+    optional ``"method"`` (default ``default_method``), e.g.
+    ``{"robust": {}, "wide ROI": {"path_model.roi_width_frac": 0.3}}``.
+
+    Raises
+    ------
+    ValueError
+        For a file that is not such an object (the message names the file and the fault).
+    OSError
+        If the file cannot be read.
+    """
+    where = f"candidates file {path}"
+    text = Path(path).read_text(encoding="utf-8")
+    try:
+        obj = json.loads(text, object_pairs_hook=_no_repeats)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{where}: not JSON ({exc.msg} at line {exc.lineno})") from None
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+    if not isinstance(obj, dict) or not obj:
+        raise ValueError(
+            f"{where}: must be a non-empty JSON object of candidates, "
+            '{"NAME": {"stage.field": value, ...}, ...}'
+        )
+    return [
+        Candidate.from_json(name, value, default_method=default_method, where=where)
+        for name, value in obj.items()
+    ]
+
+
+def _std_floor(h_deg: float, s: float, v: float) -> tuple[float, float, float]:
+    return (h_deg**2, s**2, v**2)
+
+
+#: The default grid's variations of the robust preset: one knob at a time, one step each
+#: way (the steps of bench/results/paths-history.md where it tried them).
+_ROBUST_STEPS: tuple[dict[str, object], ...] = (
+    {"classify.floor": _std_floor(25.0, 0.12, 0.16)},
+    {"classify.floor": _std_floor(40.0, 0.17, 0.21)},
+    {"classify.floor_gain": None},
+    {"classify.floor_gain": 1.0},
+    {"classify.floor_gain": 4.0},
+    {"path_model.mahalanobis_threshold": 0.5},
+    {"path_model.mahalanobis_threshold": 2.0},
+    {"path_model.coverage": 0.05},
+    {"path_model.coverage": 0.2},
+    {"horizon.max_frac": 0.25, "horizon.prior_frac": 0.25},
+    {"horizon.max_frac": 0.45, "horizon.prior_frac": 0.45},
+    {"path_model.roi_width_frac": 0.3},
+    {"region.widen": None},
+    {"region.widen": 2.0},
+    {"classify.shadow.tolerance": None},
+    {"classify.blanket_rows": None},
+)
+
+
+def _label(value: object) -> str:
+    if isinstance(value, tuple):
+        return "(" + ", ".join(f"{v:g}" for v in value) + ")"
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def default_candidates(method: str = "robust") -> list[Candidate]:
+    """Return the default grid of :func:`cross_validate_paths` (18 candidates).
+
+    ``method``'s preset comes first, then the other preset, then the robust preset with
+    one knob moved one step each way (:data:`_ROBUST_STEPS`).
+
+    The first candidate is the default that ties fall back to and the in-sample
+    baseline of :class:`PathsCVReport`.
+    """
+    if method not in ("thesis", "robust"):
+        raise ValueError(f"method={method!r} is not known; use thesis or robust")
+    other = "thesis" if method == "robust" else "robust"
+    out = [Candidate(method, method), Candidate(other, other)]
+    for step in _ROBUST_STEPS:
+        name = "robust " + " ".join(f"{k}={_label(v)}" for k, v in step.items())
+        out.append(Candidate(name, "robust", dict(step)))
+    return out
+
+
+def _mean(values: Iterable[float]) -> float:
+    vals = list(values)
+    return math.fsum(vals) / len(vals) if vals else float("nan")
+
+
+@dataclass(frozen=True)
+class PathsCVReport:
+    """Leave-one-source-out cross-validation of a candidate grid (:func:`cross_validate_paths`).
+
+    Attributes
+    ----------
+    candidates : tuple of Candidate
+        The grid, in order; the first is the default (the in-sample baseline).
+    reports : dict of str to EvalReport
+        Every candidate's scores on the labelled photographs, by candidate name.
+    segmenters : dict of str to str
+        The segmenter each candidate ran with.
+    groups : dict of str to str
+        Photograph -> source.
+    cv : CVResult
+        The selection by mean IoU (pooled over photographs) and its folds.
+    device : str
+        Where the followers ran.
+    """
+
+    candidates: tuple[Candidate, ...]
+    reports: dict[str, EvalReport]
+    segmenters: dict[str, str]
+    groups: dict[str, str]
+    cv: CVResult
+    device: str
+
+    def _signs(self, candidate: str, photos: Iterable[str]) -> tuple[int, int]:
+        """Return (right, clearly off-centre) over ``photos``."""
+        wanted = set(photos)
+        oks = [
+            f.sign_ok
+            for f in self.reports[candidate].frames
+            if f.frame in wanted and f.sign_ok is not None
+        ]
+        return sum(oks), len(oks)
+
+    def _folds(self) -> list[dict]:
+        out = []
+        for f in self.cv.folds:
+            photos = sorted(n for n, g in self.groups.items() if g == f.held_out)
+            right, signed = self._signs(f.chosen, photos)
+            out.append({
+                "held_out": f.held_out,
+                "photos": photos,
+                "chosen": f.chosen,
+                "train_mean_iou": _finite(f.train_score),
+                "held_out_mean_iou": _finite(f.held_out_score),
+                "held_out_sign_accuracy": _finite(right / signed) if signed else None,
+                "held_out_signs_right": right,
+                "held_out_signs_clear": signed,
+            })  # fmt: skip
+        return out
+
+    def to_json(self) -> dict:
+        """Return the ``--cv --json`` object (keys documented in docs/PATHS.md)."""
+        default = self.candidates[0].name
+        chosen = self.cv.chosen_all
+        folds = self._folds()
+        right = sum(f["held_out_signs_right"] for f in folds)
+        clear = sum(f["held_out_signs_clear"] for f in folds)
+        return {
+            "cv_mean_iou": _finite(self.cv.cv_score),
+            "cv_mean_iou_per_source": _finite(_mean(f.held_out_score for f in self.cv.folds)),
+            "cv_sign_accuracy": _finite(right / clear) if clear else None,
+            "default": default,
+            "in_sample_mean_iou": _finite(self.cv.in_sample[default]),
+            "chosen": chosen,
+            "chosen_in_sample_mean_iou": _finite(self.cv.in_sample[chosen]),
+            "folds": folds,
+            "candidates": [
+                {
+                    "name": c.name,
+                    "method": c.method,
+                    "overrides": dict(c.overrides),
+                    "segmenter": self.segmenters[c.name],
+                    "in_sample_mean_iou": _finite(self.cv.in_sample[c.name]),
+                    "sign_accuracy": _finite(self.reports[c.name].sign_accuracy),
+                    "iou": {f.frame: f.iou for f in self.reports[c.name].frames},
+                }
+                for c in self.candidates
+            ],
+            "groups": dict(self.groups),
+            "device": self.device,
+        }
+
+    def table(self) -> str:
+        """Return the folds, the scores and the candidates as Markdown."""
+        obj = self.to_json()
+        sources = sorted(set(self.groups.values()))
+        lines = [
+            f"leave-one-source-out over {len(sources)} sources ({len(self.groups)} labelled "
+            f"photos), {len(self.candidates)} candidates, on {self.device}; chosen by mean "
+            "IoU on the other sources",
+            "",
+            "| held out | photos | chosen | train mean IoU | held-out mean IoU | held-out sign |",
+            "|---|---|---|---|---|---|",
+        ]
+        for f in obj["folds"]:
+            signs = (
+                f"{f['held_out_signs_right']}/{f['held_out_signs_clear']}"
+                if f["held_out_signs_clear"]
+                else "-"
+            )
+            lines.append(
+                f"| {f['held_out']} | {len(f['photos'])} | {f['chosen']} | "
+                f"{f['train_mean_iou']:.3f} | {f['held_out_mean_iou']:.3f} | {signs} |"
+            )
+        cv_signs = obj["cv_sign_accuracy"]
+        lines += [
+            "",
+            f"cross-validated mean IoU (pooled over the {len(self.groups)} held-out photos): "
+            f"**{obj['cv_mean_iou']:.3f}** (mean of the sources: "
+            f"{obj['cv_mean_iou_per_source']:.3f}; held-out sign right: "
+            f"{'-' if cv_signs is None else f'{cv_signs:.2f}'})",
+            f"in-sample mean IoU: default {obj['default']} {obj['in_sample_mean_iou']:.3f}; "
+            f"chosen on all photos: {obj['chosen']} {obj['chosen_in_sample_mean_iou']:.3f}",
+            "",
+            "| candidate | segmenter | in-sample mean IoU | sign right | "
+            + " | ".join(sources)
+            + " |",
+            "|---|---|---|---|" + "---|" * len(sources),
+        ]
+        for c in obj["candidates"]:
+            by_source = [
+                _mean(iou for n, iou in c["iou"].items() if self.groups[n] == s) for s in sources
+            ]
+            sign = "-" if c["sign_accuracy"] is None else f"{c['sign_accuracy']:.2f}"
+            lines.append(
+                f"| {c['name']} | {c['segmenter']} | {c['in_sample_mean_iou']:.3f} | {sign} | "
+                + " | ".join(f"{v:.3f}" for v in by_source)
+                + " |"
+            )
+        return "\n".join(lines)
+
+
+def cross_validate_paths(
+    candidates: Sequence[Candidate],
+    root: str | Path,
+    *,
+    groups: Mapping[str, str] | None = None,
+    segmenter: str | None = None,
+    device: str | None = None,
+) -> PathsCVReport:
+    """Score every candidate on the labelled photographs; cross-validate choosing one.
+
+    Each candidate runs once over the labelled photographs of ``root`` (the expensive
+    part); :func:`.leave_one_group_out` then chooses, for each source, the candidate with
+    the best mean IoU over the other sources' photographs and scores it on the held-out
+    source. Unlabelled photographs are not used.
+
+    Parameters
+    ----------
+    candidates : sequence of Candidate
+        The grid (:func:`default_candidates`); names must differ. The first is the
+        default: exact ties go to the earlier candidate.
+    root : path
+        Dataset folder (module notes).
+    groups : mapping of str to str, optional
+        Photograph name or stem -> source, for photographs whose source is not
+        :func:`photo_source` of their name (:func:`read_groups`).
+    segmenter : str, optional
+        Segmenter for candidates that do not set one (default: each preset's ``auto``).
+    device : str, optional
+        Warp device of the followers.
+
+    Returns
+    -------
+    PathsCVReport
+
+    Raises
+    ------
+    ValueError
+        For an empty grid, repeated names, fewer than two sources, or a candidate a
+        configuration refuses.
+    """
+    if not candidates:
+        raise ValueError("candidates is empty; give at least one follower setting")
+    names = [c.name for c in candidates]
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise ValueError(f"candidate name {repeated[0]!r} is given twice; names must differ")
+    frames = [(n, p, m) for n, p, m in find_frames(root) if m is not None]
+    if not frames:
+        raise ValueError(f"{root}: no labelled photographs (images/NAME.* with masks/NAME.png)")
+    sources = _sources([n for n, _, _ in frames], groups)
+    if len(set(sources.values())) < 2:
+        raise ValueError(
+            f"{root}: every labelled photograph is from source "
+            f"{next(iter(sources.values()))!r}; leaving one source out needs at least 2 "
+            "(name photographs SOURCE_*.png or give a groups file)"
+        )
+    configs = [c.config(segmenter) for c in candidates]  # every refusal before any run
+    reports: dict[str, EvalReport] = {}
+    segmenters: dict[str, str] = {}
+    resolved = ""
+    with task("eval-paths --cv", total=len(candidates), unit="candidates"):
+        for candidate, config in zip(candidates, configs, strict=True):
+            follower = PathFollower(config, device=device)
+            resolved = str(follower.device)
+            segmenters[candidate.name] = follower.segmenter
+            scores = []
+            with task(candidate.name, total=len(frames), unit="images") as progress:
+                for name, path, mask_path in frames:
+                    scores.append(_score_frame(follower, name, path, mask_path)[0])
+                    progress.advance(note=f"{candidate.name}: {name}")
+            reports[candidate.name] = _report(scores, candidate.method)
+    table = {n: {f.frame: float(f.iou) for f in r.frames} for n, r in reports.items()}
+    cv = leave_one_group_out(table, sources)
+    return PathsCVReport(tuple(candidates), reports, segmenters, sources, cv, resolved)
