@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -176,12 +176,14 @@ def replay_route(
     dt: float = FRAME_DT_S,
     max_steps: int = 40000,
     device: str | None = None,
+    sinks: Sequence[Any] = (),
 ) -> ReplayTrace:
     """Replay ``route`` in ``sim`` with a :class:`Replayer` until it is done or stops.
 
     The replayer runs in :func:`pipeline.runner.run` at ``1 / dt`` Hz for at most
     ``max_steps`` frames; then the robot comes to rest (five stopped periods) and its
-    final true pose ends both ``loop_ends`` and ``segment_ends``.
+    final true pose ends both ``loop_ends`` and ``segment_ends``. ``sinks`` also see
+    every step (:mod:`pipeline.sinks`).
     """
     if not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt={dt!r} must be a positive control period in seconds")
@@ -197,7 +199,7 @@ def replay_route(
         return f"replay loop {min(rep.loop + 1, loops)}/{loops} segment {segment}/{n}"
 
     progress = ProgressSink(where, fraction=replayed, label="replay")
-    log = run(rep, sim, rate_hz=1.0 / dt, max_time_s=max_steps * dt, sinks=[sink, progress])
+    log = run(rep, sim, rate_hz=1.0 / dt, max_time_s=max_steps * dt, sinks=[sink, progress, *sinks])
     trace = sink.trace
     if log.stop_reason == "time" and trace.steps % _TraceSink.POSE_EVERY == 0:
         trace.poses.append((sim.true_pose.x, sim.true_pose.y))

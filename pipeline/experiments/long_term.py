@@ -193,6 +193,59 @@ def render_appearances(
     return frames
 
 
+class _MatchSink:
+    """Per segment of a replay: frames matched, landmarks matched, histogram peak, lock.
+
+    Only frames where the replayer matched (moving along a segment, locked or not)
+    count; ``first_lost`` is where the lock was first lost (segment from 1, distance
+    along it) and ``lateral_max_m`` the largest distance from the route's centre line.
+    """
+
+    def __init__(self, waypoints: np.ndarray) -> None:
+        from robot.sim.world import Route as Polyline
+
+        self.polyline = Polyline("replay", np.asarray(waypoints, np.float64))
+        self.segments: dict[int, list[tuple[int, int, bool]]] = {}
+        self.first_lost: dict[str, float] | None = None
+        self.lateral_max_m = 0.0
+
+    def on_step(self, record: Any) -> None:
+        info = record.output.info
+        if record.true is not None:
+            lateral = abs(self.polyline.lateral_error(record.true.x, record.true.y))
+            self.lateral_max_m = max(self.lateral_max_m, lateral)
+        if "matches" not in info:
+            return
+        segment = int(info["segment"])
+        self.segments.setdefault(segment, []).append(
+            (int(info["matches"]), int(info["histogram"]["peak"]), bool(info["locked"])))
+        if not info["locked"] and self.first_lost is None:
+            self.first_lost = {"segment": segment + 1, "distance_m": float(info["distance_m"])}
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready per-segment means and the whole replay's."""
+        rows = [r for k in sorted(self.segments) for r in self.segments[k]]
+        per = []
+        for k in sorted(self.segments):
+            m = np.asarray(self.segments[k], np.float64)
+            per.append({"segment": k + 1, "frames": len(m), "mean_matches": float(m[:, 0].mean()),
+                        "mean_peak_votes": float(m[:, 1].mean()),
+                        "locked_fraction": float(m[:, 2].mean())})
+        m = np.asarray(rows, np.float64).reshape(-1, 3)
+        return {
+            "matched_frames": len(m),
+            "mean_matches": float(m[:, 0].mean()) if len(m) else 0.0,
+            "mean_peak_votes": float(m[:, 1].mean()) if len(m) else 0.0,
+            "locked_fraction": float(m[:, 2].mean()) if len(m) else 0.0,
+            "first_lost": self.first_lost,
+            "lateral_max_m": self.lateral_max_m,
+            "segments": per,
+        }
+
+
 def run_long_term(seed: int = 0, device: str | None = None, **options: Any) -> dict[str, Any]:
     """Teach under each appearance, replay in the others (``exanav experiment long-term``).
 
@@ -243,21 +296,22 @@ def _run(settings: LongTermSettings, seed: int, device: str | None) -> dict[str,
         teacher = Teacher(extractor, TeachConfig(forward_speed_m_s=TEACH_SPEED_M_S),
                           name=f"long-term-{name}", device=device)
         route = teach_route(sim, waypoints, teacher)
-        taught[name] = (route, sim.true_pose, start)
+        taught[name] = (route, sim.true_pose, start, waypoints)
         length = float(np.linalg.norm(np.diff(waypoints, axis=0), axis=1).sum())
         result["path_length_m"] = length
         result["maps"][name] = {"segments": len(route.segments),
                                 "landmarks": route.n_landmarks, "length_m": route.length_m}
     length = result["path_length_m"]
     for k, teach in enumerate(names):
-        route, teach_end, start = taught[teach]
+        route, teach_end, start, waypoints = taught[teach]
         for j, replay in enumerate(names):
             if j == k and not settings.same_appearance:
                 continue
             sim = make_sim(OUTDOOR.world, 1000 * seed + 100 + 10 * k + j, device,
                            APPEARANCES[replay], start=start)
+            seen = _MatchSink(waypoints)
             trace = replay_route(sim, route, extractor, config, max_steps=settings.max_steps,
-                                 device=device)
+                                 device=device, sinks=[seen])
             end = trace.loop_ends[-1]
             error = math.hypot(end.x - teach_end.x, end.y - teach_end.y)
             completed = trace.statuses.get("done", 0) > 0
@@ -271,6 +325,7 @@ def _run(settings: LongTermSettings, seed: int, device: str | None) -> dict[str,
                 "lost_frames": trace.statuses.get("lost", 0),
                 "frames": trace.steps,
                 "statuses": trace.statuses,
+                "matching": seen.summary(),
             })
     cross = [p for p in result["pairs"] if p["teach"] != p["replay"]]
     result["pairs_meeting_goal"] = sum(p["meets_goal"] for p in cross)
@@ -278,7 +333,7 @@ def _run(settings: LongTermSettings, seed: int, device: str | None) -> dict[str,
     result["odometry_only"] = None
     if settings.odometry_only:  # the odometry draw of the pair's replay, seen blind
         teach, replay = names[0], names[1]
-        route, teach_end, start = taught[teach]
+        route, teach_end, start, _ = taught[teach]
         sim = make_sim(OUTDOOR.world, 1000 * seed + 101, device, APPEARANCES[replay],
                        start=start)
         trace = replay_route(sim, route, extractor,
