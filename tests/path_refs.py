@@ -665,3 +665,131 @@ def same_surface(
         a, ChromaModels(b), min_ratio=1.0, min_sum=min_sum, min_red_shift=min_red_shift
     )
     return (d <= tolerance) & (ratio <= max_ratio) & ~other
+
+
+# -- the online classifier (kernels.segment_features) ------------------------------------------
+def online_features(rgb: np.ndarray, labels: np.ndarray, roi_col: float) -> np.ndarray:
+    """Return the (K, 13) feature table of :mod:`kernels.segment_features`, in NumPy.
+
+    Written from the module's table of features by bincounts over every pixel, not by
+    the kernel's runs of labels.
+    """
+    img = np.asarray(rgb, dtype=np.int64)
+    lab = np.asarray(labels).astype(np.int64)
+    h, w = lab.shape
+    k = int(lab.max()) + 1
+    inten = img.sum(axis=2)
+    pad = np.pad(inten, 1, mode="edge")
+    grad = np.abs(pad[1:-1, 2:] - pad[1:-1, :-2]) + np.abs(pad[2:, 1:-1] - pad[:-2, 1:-1])
+    rows, cols = np.mgrid[0:h, 0:w]
+    flat = lab.reshape(-1)
+
+    def total(values: np.ndarray) -> np.ndarray:
+        return np.bincount(flat, weights=values.reshape(-1).astype(np.float64), minlength=k)
+
+    n = np.bincount(flat, minlength=k).astype(np.float64)
+    r, g, b = (total(img[..., c]) for c in range(3))
+    table = np.zeros((k, 13))
+    used = n > 0
+    rgb_sum = r + g + b
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cr = np.where(rgb_sum > 0, r / rgb_sum, 1.0 / 3.0)
+        cg = np.where(rgb_sum > 0, g / rgb_sum, 1.0 / 3.0)
+        mean_i = rgb_sum / n
+        hi = np.maximum(r, np.maximum(g, b))
+        lo = np.minimum(r, np.minimum(g, b))
+        sat = np.where(hi > 0, (hi - lo) / hi, 0.0)
+        rmin = np.full(k, h, np.int64)
+        rmax = np.full(k, -1, np.int64)
+        cmin = np.full(k, w, np.int64)
+        cmax = np.full(k, -1, np.int64)
+        np.minimum.at(rmin, flat, rows.reshape(-1))
+        np.maximum.at(rmax, flat, rows.reshape(-1))
+        np.minimum.at(cmin, flat, cols.reshape(-1))
+        np.maximum.at(cmax, flat, cols.reshape(-1))
+        bw = (cmax - cmin + 1).astype(np.float64)
+        bh = (rmax - rmin + 1).astype(np.float64)
+        feats = [
+            cr, cg, mean_i / 765.0, sat, (total(grad) / n) / (mean_i + 24.0),
+            (total(rows) / n) / max(h - 1, 1), np.abs(total(cols) / n - roi_col) / (0.5 * w),
+            n / (h * w), np.log(bw / bh), n / (bw * bh), n,
+            ((cmin == 0) | (cmax == w - 1)).astype(np.float64), (rmin == 0).astype(np.float64),
+        ]  # fmt: skip
+    for c, values in enumerate(feats):
+        table[used, c] = values[used]
+    return table
+
+
+def online_targets(
+    table: np.ndarray, positives: np.ndarray, negative_rows: float,
+    exclude: np.ndarray | None = None,
+) -> np.ndarray:
+    """Return the training labels: 1 positive, 0 negative, -1 neither (module notes)."""
+    k = table.shape[0]
+    target = np.full(k, -1, np.int32)
+    target[np.asarray(positives, dtype=np.int64)] = 1
+    excluded = np.zeros(k, bool) if exclude is None else np.asarray(exclude, bool)
+    negative = ((target != 1) & (table[:, 10] > 0) & ~excluded & (table[:, 11] > 0)
+                & (table[:, 5] < negative_rows))  # fmt: skip
+    target[negative] = 0
+    return target
+
+
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-x))
+
+
+def train_online(
+    table: np.ndarray, target: np.ndarray, *, ridge: float, iterations: int,
+    use: tuple[bool, ...], pixel_weights: bool = False,
+) -> np.ndarray:
+    """Return the (31,) model: class-balanced, standardised, ridge logistic regression.
+
+    The same estimator as the kernel, fitted with NumPy's dense solve (not Cholesky).
+    """
+    nf = 10
+    model = np.zeros(1 + 3 * nf)
+    model[1 + 2 * nf:] = 1.0
+    pos, neg = target == 1, target == 0
+    if not pos.any() or not neg.any():
+        return model
+    mass = table[:, 10] if pixel_weights else np.ones(table.shape[0])
+    weight = np.zeros(table.shape[0])
+    weight[pos] = mass[pos] / mass[pos].sum()
+    weight[neg] = mass[neg] / mass[neg].sum()
+    x = table[:, :nf]
+    mean = (weight[:, None] * x).sum(axis=0) / 2.0
+    scale = np.sqrt((weight[:, None] * (x - mean) ** 2).sum(axis=0) / 2.0) + 1e-3
+    flags = np.asarray(use, bool)
+    z = np.where(flags, (x - mean) / scale, 0.0)
+    design = np.hstack([np.ones((x.shape[0], 1)), z])[pos | neg]
+    y = pos[pos | neg].astype(np.float64)
+    wt = weight[pos | neg]
+    beta = np.zeros(nf + 1)
+    penalty = np.full(nf + 1, ridge)
+    penalty[0] = 0.0
+    for _ in range(iterations):
+        q = _sigmoid(design @ beta)
+        g = design.T @ (wt * (q - y)) + penalty * beta
+        hess = (design * (wt * np.maximum(q * (1 - q), 1e-9))[:, None]).T @ design
+        hess += np.diag(penalty)
+        hess[0, 0] += 1e-9
+        beta = beta - np.linalg.solve(hess, g)
+    model[: nf + 1] = beta
+    model[1 + nf: 1 + 2 * nf] = mean
+    model[1 + 2 * nf:] = scale
+    return model
+
+
+def decide_online(
+    table: np.ndarray, target: np.ndarray, model: np.ndarray, *, threshold: float,
+    use: tuple[bool, ...],
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return (probability, decision) per segment for a model of :func:`train_online`."""
+    nf = 10
+    trained = (target == 1).any() and (target == 0).any()
+    z = np.where(np.asarray(use, bool),
+                 (table[:, :nf] - model[1 + nf: 1 + 2 * nf]) / model[1 + 2 * nf:], 0.0)  # fmt: skip
+    prob = _sigmoid(model[0] + z @ model[1: nf + 1]) if trained else np.zeros(table.shape[0])
+    prob = np.where(table[:, 10] > 0, prob, 0.0)
+    return prob, ((target == 1) | (prob > threshold)).astype(np.uint8)

@@ -14,6 +14,7 @@ from pipeline.path_following.config import (
     THESIS,
     ClassifyConfig,
     HorizonConfig,
+    OnlineConfig,
     PathFollowerConfig,
     RegionConfig,
     SegmentConfig,
@@ -30,11 +31,13 @@ def _get(config: PathFollowerConfig, dotted: str) -> object:
 
 
 def _flat(config: PathFollowerConfig) -> dict[str, object]:
-    """The config as flat settings (shadow fields only while matching is on)."""
+    """The config as flat settings (shadow and online fields only while they are on)."""
     out = {key: _get(config, path) for key, path in FLAT_KEYS.items()}
     if config.classify.shadow is None:
         out = {k: v for k, v in out.items() if not FLAT_KEYS[k].startswith("classify.shadow.")}
         out["shadow_tolerance"] = None
+    if config.classify.online is None:
+        out = {k: v for k, v in out.items() if not FLAT_KEYS[k].startswith("classify.online.")}
     return out
 
 
@@ -46,6 +49,9 @@ def test_every_stage_field_has_one_flat_name():
         for f in dataclasses.fields(cls):
             if cls is ClassifyConfig and f.name == "shadow":
                 expected |= {f"classify.shadow.{g.name}" for g in dataclasses.fields(ShadowConfig)}
+            elif cls is ClassifyConfig and f.name == "online":
+                expected |= {"classify.online"}
+                expected |= {f"classify.online.{g.name}" for g in dataclasses.fields(OnlineConfig)}
             else:
                 expected.add(f"{stage}.{f.name}")
     assert set(targets) == expected

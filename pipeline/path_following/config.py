@@ -29,6 +29,8 @@ from dataclasses import dataclass, field
 __all__ = [
     "FLAT_KEYS",
     "METHODS",
+    "ONLINE_COMBINE",
+    "ONLINE_FEATURES",
     "PRESETS",
     "ROBUST",
     "SEGMENTERS",
@@ -38,6 +40,7 @@ __all__ = [
     "ClassifyConfig",
     "ControlConfig",
     "HorizonConfig",
+    "OnlineConfig",
     "PathFollowerConfig",
     "PathModelConfig",
     "RegionConfig",
@@ -305,6 +308,83 @@ class ShadowConfig:
                  "[0, 1), or None for no veto")  # fmt: skip
 
 
+#: Feature sets of :attr:`OnlineConfig.features` (indices into
+#: :data:`kernels.segment_features.FEATURE_NAMES`).
+ONLINE_FEATURES = {
+    "all": tuple(range(10)),
+    # colour and texture only: chroma pair, intensity, saturation, texture
+    "appearance": (0, 1, 2, 3, 4),
+}
+#: How :attr:`OnlineConfig.combine` joins the classifier's mask with equation 4.3's.
+ONLINE_COMBINE = ("replace", "and")
+
+
+@dataclass(frozen=True)
+class OnlineConfig:
+    """A classifier over richer per-segment features, trained on every frame (4.6 extended).
+
+    Positives: the segments of the kept ROI models. Negatives: other segments whose
+    centroid lies in the crop's upper ``negative_rows`` and whose bounding box touches
+    the left or right border. A ridge-regularised logistic regression, trained on them,
+    decides every segment (:mod:`kernels.segment_features`). With no negatives in a frame
+    (a path as wide as the crop) equation 4.3 decides instead.
+
+    Attributes
+    ----------
+    ridge : float
+        Ridge penalty on the standardised weights (each class weighs 1).
+    iterations : int
+        Newton steps of the training.
+    negative_rows : float
+        Negatives have their centroid above this fraction of the crop's height.
+    threshold : float
+        A segment with a path probability above it is path.
+    features : str
+        ``"all"`` (colour, texture, position and shape) or ``"appearance"`` (colour and
+        texture only): :data:`ONLINE_FEATURES`.
+    pixel_weights : bool
+        Weigh the segments of a class by their pixels (False: equally).
+    exclude_matched : bool
+        Segments that equation 4.3 (with the shadow match) calls path are never
+        negatives: a floor as wide as the crop reaches its side borders.
+    combine : str
+        ``"replace"``: the classifier's decisions are the mask; ``"and"``: path where the
+        classifier and equation 4.3 (with its shadow match and blanket test) both say so.
+    """
+
+    ridge: float = 1.0
+    iterations: int = 8
+    negative_rows: float = 0.5
+    threshold: float = 0.5
+    features: str = "all"
+    pixel_weights: bool = False
+    exclude_matched: bool = False
+    combine: str = "replace"
+
+    def __post_init__(self) -> None:
+        """Validate; errors name the field, its value and the fix."""
+        _require(self.ridge > 0, f"classify.online.ridge={self.ridge} must be > 0")
+        _require(isinstance(self.iterations, int) and 1 <= self.iterations <= 50,
+                 f"classify.online.iterations={self.iterations!r} must be an int in 1..50")
+        _require(0.0 < self.negative_rows <= 1.0,
+                 f"classify.online.negative_rows={self.negative_rows} must be a fraction of "
+                 "the crop's rows in (0, 1]")  # fmt: skip
+        _require(0.0 < self.threshold < 1.0,
+                 f"classify.online.threshold={self.threshold} must be a probability in (0, 1)")
+        _require(self.features in ONLINE_FEATURES,
+                 f"classify.online.features={self.features!r} is not known; use one of "
+                 f"{', '.join(ONLINE_FEATURES)}")  # fmt: skip
+        _require(self.combine in ONLINE_COMBINE,
+                 f"classify.online.combine={self.combine!r} is not known; use one of "
+                 f"{', '.join(ONLINE_COMBINE)}")  # fmt: skip
+
+    @property
+    def use(self) -> tuple[bool, ...]:
+        """Per-feature flags of :attr:`features` (10, in FEATURE_NAMES order)."""
+        chosen = ONLINE_FEATURES[self.features]
+        return tuple(i in chosen for i in range(10))
+
+
 @dataclass(frozen=True)
 class ClassifyConfig:
     """Every segment against the kept path models (4.6.2, equation 4.3).
@@ -327,12 +407,16 @@ class ClassifyConfig:
         unless every kept model is one, or (with the shadow match and its veto on) it
         can be the same surface as a model that is no blanket (a paved square in sun and
         shade). None (the thesis): off.
+    online : OnlineConfig or None
+        A classifier trained on every frame decides the segments instead of (or with)
+        equation 4.3; None (the thesis): off.
     """
 
     floor: Floors = field(default=_floors(12.0, 0.06, 0.08))
     floor_gain: float | None = None
     shadow: ShadowConfig | None = None
     blanket_rows: float | None = None
+    online: OnlineConfig | None = None
 
     def __post_init__(self) -> None:
         """Validate; errors name the field, its value and the fix."""
@@ -346,6 +430,8 @@ class ClassifyConfig:
         _require(rows is None or 0.0 <= rows < 1.0,
                  f"classify.blanket_rows={rows} must be a fraction of the rows in [0, 1), or "
                  "None to keep every model")  # fmt: skip
+        _require(self.online is None or isinstance(self.online, OnlineConfig),
+                 f"classify.online={self.online!r} must be an OnlineConfig, or None")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -498,18 +584,25 @@ class PathFollowerConfig:
         """
         stages: dict[str, dict[str, object]] = {}
         shadow: dict[str, tuple[object, str]] = {}
+        online: dict[str, object] = {}
         top: dict[str, object] = {}
         for key, value in overrides.items():
             path = _path_of(key)
             if len(path) == 1:
                 top[path[0]] = value
-            elif len(path) == 3:
+            elif len(path) == 3 and path[1] == "shadow":
                 shadow[path[2]] = (value, key)
+            elif len(path) == 3:
+                online[path[2]] = value
             else:
                 stages.setdefault(path[0], {})[path[1]] = value
         if shadow:  # all of a stage's changes at once: no half-changed stage is validated
             classify = stages.setdefault("classify", {})
             classify["shadow"] = _shadow_with(classify.get("shadow", self.classify.shadow), shadow)
+        if online:  # a field of a classifier that is off switches it on, with the defaults
+            classify = stages.setdefault("classify", {})
+            current = classify.get("online", self.classify.online)
+            classify["online"] = dataclasses.replace(current or OnlineConfig(), **online)
         for name, changes in stages.items():
             top[name] = dataclasses.replace(getattr(self, name), **changes)
         return dataclasses.replace(self, **top)
@@ -534,6 +627,10 @@ FLAT_KEYS: dict[str, str] = {
     "classify_floor": "classify.floor",
     "classify_floor_gain": "classify.floor_gain",
     "blanket_rows": "classify.blanket_rows",
+    "online": "classify.online",
+    **{f"online_{name}": f"classify.online.{name}" for name in (
+        "ridge", "iterations", "negative_rows", "threshold", "features", "pixel_weights",
+        "exclude_matched", "combine")},
     **{f"shadow_{name}": f"classify.shadow.{name}" for name in (
         "tolerance", "min_ratio", "max_ratio", "min_sum", "min_blue_shift", "veto_shift")},
     "opening_ksize": "region.opening_ksize",
@@ -550,6 +647,7 @@ _PATHS = frozenset(
     {("temporal_alpha",)}
     | {(name, f.name) for name, cls in STAGE_CONFIGS.items() for f in dataclasses.fields(cls)}
     | {("classify", "shadow", f.name) for f in dataclasses.fields(ShadowConfig)}
+    | {("classify", "online", f.name) for f in dataclasses.fields(OnlineConfig)}
 )
 
 

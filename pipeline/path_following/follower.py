@@ -355,6 +355,7 @@ class PathFollower:
         self._frame = DeviceFrame(
             Scheduler(self.device), blur_ksize=cfg.blur.ksize,
             quickshift=(seg.quickshift_sigma, seg.quickshift_tau, seg.quickshift_ratio),
+            online=cfg.classify.online is not None,
         )  # fmt: skip
 
     def reset(self) -> None:
@@ -405,7 +406,7 @@ class PathFollower:
         t4 = clock()
         t["detect_segments"] = t4 - t3
         path = self._path_model(segments, roi)
-        crop_mask, path, own_rgb = self._classify(segments, crop, path, memory)
+        crop_mask, path, own_rgb = self._classify(segments, crop, path, memory, roi)
         if self.config.temporal_alpha > 0:
             crop_mask = self._remember(crop_mask, row, path, own_rgb, memory, (h, w))
         t5 = clock()
@@ -475,20 +476,47 @@ class PathFollower:
 
     def _classify(
         self, segments: SegmentModels, crop: SegmentedCrop, path: PathModel,
-        memory: _Memory | None,
+        memory: _Memory | None, roi: tuple[int, int, int, int],
     ) -> tuple[np.ndarray, PathModel, np.ndarray]:
-        """Classify every segment against the kept models (and the memory's).
+        """Classify every segment: against the kept models (and the memory's), or online.
 
         Returns the mask, the path model without the models dropped as blankets, and the
         kept models' mean colours.
         """
+        online = self.config.classify.online
+        kept = [g for g, k in zip(path.groups, path.kept, strict=True) if k]
+        own_rgb = pool_colours(crop.stats.rgb_mean, segments.count, kept)
+        if online is None:
+            return self._classify_models(path, own_rgb, memory)
+        positives = np.concatenate(kept) if kept else np.zeros(0, np.int64)
+        first = online.exclude_matched or online.combine == "and"
+        if first:
+            models_mask, models_path, models_rgb = self._classify_models(path, own_rgb, memory)
+        mask, (_, n_neg) = self._frame.classify_online(
+            positives, roi_col=0.5 * (roi[1] + roi[3] - 1), ridge=online.ridge,
+            iterations=online.iterations, negative_rows=online.negative_rows,
+            threshold=online.threshold, use=online.use, pixel_weights=online.pixel_weights,
+            exclude_decided=online.exclude_matched,
+        )  # fmt: skip
+        if n_neg > 0 and online.combine == "replace":
+            return mask, path, own_rgb
+        # No negatives (a path as wide as the crop's upper part): nothing to learn the
+        # verge from, so equation 4.3 decides; "and" keeps what both call path.
+        if not first:
+            models_mask, models_path, models_rgb = self._classify_models(path, own_rgb, memory)
+        if n_neg > 0:
+            models_mask = models_mask & mask
+        return models_mask, models_path, models_rgb
+
+    def _classify_models(
+        self, path: PathModel, own_rgb: np.ndarray, memory: _Memory | None
+    ) -> tuple[np.ndarray, PathModel, np.ndarray]:
+        """Classify every segment against the kept models (eq. 4.3, shadows, blankets)."""
         cfg, distance = self.config.classify, self.config.path_model
         floor = np.asarray(cfg.floor, dtype=np.float64)
         if cfg.floor_gain is not None:
             # Floors that follow the ROI's own spread, never below the fixed ones.
             floor = np.maximum(floor, cfg.floor_gain * roi_spread(path))
-        kept = [g for g, k in zip(path.groups, path.kept, strict=True) if k]
-        own_rgb = pool_colours(crop.stats.rgb_mean, segments.count, kept)
         classes = _classes(path.models, own_rgb, memory)
         mask, drop = self._frame.classify(
             classes.mean, classes.cov, classes.rgb, floor=floor,

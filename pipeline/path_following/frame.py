@@ -34,6 +34,7 @@ import warp as wp
 
 from kernels import filters, horizon, quickshift_launch, stats
 from kernels.classify import ClassifyBuffers, ShadowParams
+from kernels.segment_features import OnlineBuffers
 from pipeline.path_following.scheduler import Recording, Scheduler
 
 __all__ = ["MAX_CROPS", "DeviceFrame", "SegmentedCrop"]
@@ -79,6 +80,7 @@ class _Crop:
     keepalive: Any = None
     segment: Recording = field(default_factory=Recording)
     classify: Recording = field(default_factory=Recording)
+    online: Recording = field(default_factory=Recording)
 
 
 @dataclass
@@ -95,6 +97,7 @@ class _Size:
     labels: tuple[wp.array, np.ndarray]
     mask: tuple[wp.array, np.ndarray]
     classify: ClassifyBuffers
+    online: OnlineBuffers | None
     horizon: Recording = field(default_factory=Recording)
     crops: OrderedDict = field(default_factory=OrderedDict)
 
@@ -110,14 +113,18 @@ class DeviceFrame:
         Median window (3 or 5).
     quickshift : tuple of 3 float, optional
         Quick shift's ``(sigma, tau, ratio)``; None for a follower that segments on the host.
+    online : bool
+        Allocate the online classifier's buffers (:meth:`classify_online`).
     """
 
     def __init__(self, scheduler: Scheduler, *, blur_ksize: int,
-                 quickshift: tuple[float, float, float] | None = None) -> None:  # fmt: skip
+                 quickshift: tuple[float, float, float] | None = None,
+                 online: bool = False) -> None:  # fmt: skip
         self.scheduler = scheduler
         self.device = scheduler.device
         self.blur_ksize = int(blur_ksize)
         self.quickshift = quickshift
+        self.online = bool(online)
         self._sizes: dict[tuple[int, int], _Size] = {}
         self._size: _Size | None = None
         self._crop: _Crop | None = None
@@ -140,6 +147,7 @@ class DeviceFrame:
             mask=host((h * w,), wp.uint8),
             classify=ClassifyBuffers(dev, segments=h * w, models=MODEL_CAPACITY,
                                      pinned=dev.is_cuda),
+            online=OnlineBuffers(dev, segments=h * w, pinned=dev.is_cuda) if self.online else None,
         )
         self._sizes[(h, w)] = entry
         return entry
@@ -320,3 +328,49 @@ class DeviceFrame:
         self.scheduler.wait()
         mask = size.mask[1][:n].reshape(crop.rows, -1).copy()
         return mask, buffers.drop_view[:m].astype(bool)
+
+    def classify_online(
+        self,
+        positives: np.ndarray,
+        *,
+        roi_col: float,
+        ridge: float,
+        iterations: int,
+        negative_rows: float,
+        threshold: float,
+        use: tuple[bool, ...],
+        pixel_weights: bool = False,
+        exclude_decided: bool = False,
+    ) -> tuple[np.ndarray, tuple[int, int]]:
+        """Classify the last crop's segments with a classifier trained on this frame.
+
+        Returns the crop's mask (rows, W) uint8 and the training set's (positives,
+        negatives). The arguments are those of
+        :meth:`kernels.segment_features.OnlineBuffers.stage` and ``launch``;
+        ``exclude_decided``: the segments :meth:`classify` last called path (this crop's)
+        are never negatives.
+        """
+        size, crop = self._size, self._crop
+        if size is None or crop is None or crop.labels is None:
+            raise RuntimeError("classify_online() needs segment() first")
+        buffers = size.online
+        if buffers is None:
+            raise RuntimeError("this DeviceFrame was built without online=True")
+        k = int(size.n_labels[1][0])
+        buffers.stage(k, positives, ridge=ridge, iterations=iterations,
+                      negative_rows=negative_rows, threshold=threshold, use=use,
+                      pixel_weights=pixel_weights)  # fmt: skip
+        exclude = size.classify.decided if exclude_decided else None
+        n = crop.rows * size.frame_dev.shape[1]
+        dim = self.scheduler.dim(k, buffers.segments)
+
+        def work() -> None:
+            buffers.launch(crop.blur, crop.labels, crop.n_labels, crop.mask, roi_col=roi_col,
+                           dim=dim, exclude=exclude)  # fmt: skip
+            wp.copy(size.mask[0], crop.mask.flatten(), count=n)
+
+        self.scheduler.run(crop.online, work)
+        self.scheduler.wait()
+        mask = size.mask[1][:n].reshape(crop.rows, -1).copy()
+        counts = buffers.counts_view
+        return mask, (int(counts[0]), int(counts[1]))
