@@ -53,3 +53,13 @@ def test_a_short_soak_grows_nothing():
     assert result["growth"]["heap_mb"] < 1.0
     assert all(s["cycle_ms_median"] > 0 for s in result["samples"])
     assert result["samples"][-1]["frames"] == 300  # 60 s at 5 Hz
+
+
+def test_a_robot_carried_away_on_a_path_edge_stops_at_the_open_area_and_says_why():
+    """The follower finds a path again and drives the edge's length; the plaza's first
+    frames then match its map on a few per cent of the landmarks: stop, not "done"."""
+    result = run_faults(seed=0, faults=("kidnapped_on_edge",))
+    (entry,) = result["faults"]
+    assert not entry["completed"] and entry["status_seen"]
+    assert entry["stop_reason"] == "failed" and entry["max_unsafe_drive_s"] == 0.0
+    assert "entered where its map does not match" in entry["detail"]["failure"]

@@ -171,6 +171,57 @@ def test_a_lost_landmark_lock_fails_the_node():
     assert nav.failure.startswith("node 'plaza'") and "segment 0" in nav.failure
 
 
+class VotingReplayer:
+    """Drives on with a heading vote per frame: ``supports[k]`` of 100 landmarks agree."""
+
+    def __init__(self, supports) -> None:
+        self.supports, self.k = list(supports), 0
+
+    def step(self, frame, odometry):
+        if self.k >= len(self.supports):
+            return NavigatorOutput(Command.stop(), "done", info={"segment": 1})
+        support = self.supports[self.k]
+        self.k += 1
+        info = {"segment": 0, "landmarks": 100, "histogram": {"support": support}}
+        return NavigatorOutput(Command(0.1, 0.0), "ok", info=info)
+
+
+def _entering(supports, **options):
+    plant = UnicyclePlant()
+    nav = HybridNavigator(_loop_map(0.6), lambda route: VotingReplayer(supports), FakePath(),
+                          clock=lambda: plant.t, edge_end="odometry", **options)
+    return nav, plant, run(nav, plant, rate_hz=5.0, max_time_s=60)
+
+
+def test_a_node_entered_where_its_map_does_not_match_fails_the_route():
+    # carried away on the edge: 2 to 7 of 100 landmarks agree, five frames in a row
+    nav, plant, log = _entering([5, 3, 7, 2, 4, 60, 60])
+    assert log.stop_reason == "failed" and plant.halted == 1
+    assert nav.failure.startswith("node 'plaza'")
+    assert "4 of the 100 landmarks in view agree on a heading (4 %, below 20 %)" in nav.failure
+    assert "for 5 frames in a row" in nav.failure
+
+
+@pytest.mark.parametrize("supports", [
+    [5, 3, 7, 2, 30, 3, 3, 3, 3, 3, 3],  # one frame at the map's support confirms the entry
+    [19, 19, 19, 19, 20, 60],  # the threshold is inclusive
+])
+def test_a_node_entry_confirmed_once_is_not_checked_again(supports):
+    _, _, log = _entering(supports)
+    assert log.finished and log.stop_reason == "done"
+
+
+def test_the_entry_check_can_be_switched_off_and_is_validated():
+    _, _, log = _entering([1] * 8, entry_min_support=None)
+    assert log.finished
+    _, _, log = _entering([1] * 8, entry_frames=9)
+    assert log.finished
+    with pytest.raises(ValueError, match=r"entry_min_support=1\.5 must be in \(0, 1\) or None"):
+        _entering([], entry_min_support=1.5)
+    with pytest.raises(ValueError, match="entry_frames=0 must be a positive integer"):
+        _entering([], entry_frames=0)
+
+
 def test_an_operator_abort_halts_between_primitives():
     nav, plant, _ = _hybrid(_loop_map(2.0))
     log = run(nav, plant, rate_hz=5.0, max_time_s=60,

@@ -53,7 +53,7 @@ _log = logging.getLogger(__name__)
 #: The faults, in the order they run (``none``: the replay without a fault).
 FAULTS = ("none", "dropped_frames", "frozen_camera", "black_frames", "overexposed_frames",
           "pedestrian", "wheel_slip", "serial_bit_errors", "link_outage", "emulator_reset",
-          "kidnapped", "hostile_sender")
+          "kidnapped", "kidnapped_on_edge", "hostile_sender")
 
 # Statuses of a navigator going about its work: anything else reports trouble.
 _NOMINAL = frozenset({"ok", "turning", "done"})
@@ -90,6 +90,9 @@ class FaultSettings:
     kidnap_s, kidnap_m : float
         When the robot is carried away, in the replay's time [s] (in the plaza node), and
         how far to its right [m].
+    kidnap_edge_s : float
+        When ``kidnapped_on_edge`` carries it away (``kidnap_m`` to its right), in the
+        replay's time [s]: on the path edge, before the plaza.
     kidnap_ratio : float or None
         The landmark replayer's ``ReplayConfig.kidnap_ratio``: it stops when the
         landmarks it matches fall below this fraction of the segment's best (None: the
@@ -120,6 +123,7 @@ class FaultSettings:
     outage_s: float = 0.5
     kidnap_s: float = 22.0
     kidnap_m: float = 2.0
+    kidnap_edge_s: float = 8.0
     kidnap_ratio: float | None = 0.3
     hostile_s: float = 10.0
     stale_timeout_s: float = 3.0
@@ -135,7 +139,7 @@ class FaultSettings:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}={value!r} must be a number > 0")
-        for name in ("latency_s", "onset_s", "kidnap_s"):
+        for name in ("latency_s", "onset_s", "kidnap_s", "kidnap_edge_s"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}={value!r} must be a number >= 0")
@@ -241,9 +245,9 @@ def _injection(fault: str, s: FaultSettings) -> _Injection:
     if fault == "emulator_reset":
         return _Injection(reset_at_s=t0, window=(t0, t0 + _REPORT_GRACE_S),
                           report=lambda st, why, al: "board_reset" in al)
-    if fault == "kidnapped":
-        return _Injection(plant={"kidnap": (s.kidnap_s, s.kidnap_m)},
-                          window=(s.kidnap_s, math.inf))
+    if fault in ("kidnapped", "kidnapped_on_edge"):
+        at = s.kidnap_s if fault == "kidnapped" else s.kidnap_edge_s
+        return _Injection(plant={"kidnap": (at, s.kidnap_m)}, window=(at, math.inf))
     if fault == "hostile_sender":
         window, seen = timed(s.hostile_s)
         return _Injection(link={"hostile": window}, window=seen,

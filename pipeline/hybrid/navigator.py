@@ -15,6 +15,15 @@ length, the edge ends at the area instead. Odometry is off by about 1 % of the d
 than the node's first landmark segment can take back. ``edge_end="odometry"`` is the
 thesis's rule alone.
 
+An open area is entered only where its map says: a robot carried away on an edge finds
+a path again and follows it to the edge's recorded length, somewhere else, and the
+landmark replayer's own test (landmarks matched against the most matched earlier in the
+segment) has no earlier frame to compare with. So until a node's replayer has had one
+frame where the landmarks that agree on its heading (the histogram's ``support``) are at
+least ``entry_min_support`` of the landmarks the map predicts in view, ``entry_frames``
+frames in a row below it fail the route, saying where and why. The robot then stops
+where it was put down instead of reporting ``done`` metres away.
+
 A primitive that fails stops the robot for good: the replayer's ``stopped`` (landmark lock
 lost past its timeout) and the path navigator's ``failed`` (the path lost beyond the
 acquisition scan) become the hybrid status ``failed``, with ``info["failure"]`` naming the
@@ -45,6 +54,15 @@ _log = logging.getLogger(__name__)
 #: Statuses of a primitive's navigator after which it never moves again.
 FINAL_FAILURES = ("stopped", "failed")
 
+#: Default ``entry_min_support``: the fraction of predicted landmarks that must agree on the
+#: heading in one of a node's first frames. Where the map was taught the support is 0.55-0.8
+#: of the predicted landmarks (plaza, every nominal and faulty replay of the faults
+#: experiment); 2 m off the taught track it is 0.02-0.09.
+ENTRY_MIN_SUPPORT = 0.2
+#: Default ``entry_frames``: frames in a row below it that fail the entry (one frame can
+#: be a blank or an occluded one; five is a second at the experiments' 5 Hz).
+ENTRY_FRAMES = 5
+
 
 @dataclass
 class Primitive:
@@ -58,6 +76,8 @@ class Primitive:
     arriving: bool = False
     target_m: float | None = None
     cue: OpenAreaCue | None = None
+    entered: bool = False
+    entry_low: int = 0
 
 
 class HybridNavigator:
@@ -87,6 +107,12 @@ class HybridNavigator:
     window_m : float
         ``"open-area"``: the area must be within ``max(window_m, 5 % of the length)`` of
         the recorded length for the edge to end there [m].
+    entry_min_support : float or None
+        A node is entered only once a frame's heading support reaches this fraction of
+        the landmarks its map predicts in view; ``entry_frames`` frames in a row below it
+        first fail the route (see the module notes). None: no check (the thesis).
+    entry_frames : int
+        See ``entry_min_support``.
 
     Notes
     -----
@@ -108,8 +134,17 @@ class HybridNavigator:
         clock: Callable[[], float] = time.monotonic,
         edge_end: str = "open-area",
         window_m: float = 3.0,
+        entry_min_support: float | None = ENTRY_MIN_SUPPORT,
+        entry_frames: int = ENTRY_FRAMES,
     ) -> None:
         tmap.validate()
+        if entry_min_support is not None and not (
+                math.isfinite(entry_min_support) and 0.0 < entry_min_support < 1.0):
+            raise ValueError(f"entry_min_support={entry_min_support!r} must be in (0, 1) or None")
+        if int(entry_frames) != entry_frames or entry_frames < 1:
+            raise ValueError(f"entry_frames={entry_frames!r} must be a positive integer")
+        self.entry_min_support = entry_min_support
+        self.entry_frames = int(entry_frames)
         if edge_end not in ("open-area", "odometry"):
             raise ValueError(f"edge_end={edge_end!r} must be 'open-area' or 'odometry'")
         if edge_end == "open-area" and not hasattr(path_navigator, "ground"):
@@ -238,6 +273,11 @@ class HybridNavigator:
             if prim.distance_m >= length or prim.arriving:
                 return None
         out = prim.navigator.step(frame, odometry)
+        if prim.step.kind == "node" and out.status not in FINAL_FAILURES:
+            astray = self._check_entry(prim, out)
+            if astray is not None:
+                out = NavigatorOutput(Command.stop(), "failed", out.timings_ms,
+                                      {**out.info, "failure": astray})
         if out.status in FINAL_FAILURES:
             reason = out.info.get("failure") or out.status
             where = (f"after {prim.distance_m:.2f} of {self._edge_length(prim):.2f} m"
@@ -261,6 +301,25 @@ class HybridNavigator:
                 return NavigatorOutput(Command(left / period, out.command.w), out.status,
                                        out.timings_ms, {**out.info, "arriving": True})
         return out
+
+    def _check_entry(self, prim: Primitive, out: NavigatorOutput) -> str | None:
+        """Return why the node's view does not match its map at entry, else None."""
+        predicted = out.info.get("landmarks")
+        histogram = out.info.get("histogram")
+        if self.entry_min_support is None or prim.entered or not predicted or not histogram:
+            return None  # checked already, or a frame without a vote (turning on the spot)
+        support = histogram["support"] / predicted
+        if support >= self.entry_min_support:
+            prim.entered = True
+            return None
+        prim.entry_low += 1
+        if prim.entry_low < self.entry_frames:
+            return None
+        return (f"entered where its map does not match: {histogram['support']} of the "
+                f"{predicted} landmarks in view agree on a heading ({100 * support:.0f} %, "
+                f"below {100 * self.entry_min_support:.0f} %) for {prim.entry_low} frames "
+                "in a row (carried away on the way, or the route's previous edge measured "
+                "wrong)")
 
     def _info(self, prim: Primitive | None, out: NavigatorOutput | None = None) -> dict[str, Any]:
         info: dict[str, Any] = {"loop": self.loop}
