@@ -7,4 +7,6 @@
 - :mod:`pipeline.evaluation.study`: the sweep over schemes, feature counts and methods.
 - :mod:`pipeline.evaluation.executor`: tasks over local processes or a Dask cluster.
 - :mod:`pipeline.evaluation.report`: tables, CSV, PNG plots and a Markdown summary.
+- :mod:`pipeline.evaluation.cross_validation`: leave-one-group-out selection among
+  candidates whose per-item scores are computed once (path detection, heading estimation).
 """
