@@ -59,6 +59,11 @@ def test_ci_sized_experiment_runs_and_has_the_interface_keys(ci_run):
         assert isinstance(p["completed"], bool)
         assert p["final_error_pct"] == pytest.approx(100 * p["final_error_m"] / 2.5)
         assert p["statuses"].get("ok", 0) > 0
+        seen = p["matching"]
+        assert [s["segment"] for s in seen["segments"]] == [1]  # 2.5 m: one leg
+        assert seen["matched_frames"] == p["statuses"].get("ok", 0) + p["lost_frames"]
+        assert seen["mean_matches"] > 10 and seen["locked_fraction"] > 0.9
+        assert 0 < seen["lateral_max_m"] < 0.3
     # the two maps were taught under their own appearance, each from its own run
     assert set(result["maps"]) == {"summer-noon", "winter-snow"}
     assert all(m["landmarks"] > 50 for m in result["maps"].values())

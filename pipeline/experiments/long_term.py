@@ -22,6 +22,10 @@ Per pair it reports:
   some frames: ``lost_frames`` counts them.
 * ``final_error_m``: the distance between where the replaying robot came to rest and
   where the taught run ended (true positions) [m], whether completed or not.
+* ``matching``: how well the replay matched its map, to find where and why a pair
+  fails: per segment, the frames matched, the mean landmarks matched per frame, the
+  histogram's votes and peak, the share of frames locked; where the lock was first
+  lost; the largest distance from the route's centre line.
 
 The goal is the thesis's same-day outdoor figure: every pair completes with a final
 error of at most 1.05 % of the route (0.57 m of 54 m).
@@ -31,7 +35,8 @@ error of at most 1.05 % of the route (0.57 m of 54 m).
 
     {"experiment": "long-term", "path_length_m": L,
      "pairs": [{"teach": A, "replay": B, "completed": bool, "final_error_m": e,
-                "final_error_pct": p, "meets_goal": bool, "statuses": {...}}, ...],
+                "final_error_pct": p, "meets_goal": bool, "lost_frames": n,
+                "statuses": {...}, "matching": {...}}, ...],
      "odometry_only": {"teach": A, "final_error_m": e0} | null, ...}
 
 Seeds: the teach under the k-th appearance runs in simulator seed ``1000 * seed + 10 + k``
@@ -194,7 +199,7 @@ def render_appearances(
 
 
 class _MatchSink:
-    """Per segment of a replay: frames matched, landmarks matched, histogram peak, lock.
+    """Per segment of a replay: frames matched, landmarks matched, histogram votes, lock.
 
     Only frames where the replayer matched (moving along a segment, locked or not)
     count; ``first_lost`` is where the lock was first lost (segment from 1, distance
@@ -205,7 +210,7 @@ class _MatchSink:
         from robot.sim.world import Route as Polyline
 
         self.polyline = Polyline("replay", np.asarray(waypoints, np.float64))
-        self.segments: dict[int, list[tuple[int, int, bool]]] = {}
+        self.segments: dict[int, list[tuple[float, float, float, bool]]] = {}
         self.first_lost: dict[str, float] | None = None
         self.lateral_max_m = 0.0
 
@@ -217,8 +222,9 @@ class _MatchSink:
         if "matches" not in info:
             return
         segment = int(info["segment"])
+        hist = info["histogram"]
         self.segments.setdefault(segment, []).append(
-            (int(info["matches"]), int(info["histogram"]["peak"]), bool(info["locked"])))
+            (float(info["matches"]), float(hist["n"]), float(hist["peak"]), bool(info["locked"])))
         if not info["locked"] and self.first_lost is None:
             self.first_lost = {"segment": segment + 1, "distance_m": float(info["distance_m"])}
 
@@ -232,14 +238,17 @@ class _MatchSink:
         for k in sorted(self.segments):
             m = np.asarray(self.segments[k], np.float64)
             per.append({"segment": k + 1, "frames": len(m), "mean_matches": float(m[:, 0].mean()),
-                        "mean_peak_votes": float(m[:, 1].mean()),
-                        "locked_fraction": float(m[:, 2].mean())})
-        m = np.asarray(rows, np.float64).reshape(-1, 3)
+                        "mean_votes": float(m[:, 1].mean()),
+                        "mean_peak_votes": float(m[:, 2].mean()),
+                        "locked_fraction": float(m[:, 3].mean())})
+        m = np.asarray(rows, np.float64).reshape(-1, 4)
+        mean = m.mean(axis=0) if len(m) else np.zeros(4)
         return {
             "matched_frames": len(m),
-            "mean_matches": float(m[:, 0].mean()) if len(m) else 0.0,
-            "mean_peak_votes": float(m[:, 1].mean()) if len(m) else 0.0,
-            "locked_fraction": float(m[:, 2].mean()) if len(m) else 0.0,
+            "mean_matches": float(mean[0]),
+            "mean_votes": float(mean[1]),
+            "mean_peak_votes": float(mean[2]),
+            "locked_fraction": float(mean[3]),
             "first_lost": self.first_lost,
             "lateral_max_m": self.lateral_max_m,
             "segments": per,
