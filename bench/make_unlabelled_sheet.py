@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pipeline.path_following import PathFollower  # noqa: E402
-from pipeline.path_following.config import method_config  # noqa: E402
+from pipeline.path_following.config import METHODS, method_config  # noqa: E402
 from pipeline.path_following.evaluate import evaluate_dataset  # noqa: E402
 
 CELL_W, CELL_H, CAPTION_H, COLUMNS = 300, 169, 18, 4  # [px]
@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     """Write the contact sheet (module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dataset", default=str(ROOT.parent / "shared" / "data" / "paths-dev"))
-    ap.add_argument("--method", default="robust", choices=("thesis", "robust"))
+    ap.add_argument("--method", default="robust", choices=METHODS)
     ap.add_argument("--segmenter", default="graph", choices=("graph", "quickshift"))
     ap.add_argument("--out", default=str(ROOT / "docs" / "img" / "unlabelled-robust.png"))
     args = ap.parse_args(argv)

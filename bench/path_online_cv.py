@@ -50,9 +50,12 @@ def group_of(frame: str) -> str:
     return Path(frame).stem.split("_")[0]
 
 
-def score(dataset: Path, segmenter: str, overrides: dict[str, object]) -> dict[str, dict]:
+def score(
+    dataset: Path, segmenter: str, overrides: dict[str, object], device: str = "cpu"
+) -> dict[str, dict]:
     """Return frame -> {iou, sign_ok} for the robust preset with ``overrides``."""
-    follower = PathFollower(method_config("robust", segmenter=segmenter, **overrides), device="cpu")
+    config = method_config("robust", segmenter=segmenter, **overrides)
+    follower = PathFollower(config, device=device)
     report = evaluate_dataset(follower, dataset)
     return {f.frame: {"iou": f.iou, "sign_ok": f.sign_ok} for f in report.frames if f.labelled}
 
@@ -94,19 +97,23 @@ def main() -> None:
     parser.add_argument("dataset", nargs="?", type=Path, default=DEFAULT_DATASET)
     parser.add_argument("--out", type=Path, default=Path("bench/results/paths-online-cv.json"))
     parser.add_argument("--segmenters", nargs="+", default=list(SEGMENTERS), choices=SEGMENTERS)
+    parser.add_argument("--device", default="cpu", help="Warp device of the follower (cpu)")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     runs: dict[str, dict[str, dict[str, dict]]] = {}
     for segmenter in args.segmenters:
-        runs[segmenter] = {"robust": score(args.dataset, segmenter, {})}
+        runs[segmenter] = {"robust": score(args.dataset, segmenter, {}, args.device)}
         for name, overrides in candidates().items():
             t0 = time.perf_counter()
-            runs[segmenter][name] = score(args.dataset, segmenter, overrides)
+            runs[segmenter][name] = score(args.dataset, segmenter, overrides, args.device)
             rows = runs[segmenter][name]
             mean = sum(s["iou"] for s in rows.values()) / len(rows)
             print(f"{segmenter} {name}: {mean:.3f} ({time.perf_counter() - t0:.0f} s)", flush=True)
     summary = summarise(runs)
-    args.out.write_text(json.dumps({"runs": runs, "summary": summary}, indent=1) + "\n")
+    meta = {"device": args.device, "dataset": str(args.dataset)}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({"meta": meta, "runs": runs, "summary": summary}, indent=1)
+                        + "\n")  # fmt: skip
     for segmenter, s in summary.items():
         print(f"{segmenter}: robust {s['robust_mean_iou']:.3f} (signs "
               f"{s['robust_sign_accuracy']:.2f}); online CV {s['online_cv_mean_iou']:.3f} (signs "

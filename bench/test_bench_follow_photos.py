@@ -8,8 +8,10 @@ photo's caches. The photos come from ``$EXANAV_PHOTOS`` or ``../shared/data/path
 images``; without them the benchmark skips and says which folder it looked in.
 
 Settings are the defaults (``--method robust``, ``segmenter="auto"``: Quick shift on
-CUDA, graph on the CPU), the whole frame. The median per frame and the per-photo medians
-go into pytest-benchmark's ``extra_info`` (``--benchmark-json``).
+CUDA, graph on the CPU), the whole frame, and the same with the online per-segment
+classifier (``--method adaptive``), so one run gives the classifier's cost as a ratio.
+The median per frame and the per-photo medians go into pytest-benchmark's
+``extra_info`` (``--benchmark-json``).
 """
 
 from __future__ import annotations
@@ -54,12 +56,13 @@ def photos() -> dict[str, np.ndarray]:
     return out
 
 
+@pytest.mark.parametrize("method", ["robust", "adaptive"])
 @pytest.mark.parametrize("size", list(SIZES))
-def test_follow_frame_cycling_real_photos(benchmark, photos, size, device):
+def test_follow_frame_cycling_real_photos(benchmark, photos, size, method, device):
     cv2.setNumThreads(1)
     frames = [(name, cv2.resize(img, SIZES[size], interpolation=cv2.INTER_AREA))
               for name, img in photos.items()]
-    follower = PathFollower(method_config("robust"), device=device)
+    follower = PathFollower(method_config(method), device=device)
     for _, frame in frames:  # compile, fill caches, capture graphs for every shape seen
         follower.step(frame)
     order = [frames[k % len(frames)] for k in range(CYCLES * len(frames))]
@@ -78,7 +81,7 @@ def test_follow_frame_cycling_real_photos(benchmark, photos, size, device):
     name = wp.get_device(device).name if device.startswith("cuda") else (
         f"CPU {platform.processor() or platform.machine()} (1 core)")
     benchmark.extra_info.update(
-        device=name, warp=wp.__version__, commit=git_commit(), method="robust",
+        device=name, warp=wp.__version__, commit=git_commit(), method=method,
         segmenter=follower.config.segment.algorithm, photos=len(frames), cycles=CYCLES,
         frame_median_ms=round(1e3 * benchmark.stats.stats.median, 4),
         per_photo_median_ms={k: round(float(np.median(v)), 3) for k, v in per_photo.items()},

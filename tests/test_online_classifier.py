@@ -271,3 +271,10 @@ def test_and_keeps_only_what_both_classifiers_call_path(monkeypatch):
     plain, alone, both = seen
     np.testing.assert_array_equal(both, plain & alone)
     assert both.sum() < plain.sum() or both.sum() < alone.sum() or np.array_equal(plain, alone)
+
+
+def test_the_adaptive_preset_is_robust_with_the_classifier_on():
+    adaptive = method_config("adaptive")
+    assert adaptive.classify.online == OnlineConfig()
+    assert adaptive.replace(classify=ROBUST.classify) == ROBUST
+    assert method_config("adaptive", **{"classify.online": None}) == ROBUST

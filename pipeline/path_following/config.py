@@ -27,6 +27,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 __all__ = [
+    "ADAPTIVE",
     "FLAT_KEYS",
     "METHODS",
     "ONLINE_COMBINE",
@@ -329,6 +330,9 @@ class OnlineConfig:
     decides every segment (:mod:`kernels.segment_features`). With no negatives in a frame
     (a path as wide as the crop) equation 4.3 decides instead.
 
+    The defaults are the values chosen by leave-one-source-out cross-validation on
+    ``paths-dev`` (``bench/path_online_cv.py``, ``bench/results/paths-online.md``).
+
     Attributes
     ----------
     ridge : float
@@ -352,13 +356,13 @@ class OnlineConfig:
         classifier and equation 4.3 (with its shadow match and blanket test) both say so.
     """
 
-    ridge: float = 1.0
+    ridge: float = 0.1
     iterations: int = 8
-    negative_rows: float = 0.5
+    negative_rows: float = 1.0
     threshold: float = 0.5
-    features: str = "all"
+    features: str = "appearance"
     pixel_weights: bool = False
-    exclude_matched: bool = False
+    exclude_matched: bool = True
     combine: str = "replace"
 
     def __post_init__(self) -> None:
@@ -726,8 +730,14 @@ ROBUST = PathFollowerConfig(
     ),
 )
 
+#: The ``adaptive`` preset: :data:`ROBUST` with the online per-segment classifier
+#: (:class:`OnlineConfig`, its cross-validated defaults) deciding the segments. Not the
+#: default: its cross-validated mean IoU on ``paths-dev`` is below the robust preset's
+#: (``bench/results/paths-online.md``).
+ADAPTIVE = ROBUST.replace(classify=dataclasses.replace(ROBUST.classify, online=OnlineConfig()))
+
 #: Named configurations for ``exanav eval-paths --method`` and ``exanav follow --method``.
-PRESETS = {"thesis": THESIS, "robust": ROBUST}
+PRESETS = {"thesis": THESIS, "robust": ROBUST, "adaptive": ADAPTIVE}
 METHODS = tuple(PRESETS)
 
 
@@ -737,7 +747,8 @@ def method_config(method: str, **overrides: object) -> PathFollowerConfig:
     Parameters
     ----------
     method : str
-        ``"thesis"`` (chapter 4 as written) or ``"robust"`` (:data:`ROBUST`).
+        ``"thesis"`` (chapter 4 as written), ``"robust"`` (:data:`ROBUST`) or
+        ``"adaptive"`` (:data:`ADAPTIVE`).
     **overrides
         Settings on top, by name (:meth:`PathFollowerConfig.override`): a flat name of
         :data:`FLAT_KEYS` (``segmenter="graph"``) or, through a mapping,
