@@ -29,8 +29,7 @@ import pytest
 
 from pipeline.evaluation.datasets import load_dataset, read_image
 from pipeline.evaluation.heading import camera_matrix, epipolar_heading, histogram_voting
-from pipeline.evaluation.study import PROTOCOLS, StudyConfig, _correspondences, run_study
-from pipeline.evaluation.voting import knn_histogram_voting
+from pipeline.evaluation.study import StudyConfig, run_study
 from pipeline.landmarks.features import SCHEMES, create
 from pipeline.landmarks.matching import match
 
@@ -88,26 +87,19 @@ def test_pair(benchmark, dataset, method, matcher, device):
     assert abs(est.shift_px - (a.offset_px - b.offset_px)) <= 70.0  # 2 degrees
 
 
-@pytest.mark.parametrize("voting", ["matches", "knn"])
+@pytest.mark.parametrize("voting", ["matches", "knn", "weighted"])
 def test_voting(benchmark, dataset, voting):
-    cfg = StudyConfig(counts=(1600,), margin=None, **PROTOCOLS["grief"])
+    """One pair at 1600 features: neighbour search, votes and histogram voting."""
+    from pipeline.landmarks.matching import heading_votes
+
+    votes = StudyConfig(counts=(1600,), margin=None, voting=voting).vote_config()
     ext = create("star-brief", 1600, threshold=1)
     a, b = dataset.images[4][0], dataset.images[4][1]  # location V, months 1 and 2
     fa, fb = (ext.extract(read_image(r, grey=True)) for r in (a, b))
 
     def run():
-        if voting == "knn":
-            return knn_histogram_voting(
-                fa.xy,
-                fa.descriptors,
-                fb.xy,
-                fb.descriptors,
-                4,
-                margin=None,
-                vertical_limit_px=100.0,
-            )
-        xa, xb = _correspondences(fa, fb, cfg, True)
-        return histogram_voting(xa, xb, 20, None, vertical_limit_px=100.0)
+        v = heading_votes(fa.xy, fa.descriptors, fb.xy, fb.descriptors, votes)
+        return histogram_voting(fa.xy[v.idx_a], fb.xy[v.idx_b], 20, None, weights=v.weight)
 
     benchmark.group = "pair 1600 star-brief grief, histogram voting"
     est = benchmark(run)

@@ -164,7 +164,7 @@ def test_margin_none_never_fails_on_a_tie_like_grief():
     est = histogram_voting(xy_a, xy_b, 20, None)
     assert est.failure is None and est.shift_px == -60.0  # the lowest tied bin
     assert histogram_voting(np.zeros((0, 2)), np.zeros((0, 2)), 20, None).failure
-    with pytest.raises(ValueError, match=r"margin=-1 must be an integer >= 0.*or None"):
+    with pytest.raises(ValueError, match=r"margin=-1 must be a number >= 0.*or None"):
         histogram_voting(xy_a, xy_b, 20, -1)
 
 

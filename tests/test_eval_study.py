@@ -250,7 +250,7 @@ def test_python_api_writes_a_report(sets, tmp_path):
     )
     assert out["results"][0]["error_rate_35px"] == 0.0
     assert (tmp_path / "r" / "summary.md").is_file()
-    assert out["config"]["protocol"] == "thesis"
+    assert out["config"]["protocol"] == "grief" and out["config"]["voting"] == "weighted"
 
 
 def test_warp_matcher_gives_the_same_outcomes_as_opencv(sets, study, device):

@@ -2,9 +2,17 @@
 
 ``exanav eval-features DATASET [--features star-brief,orb,sift,brisk,fast-brief]
 [--counts 100,200,400,800,1000,1600] [--method histogram|epipolar|both] [--workers N]
-[--scheduler ADDRESS] [--px-per-degree 35] [--protocol thesis|grief] [--margin E]
+[--scheduler ADDRESS] [--px-per-degree 35] [--protocol grief|thesis] [--margin E]
 [--star MAX,LP,LB,NMS] [--pairs ordered|unordered] [--grey decoder|bgr2gray]
-[--voting matches|knn] [--knn K] [--json] [--report DIR]``
+[--voting weighted|matches|knn] [--knn K[,K...]] [--match-weight W[,W...]] [--json]
+[--report DIR]``
+
+The defaults score the replayer's heading estimator
+(:data:`pipeline.landmarks.matching.PRODUCT_VOTES`: GRIEF's mutual matches weighted 4
+plus every feature's 4 nearest descriptors both ways); ``--protocol thesis --voting
+matches`` is the thesis's rule. Several values of ``--knn`` / ``--match-weight`` form a
+grid: each candidate is chosen leave-one-place-out and the JSON rows carry ``"lopo"``
+beside the in-sample figures.
 
 Also callable from Python as :func:`eval_features`, which returns the ``--json`` object.
 """
@@ -13,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 from collections.abc import Sequence
 from typing import Any
@@ -48,7 +57,7 @@ def eval_features(dataset: str | os.PathLike[str], **options: Any) -> dict[str, 
 
     ``options`` are those of :func:`run_eval` (features, counts, method, workers,
     scheduler, px_per_degree, report, protocol, margin, hfov_deg, star, pairs, grey,
-    voting, knn, device, seed, show_progress).
+    voting, knn, match_weight, device, seed, show_progress).
     """
     return run_eval(dataset, **options)[1]
 
@@ -63,14 +72,15 @@ def run_eval(
     scheduler: Any = None,
     px_per_degree: float = 35.0,
     report: str | os.PathLike[str] | None = None,
-    protocol: str = "thesis",
+    protocol: str = "grief",
     margin: int | None = 2,
     hfov_deg: float | None = None,
     star: Sequence[int] = (45, 10, 8, 5),
     pairs: str = "ordered",
     grey: str = "decoder",
-    voting: str = "matches",
-    knn: int = 4,
+    voting: str = "weighted",
+    knn: int | Sequence[int] = 4,
+    match_weight: float | Sequence[float] = 4.0,
     device: str | None = None,
     seed: int = 0,
     show_progress: bool = False,
@@ -95,8 +105,9 @@ def run_eval(
         Pixels per degree (2-degree criterion and derived focal length).
     report : path or None
         Write CSV, PNG and ``summary.md`` there.
-    protocol : {"thesis", "grief"}
-        Matching preset (see :data:`pipeline.evaluation.study.PROTOCOLS`).
+    protocol : {"grief", "thesis"}
+        Matching preset (see :data:`pipeline.evaluation.study.PROTOCOLS`); ``"grief"``
+        (mutual matches, rows within 100 px) is the replayer's.
     margin : int or None
         ``e`` of histogram voting; None: no failure outcome (GRIEF).
     hfov_deg : float or None
@@ -108,12 +119,15 @@ def run_eval(
         Every ordered pair (660 on the 5x12 set) or a < b only (GRIEF, 330).
     grey : {"decoder", "bgr2gray"}
         Grey from the image decoder, or OpenCV's BGR->grey of the colour image.
-    voting : {"matches", "knn"}
-        Histogram voting counts the protocol's matches (thesis, GRIEF), or every
-        feature's ``knn`` nearest descriptors in both directions
-        (:mod:`pipeline.evaluation.voting`).
-    knn : int
-        ``k`` of ``voting="knn"`` (4, chosen by leave-one-location-out).
+    voting : {"weighted", "matches", "knn"}
+        Histogram votes (:mod:`pipeline.evaluation.voting`): the protocol's matches
+        weighted ``match_weight`` plus every feature's ``knn`` nearest descriptors both
+        ways (``"weighted"``, the replayer's), the matches only (thesis, GRIEF), or the
+        candidates only.
+    knn : int or sequence of int
+        ``k`` of ``"knn"`` / ``"weighted"`` voting (4). Several: a grid.
+    match_weight : float or sequence of float
+        Weight of a match in ``"weighted"`` voting (4). Several: a grid.
     device : str or None
         Warp device for binary matching (None: OpenCV's matcher).
     seed : int
@@ -128,7 +142,9 @@ def run_eval(
         ``{"dataset", "config", "results": [...], "wall_s"}`` plus ``"report"`` (the
         written files) when ``report`` is given. Each result has ``features``, ``method``,
         ``n_features``, ``pairs``, ``correct``, ``incorrect``, ``failure`` (fractions at
-        35 px), ``error_rate_20px``, ``error_rate_35px``, ``extract_ms`` and more.
+        35 px), ``error_rate_20px``, ``error_rate_35px``, ``extract_ms`` and more; with
+        a grid also ``estimator`` (the candidate chosen on all places) and ``lopo``
+        (:meth:`pipeline.evaluation.study.StudyResult.summary`).
     """
     from pipeline.evaluation.datasets import load_dataset
     from pipeline.evaluation.study import PROTOCOLS, StudyConfig, run_study
@@ -137,6 +153,14 @@ def run_eval(
         raise ValueError(f"method={method!r} is unknown; use histogram, epipolar or both")
     if protocol not in PROTOCOLS:
         raise ValueError(f"protocol={protocol!r} is unknown; use {' or '.join(PROTOCOLS)}")
+    ks = [int(k) for k in (knn if isinstance(knn, Sequence) else [knn])]
+    weights = match_weight if isinstance(match_weight, Sequence) else [match_weight]
+    ws = [float(w) for w in weights]
+    if not ks or not ws:
+        raise ValueError("knn and match_weight need at least one value each, e.g. 4")
+    if voting == "knn":
+        ws = ws[:1]
+    grid = tuple((k, w) for k in ks for w in ws) if len(ks) * len(ws) > 1 else ()
     config = StudyConfig(
         features=tuple(features),
         counts=tuple(int(c) for c in counts),
@@ -148,7 +172,9 @@ def run_eval(
         pairs=pairs,
         grey=grey,
         voting=voting,
-        knn=int(knn),
+        knn=ks[0],
+        match_weight=ws[0],
+        grid=grid,
         device=device,
         seed=int(seed),
         **PROTOCOLS[protocol],
@@ -213,6 +239,38 @@ def _star(text: str) -> list[int]:
     return values
 
 
+def _knn_list(text: str) -> list[int]:
+    """Comma-separated neighbour counts, each 1..1000."""
+    one = int_in(1, 1000)
+    try:
+        values = [one(t) for t in _csv_list(text)]
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} must be comma-separated integers from 1 to 1000, e.g. 4 or 2,4,6"
+        ) from None
+    if len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(f"{text!r} repeats a value; list each k once")
+    return values
+
+
+def _weight_list(text: str) -> list[float]:
+    """Comma-separated match weights, each a finite number >= 0."""
+    values = []
+    for t in _csv_list(text):
+        try:
+            v = float(t)
+        except ValueError:
+            v = math.nan
+        if not (math.isfinite(v) and v >= 0):
+            raise argparse.ArgumentTypeError(
+                f"{text!r} must be comma-separated numbers >= 0, e.g. 4 or 0,2,4,8"
+            )
+        values.append(v)
+    if len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(f"{text!r} repeats a value; list each weight once")
+    return values
+
+
 def _margin(text: str) -> int | None:
     if text.strip().lower() == "none":
         return None
@@ -265,10 +323,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--protocol",
-        choices=("thesis", "grief"),
-        default="thesis",
-        help="matching: thesis (ratio 0.8) or grief (mutual nearest neighbours, rows "
-        "within 100 px)",
+        choices=("grief", "thesis"),
+        default="grief",
+        help="matching: grief (mutual nearest neighbours, rows within 100 px; the "
+        "replayer's, default) or thesis (one-way ratio 0.8)",
     )
     parser.add_argument(
         "--margin",
@@ -304,17 +362,27 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--voting",
-        choices=("matches", "knn"),
-        default="matches",
-        help="histogram votes: the protocol's matches (thesis, GRIEF), or every feature's "
-        "--knn nearest descriptors in both directions (matches)",
+        choices=("weighted", "matches", "knn"),
+        default="weighted",
+        help="histogram votes: the protocol's matches weighted --match-weight plus every "
+        "feature's --knn nearest descriptors both ways (weighted: the replayer's, "
+        "default), the matches only (thesis, GRIEF) or the candidates only (knn)",
     )
     parser.add_argument(
         "--knn",
-        type=int_in(1, 1000),
-        default=4,
-        metavar="K",
-        help="neighbours per feature for --voting knn (4, chosen by leave-one-location-out)",
+        type=_knn_list,
+        default=[4],
+        metavar="K[,K...]",
+        help="neighbours per feature for --voting weighted/knn (4); several: chosen "
+        "leave-one-place-out, reported as 'lopo'",
+    )
+    parser.add_argument(
+        "--match-weight",
+        type=_weight_list,
+        default=[4.0],
+        metavar="W[,W...]",
+        help="weight of a match's vote for --voting weighted (4; a candidate's is 1); "
+        "several: chosen leave-one-place-out",
     )
     add_device_argument(parser)
     add_seed_argument(parser)
@@ -342,6 +410,7 @@ def _run(args: argparse.Namespace) -> int:
         grey=args.grey,
         voting=args.voting,
         knn=args.knn,
+        match_weight=args.match_weight,
         device=args.device,
         seed=args.seed,
         show_progress=True,

@@ -56,9 +56,10 @@ class HeadingEstimate:
         Why the method declined (None on success).
     n_matches : int
         Tentative correspondences given to the method.
-    support : int
-        Histogram voting: ``h_max``; epipolar: RANSAC inliers in front of both cameras.
-    second : int
+    support : int or float
+        Histogram voting: ``h_max`` (a float with weighted votes); epipolar: RANSAC
+        inliers in front of both cameras.
+    second : int or float
         Histogram voting: ``h_sec``; epipolar: RANSAC inliers of F.
     yaw_rad : float
         Epipolar: yaw of ``R`` [rad] (positive turns the scene right in ``a``); histogram
@@ -68,8 +69,8 @@ class HeadingEstimate:
     shift_px: float
     failure: str | None
     n_matches: int
-    support: int = 0
-    second: int = 0
+    support: float = 0
+    second: float = 0
     yaw_rad: float = math.nan
 
     @property
@@ -115,9 +116,10 @@ def histogram_voting(
     xy_a: np.ndarray,
     xy_b: np.ndarray,
     bin_width: int = 20,
-    margin: int | None = 2,
+    margin: float | None = 2,
     *,
     vertical_limit_px: float | None = None,
+    weights: np.ndarray | None = None,
 ) -> HeadingEstimate:
     """Estimate the horizontal shift by histogram voting (thesis 6.10.3).
 
@@ -135,12 +137,16 @@ def histogram_voting(
         correspondences is then a failure.
     vertical_limit_px : float or None
         Ignore correspondences whose rows differ by this much or more (None: keep all).
+    weights : ndarray of shape (M,) or None
+        Each correspondence's vote (None: 1 each, the thesis); bins sum the weights, so
+        ``h_max``, ``h_sec`` and ``e`` are in units of one unit vote
+        (:class:`pipeline.landmarks.matching.VoteConfig`).
 
     Returns
     -------
     HeadingEstimate
-        ``shift_px`` is the mean ``x_a - x_b`` of the winning bin; ``support = h_max``,
-        ``second = h_sec``.
+        ``shift_px`` is the weighted mean ``x_a - x_b`` of the winning bin;
+        ``support = h_max``, ``second = h_sec``.
 
     Notes
     -----
@@ -155,36 +161,51 @@ def histogram_voting(
         raise ValueError(f"xy_a {a.shape} and xy_b {b.shape} must have the same shape")
     if int(bin_width) != bin_width or bin_width < 1:
         raise ValueError(f"bin_width={bin_width} must be a positive integer (pixels, e.g. 20)")
-    if margin is not None and (int(margin) != margin or margin < 0):
+    if margin is not None and not (math.isfinite(margin) and margin >= 0):
         raise ValueError(
-            f"margin={margin} must be an integer >= 0 (the thesis uses e = 2), or None "
+            f"margin={margin} must be a number >= 0 (the thesis uses e = 2), or None "
             "for no failure outcome (GRIEF)"
         )
+    if weights is None:
+        w = np.ones(a.shape[0])
+    else:
+        w = np.asarray(weights, dtype=np.float64)
+        if w.shape != (a.shape[0],) or not np.all(np.isfinite(w)) or np.any(w <= 0):
+            raise ValueError(
+                f"weights shape={w.shape} must be ({a.shape[0]},), one finite weight > 0 "
+                "per correspondence"
+            )
     n = int(bin_width)
     if vertical_limit_px is not None:
         keep = np.abs(a[:, 1] - b[:, 1]) < vertical_limit_px
-        a, b = a[keep], b[keep]
+        a, b, w = a[keep], b[keep], w[keep]
     d = a[:, 0] - b[:, 0]
     if d.size == 0:
         return HeadingEstimate(math.nan, "no correspondences", 0)
-    best_max, best_i, best_counts, best_idx = -1, 0, np.zeros(0, np.int64), np.zeros(0, np.int64)
+    best_max, best_counts, best_idx = -1.0, np.zeros(0), np.zeros(0, np.int64)
     for i in range(n):
         idx = np.floor((d + i) / n).astype(np.int64)
-        counts = np.bincount(idx - idx.min())
-        top = int(counts.max())
+        # bincount sums each bin in input order: the same sums on every run
+        counts = np.bincount(idx - idx.min(), weights=w)
+        top = float(counts.max())
         if top > best_max:
-            best_max, best_i, best_counts, best_idx = top, i, counts, idx
-    del best_i
+            best_max, best_counts, best_idx = top, counts, idx
     ordered = np.sort(best_counts)[::-1]
-    h_max = int(ordered[0])
-    h_sec = int(ordered[1]) if ordered.size > 1 else 0
+    h_max = _count(ordered[0])
+    h_sec = _count(ordered[1]) if ordered.size > 1 else 0
     if margin is not None and h_max <= h_sec + margin:
         return HeadingEstimate(
             math.nan, f"h_max={h_max} <= h_sec={h_sec} + e={margin}", int(d.size), h_max, h_sec
         )
     winner = int(np.argmax(best_counts)) + int(best_idx.min())
-    shift = float(d[best_idx == winner].mean())
+    inside = best_idx == winner
+    shift = float(np.sum(d[inside] * w[inside]) / np.sum(w[inside]))
     return HeadingEstimate(shift, None, int(d.size), h_max, h_sec)
+
+
+def _count(value: float) -> float | int:
+    """Return a bin's votes: an int when whole (unit votes), else the weighted float."""
+    return int(value) if float(value).is_integer() else float(value)
 
 
 def camera_matrix(

@@ -257,7 +257,9 @@ def _csv(rows: list[dict[str, object]]) -> str:
     if not rows:
         return ""
     out = io.StringIO()
-    writer = csv.DictWriter(out, fieldnames=list(rows[0]), lineterminator="\n")
+    # rows may differ in keys (a grid's rows carry "estimator"): the union, in order
+    fields = list(dict.fromkeys(k for row in rows for k in row))
+    writer = csv.DictWriter(out, fieldnames=fields, lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
     return out.getvalue()
@@ -283,7 +285,12 @@ def write_report(result: StudyResult, directory: str | os.PathLike[str]) -> dict
     tol = cfg.tolerances_px
     summary = result.summary()
     paths: dict[str, Path] = {}
-    paths["summary_csv"] = atomic_write_text(out / "summary.csv", _csv(summary))
+    flat = [
+        {k: v for k, v in row.items() if k != "lopo"}
+        | ({"lopo_error_rate_35px": row["lopo"]["error_rate_35px"]} if "lopo" in row else {})
+        for row in summary
+    ]
+    paths["summary_csv"] = atomic_write_text(out / "summary.csv", _csv(flat))
 
     pair_rows: list[dict[str, object]] = []
     for r in result.records:
@@ -292,6 +299,7 @@ def write_report(result: StudyResult, directory: str | os.PathLike[str]) -> dict
                 "features": r.scheme,
                 "n_features": r.n_features,
                 "method": r.method,
+                "estimator": r.estimator,
                 "place": r.place + 1,
                 "season_a": r.a + 1,
                 "season_b": r.b + 1,
@@ -390,6 +398,9 @@ def write_report(result: StudyResult, directory: str | os.PathLike[str]) -> dict
         "",
         f"Settings: ratio {cfg.ratio}, cross-check {cfg.cross_check}, histogram n = "
         f"{cfg.bin_width} px, e = {margin}, vertical limit {cfg.vertical_limit_px}, "
+        f"voting {cfg.voting} (k = {cfg.knn}, match weight {cfg.match_weight:g}"
+        + (f", grid {[list(g) for g in cfg.grid]} chosen leave-one-place-out" if cfg.grid else "")
+        + "), "
         f"detector thresholds {dict(cfg.thresholds) or 'default'}, STAR (max size, line "
         f"thresholds, non-max) {tuple(cfg.star)}, grey from {cfg.grey}. Epipolar intrinsics are "
         f"derived, not calibrated: "

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from pipeline.evaluation.cross_validation import CVResult, leave_one_group_out
 from pipeline.evaluation.datasets import Dataset, ImageRef, read_image
 from pipeline.evaluation.executor import ProgressFn, run_tasks
 from pipeline.evaluation.heading import (
@@ -36,7 +37,8 @@ from pipeline.evaluation.heading import (
     histogram_voting,
     judge,
 )
-from pipeline.evaluation.voting import DEFAULT_KNN, VOTINGS, knn_histogram_voting
+from pipeline.evaluation.voting import DEFAULT_KNN, DEFAULT_MATCH_WEIGHT, VOTINGS
+from pipeline.landmarks.matching import VoteConfig, nearest_neighbours, select_votes
 
 __all__ = [
     "GREY_MODES",
@@ -65,7 +67,8 @@ GREY_MODES: tuple[str, ...] = ("decoder", "bgr2gray")
 
 #: Matching presets: the thesis (6.10.1: one-way ratio test 0.8) and the GRIEF
 #: evaluation (gestom/GRIEF tools/match_all.cpp: mutual nearest neighbours with a
-#: strict ratio of 1.0, and votes only from matches less than 100 rows apart).
+#: strict ratio of 1.0, and votes only from matches less than 100 rows apart). The
+#: default is GRIEF's, the matches of exanav's estimator (PRODUCT_VOTES).
 PROTOCOLS: dict[str, dict[str, Any]] = {
     "thesis": {"ratio": 0.8, "cross_check": False, "vertical_limit_px": None},
     "grief": {"ratio": 1.0, "cross_check": True, "vertical_limit_px": 100.0},
@@ -92,15 +95,17 @@ class StudyConfig:
     hfov_deg : float or None
         Horizontal field of view for the derived intrinsics (None: from px_per_degree).
     ratio : float
-        Ratio test of the matcher (0.8, thesis 6.10.1).
+        Ratio test of the matcher (1.0, GRIEF's; the thesis's 6.10.1 is 0.8).
     cross_check : bool
-        Keep only mutual matches (a->b and b->a agree), as the GRIEF evaluation does.
+        Keep only mutual matches (a->b and b->a agree), as the GRIEF evaluation and the
+        replayer's default estimator do (True).
     bin_width : int
         ``n`` of histogram voting (20 px, as section 5.3.5).
     margin : int or None
         ``e`` of histogram voting (2); None: no failure outcome (GRIEF).
     vertical_limit_px : float or None
-        Histogram voting ignores matches whose rows differ by this much (None: none).
+        Histogram voting ignores matches whose rows differ by this much (100, GRIEF's;
+        None: none, the thesis).
     ransac_threshold_px : float
         RANSAC inlier distance of the fundamental matrix [px].
     thresholds : tuple of (str, float)
@@ -121,12 +126,20 @@ class StudyConfig:
         Matching device (None: OpenCV's matcher; a Warp device: the popcount kernel).
         The ``"knn"`` votes always use OpenCV's matcher.
     voting : str
-        Which correspondences histogram voting counts (:data:`VOTINGS`): ``"matches"``
-        (the protocol's matches, thesis and GRIEF) or ``"knn"`` (every feature with its
-        ``knn`` nearest descriptors, both directions; :mod:`pipeline.evaluation.voting`).
-        The epipolar method always uses the protocol's matches.
+        Which correspondences histogram voting counts (:data:`VOTINGS`): ``"weighted"``
+        (the default, the replayer's: the protocol's matches weighted ``match_weight``
+        plus every feature's ``knn`` nearest descriptors, both directions, weighted 1),
+        ``"matches"`` (the protocol's matches only, thesis and GRIEF) or ``"knn"`` (the
+        candidates only). See :meth:`vote_config`. The epipolar method always uses the
+        protocol's matches.
     knn : int
-        ``k`` of ``"knn"`` voting (4, chosen by leave-one-location-out).
+        ``k`` of ``"knn"`` and ``"weighted"`` voting (4).
+    match_weight : float
+        Weight of a match's vote in ``"weighted"`` voting (4).
+    grid : tuple of (int, float)
+        Candidate ``(knn, match_weight)`` settings to choose from leave-one-place-out
+        (``"knn"`` / ``"weighted"`` voting); empty: evaluate ``(knn, match_weight)``
+        only. Every candidate votes on the same neighbour search of each pair.
     seed : int
         Seeds RANSAC (per pair, from this seed and the pair's indices).
     """
@@ -136,19 +149,21 @@ class StudyConfig:
     methods: tuple[str, ...] = ("histogram",)
     px_per_degree: float = 35.0
     hfov_deg: float | None = None
-    ratio: float = 0.8
-    cross_check: bool = False
+    ratio: float = 1.0
+    cross_check: bool = True
     bin_width: int = 20
     margin: int | None = 2
-    vertical_limit_px: float | None = None
+    vertical_limit_px: float | None = 100.0
     ransac_threshold_px: float = 1.0
     thresholds: tuple[tuple[str, float], ...] = (("star-brief", 1.0),)
     star: tuple[int, int, int, int] = (45, 10, 8, 5)
     pairs: str = "ordered"
     grey: str = "decoder"
     device: str | None = None
-    voting: str = "matches"
+    voting: str = "weighted"
     knn: int = DEFAULT_KNN
+    match_weight: float = DEFAULT_MATCH_WEIGHT
+    grid: tuple[tuple[int, float], ...] = ()
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -158,6 +173,16 @@ class StudyConfig:
             raise ValueError(f"voting={self.voting!r} is unknown; use {' or '.join(VOTINGS)}")
         if int(self.knn) != self.knn or self.knn < 1:
             raise ValueError(f"knn={self.knn} must be a positive integer (neighbours, e.g. 4)")
+        if self.grid and self.voting == "matches":
+            raise ValueError(
+                f"grid={self.grid} needs voting='knn' or 'weighted'; the matches have no "
+                "parameter to choose"
+            )
+        for knn, weight in ((self.knn, self.match_weight), *self.grid):
+            self.vote_config(knn, weight)  # validates, naming the bad value
+        if len(set(self.grid)) != len(self.grid):
+            raise ValueError(f"grid={self.grid} repeats a candidate; list each once")
+        self.candidates()
 
         if self.pairs not in PAIRS:
             raise ValueError(f"pairs={self.pairs!r} is unknown; use {' or '.join(PAIRS)}")
@@ -197,6 +222,40 @@ class StudyConfig:
         out["2deg"] = 2.0 * self.px_per_degree
         return out
 
+    def vote_config(self, knn: int | None = None, match_weight: float | None = None) -> VoteConfig:
+        """Return the votes of ``voting`` (by default with the config's ``knn``, ``match_weight``).
+
+        ``"matches"``: the protocol's matches, unit votes (``knn = 0``); ``"knn"``: only
+        the candidates (``match_weight = 0``); ``"weighted"``: both. The default
+        StudyConfig gives :data:`pipeline.landmarks.matching.PRODUCT_VOTES`, the
+        replayer's estimator.
+        """
+        k = self.knn if knn is None else knn
+        w = self.match_weight if match_weight is None else match_weight
+        if self.voting == "matches":
+            k, w = 0, 1.0
+        elif self.voting == "knn":
+            w = 0.0
+        return VoteConfig(
+            ratio=self.ratio,
+            cross_check=self.cross_check,
+            knn=int(k),
+            match_weight=float(w),
+            vertical_limit_px=self.vertical_limit_px,
+        )
+
+    def candidates(self) -> dict[str, VoteConfig]:
+        """Estimators evaluated, by label: the grid's (``"k=4,w=4"``) or the config's own ("")."""
+        if not self.grid:
+            return {"": self.vote_config()}
+        out = {}
+        for k, w in self.grid:
+            label = f"k={k}" if self.voting == "knn" else f"k={k},w={w:g}"
+            out[label] = self.vote_config(k, w)
+        if len(out) != len(self.grid):
+            raise ValueError(f"grid={self.grid} gives the same estimator twice for {self.voting}")
+        return out
+
     def star_params(self) -> Any:
         """Return :attr:`star` as a :class:`pipeline.landmarks.features.StarParams`."""
         from pipeline.landmarks.features import StarParams
@@ -222,8 +281,10 @@ class PairRecord:
         Ground truth and estimate of ``x_a - x_b`` [px] (NaN: failure).
     failure : str or None
         The method's reason for declining.
-    n_matches, support, second : int
-        Correspondences, and the method's support figures (see HeadingEstimate).
+    n_matches, support, second : int or float
+        Correspondences (votes), and the method's support figures (see HeadingEstimate).
+    estimator : str
+        Label of the grid candidate that produced it ("" without a grid).
     """
 
     scheme: str
@@ -236,8 +297,9 @@ class PairRecord:
     shift_px: float
     failure: str | None
     n_matches: int
-    support: int
-    second: int
+    support: float
+    second: float
+    estimator: str = ""
 
     def outcome(self, tolerance_px: float) -> Outcome:
         """Judge this record at ``tolerance_px``."""
@@ -302,40 +364,30 @@ def _correspondences(
     return fa.xy[ia].astype(np.float64), fb.xy[ib].astype(np.float64)
 
 
-def _estimate(
-    method: str,
-    xy_a: np.ndarray,
-    xy_b: np.ndarray,
-    K: np.ndarray,
-    config: StudyConfig,
-    seed: int,
+def _epipolar(
+    xy_a: np.ndarray, xy_b: np.ndarray, K: np.ndarray, config: StudyConfig, seed: int
 ) -> HeadingEstimate:
-    if method == "histogram":
-        return histogram_voting(
-            xy_a,
-            xy_b,
-            config.bin_width,
-            config.margin,
-            vertical_limit_px=config.vertical_limit_px,
-        )
     return epipolar_heading(
         xy_a, xy_b, K, ransac_threshold_px=config.ransac_threshold_px, seed=seed
     )
 
 
-def _knn_estimate(fa: Any, fb: Any, config: StudyConfig, binary: bool) -> HeadingEstimate:
-    """Histogram voting over the k nearest neighbours of both images (``voting="knn"``)."""
-    return knn_histogram_voting(
-        fa.xy,
-        fa.descriptors,
-        fb.xy,
-        fb.descriptors,
-        config.knn,
-        binary=binary,
-        bin_width=config.bin_width,
-        margin=config.margin,
-        vertical_limit_px=config.vertical_limit_px,
-    )
+def _vote_estimates(
+    fa: Any, fb: Any, config: StudyConfig, binary: bool
+) -> dict[str, HeadingEstimate]:
+    """Histogram voting of every candidate estimator over one shared neighbour search."""
+    estimators = config.candidates()
+    k = max(v.neighbours for v in estimators.values())
+    device = config.device if k == 2 else None
+    nb = nearest_neighbours(fa.descriptors, fb.descriptors, k, binary=binary, device=device)
+    out = {}
+    for label, votes in estimators.items():
+        cast = select_votes(nb, fa.xy, fb.xy, votes)  # applies the row limit
+        out[label] = histogram_voting(
+            fa.xy[cast.idx_a], fb.xy[cast.idx_b], config.bin_width, config.margin,
+            weights=cast.weight,
+        )
+    return out
 
 
 def evaluate_place(task: _PlaceTask, clock: Callable[[], float] = time.thread_time) -> PlaceResult:
@@ -395,32 +447,33 @@ def evaluate_place(task: _PlaceTask, clock: Callable[[], float] = time.thread_ti
         for b in range(n):
             if a == b or (cfg.pairs == "unordered" and b < a):
                 continue
-            knn_votes = cfg.voting == "knn"
-            if not knn_votes or "epipolar" in cfg.methods:
+            if "epipolar" in cfg.methods:
                 xy_a, xy_b = _correspondences(feats[a], feats[b], cfg, extractor.binary)
             truth = task.images[a].offset_px - task.images[b].offset_px
             seed = _pair_seed(cfg.seed, task.scheme, task.n_features, task.place, a, b)
             for method in cfg.methods:
-                if method == "histogram" and knn_votes:
-                    est = _knn_estimate(feats[a], feats[b], cfg, extractor.binary)
+                if method == "histogram":
+                    ests = _vote_estimates(feats[a], feats[b], cfg, extractor.binary)
                 else:
-                    est = _estimate(method, xy_a, xy_b, K, cfg, seed)
-                records.append(
-                    PairRecord(
-                        task.scheme,
-                        task.n_features,
-                        method,
-                        task.place,
-                        a,
-                        b,
-                        float(truth),
-                        float(est.shift_px),
-                        est.failure,
-                        est.n_matches,
-                        est.support,
-                        est.second,
+                    ests = {"": _epipolar(xy_a, xy_b, K, cfg, seed)}
+                for label, est in ests.items():
+                    records.append(
+                        PairRecord(
+                            task.scheme,
+                            task.n_features,
+                            method,
+                            task.place,
+                            a,
+                            b,
+                            float(truth),
+                            float(est.shift_px),
+                            est.failure,
+                            est.n_matches,
+                            est.support,
+                            est.second,
+                            label,
+                        )
                     )
-                )
     return PlaceResult(
         task.scheme,
         task.n_features,
@@ -450,11 +503,59 @@ class StudyResult:
     config: StudyConfig
     places: list[PlaceResult] = field(default_factory=list)
     wall_s: float = 0.0
+    _lopo: dict[tuple[str, int, str, float], CVResult | None] = field(
+        default_factory=dict, repr=False, compare=False
+    )
 
     @property
     def records(self) -> list[PairRecord]:
         """Every pair record, in task order."""
         return [r for p in self.places for r in p.records]
+
+    def lopo(
+        self, scheme: str, n_features: int, method: str, tolerance_px: float = 35.0
+    ) -> CVResult | None:
+        """Choose the grid's estimator leave-one-place-out (None without a grid).
+
+        Each pair scores 1 when correct at ``tolerance_px`` and 0 otherwise (incorrect
+        or failure), so a score is 1 - error rate; the candidates are tried in grid
+        order (an exact tie goes to the earlier one) by
+        :func:`pipeline.evaluation.cross_validation.leave_one_group_out`, every place
+        left out in turn. Epipolar records have no grid.
+        """
+        if not self.config.grid or method != "histogram":
+            return None
+        key = (scheme, n_features, method, float(tolerance_px))
+        if key in self._lopo:
+            return self._lopo[key]
+        scores: dict[str, dict[str, float]] = {c: {} for c in self.config.candidates()}
+        groups: dict[str, str] = {}
+        for p in self.places:
+            if (p.scheme, p.n_features) != (scheme, n_features):
+                continue
+            for r in p.records:
+                if r.method != method:
+                    continue
+                item = f"{r.place}:{r.a}:{r.b}"
+                groups[item] = f"place {r.place}"
+                correct = r.outcome(tolerance_px) is Outcome.CORRECT
+                scores[r.estimator][item] = 1.0 if correct else 0.0
+        places = set(groups.values())
+        result = leave_one_group_out(scores, groups) if len(places) >= 2 else None
+        self._lopo[key] = result
+        return result
+
+    def reported_estimator(self, scheme: str, n_features: int, method: str) -> str:
+        """Label of the estimator whose records the summary reports.
+
+        Without a grid (or for the epipolar method) the config's own (""); with one, the
+        candidate chosen on all places (``lopo(...).chosen_all``), judged at 35 px, or the
+        first candidate when there is a single place.
+        """
+        if not self.config.grid or method != "histogram":
+            return ""
+        cv = self.lopo(scheme, n_features, method, 35.0)
+        return cv.chosen_all if cv is not None else next(iter(self.config.candidates()))
 
     def outcome_counts(
         self,
@@ -463,8 +564,14 @@ class StudyResult:
         method: str,
         tolerance_px: float,
         place: int | None = None,
+        estimator: str | None = None,
     ) -> dict[str, int]:
-        """Count correct / incorrect / failure for one selection of records."""
+        """Count correct / incorrect / failure for one selection of records.
+
+        ``estimator``: a grid label (None: :meth:`reported_estimator`).
+        """
+        if estimator is None:
+            estimator = self.reported_estimator(scheme, n_features, method)
         counts = {o.value: 0 for o in Outcome}
         for p in self.places:
             if p.scheme != scheme or p.n_features != n_features:
@@ -472,7 +579,7 @@ class StudyResult:
             if place is not None and p.place != place:
                 continue
             for r in p.records:
-                if r.method == method:
+                if r.method == method and r.estimator == estimator:
                     counts[r.outcome(tolerance_px).value] += 1
         return counts
 
@@ -500,6 +607,11 @@ class StudyResult:
         Fractions ``correct``, ``incorrect``, ``failure`` are judged at 35 px;
         ``error_rate_20px`` / ``error_rate_35px`` are incorrect + failure at 20 / 35 px;
         ``correct_2deg`` / ``incorrect_2deg`` at 2 degrees (``2 * px_per_degree``).
+        With a grid they are the in-sample figures of the candidate chosen on all places
+        (``"estimator"``), and ``"lopo"`` holds the leave-one-place-out choice beside
+        them: ``error_rate_35px`` (pooled held-out error), ``folds`` (each held-out
+        place, the candidate chosen without it, its training and held-out error),
+        ``in_sample`` (every candidate's error on all places) and ``chosen_all``.
         """
         cfg = self.config
         tol = cfg.tolerances_px
@@ -514,6 +626,11 @@ class StudyResult:
                     if pairs == 0:
                         continue
                     ms, kps = self.extraction(scheme, n)
+                    row: dict[str, Any] = {}
+                    cv = self.lopo(scheme, n, method, tol["35px"])
+                    if cv is not None:
+                        row["estimator"] = self.reported_estimator(scheme, n, method)
+                        row["lopo"] = _lopo_json(cv)
                     out.append(
                         {
                             "features": scheme,
@@ -529,6 +646,7 @@ class StudyResult:
                             "incorrect_2deg": c2d["incorrect"] / pairs,
                             "extract_ms": ms,
                             "mean_keypoints": kps,
+                            **row,
                         }
                     )
         return out
@@ -543,6 +661,24 @@ class StudyResult:
             "results": self.summary(),
             "wall_s": self.wall_s,
         }
+
+
+def _lopo_json(cv: CVResult) -> dict[str, Any]:
+    """Return the ``"lopo"`` object of a result row, in error rates (1 - score)."""
+    return {
+        "error_rate_35px": 1.0 - cv.cv_score,
+        "folds": [
+            {
+                "held_out": f.held_out,
+                "chosen": f.chosen,
+                "train_error": 1.0 - f.train_score,
+                "held_out_error": 1.0 - f.held_out_score,
+            }
+            for f in cv.folds
+        ],
+        "in_sample": {c: 1.0 - v for c, v in cv.in_sample.items()},
+        "chosen_all": cv.chosen_all,
+    }
 
 
 def run_study(

@@ -3,9 +3,12 @@
 At each segment start the robot turns by the segment's ``alpha`` using odometry and
 resets its distance counter ``d``. Then, per frame: the landmarks with ``f <= d <= g``
 are selected (strongest ``k`` first), their expected image positions are interpolated
-linearly between ``u`` and ``v``, they are paired with the current features by the ratio
-test, and the horizontal differences ``p_x - u_x`` vote into the histogram of section
-5.3.5. The steering is ``w = c * mode``. The next segment starts when ``d >= s``.
+linearly between ``u`` and ``v``, they are paired with the current features by the
+heading estimator (:func:`pipeline.landmarks.matching.heading_votes`, the same votes as
+``exanav eval-features`` scores; the thesis's one-way ratio test is
+:data:`~pipeline.landmarks.matching.THESIS_VOTES`), and the horizontal differences
+``p_x - u_x`` vote, weighted, into the histogram of section 5.3.5. The steering is
+``w = c * mode``. The next segment starts when ``d >= s``.
 
 Lost lock: when the histogram is flat or there are too few matches the replayer keeps
 the odometric heading it had, slows down and reports ``lost``; after ``lost_timeout_s``
@@ -27,7 +30,7 @@ import numpy as np
 from maps.landmarks import Route, Segment
 from pipeline.landmarks.features import FeatureExtractor, Features, create
 from pipeline.landmarks.histogram import MODE_RADIUS_PX, HistogramVote, vote
-from pipeline.landmarks.matching import knn2
+from pipeline.landmarks.matching import PRODUCT_VOTES, VoteConfig, Votes, heading_votes
 from pipeline.navigator import NavigatorOutput
 from robot.types import Command, Pose2D
 
@@ -70,12 +73,20 @@ class ReplayConfig:
         Angular speed while turning by ``alpha`` [rad/s] (0.5).
     turn_tolerance_rad : float
         A turn is done when the odometric heading is this close (0.01 rad).
-    ratio : float
-        Ratio test (0.8).
-    min_matches : int
-        Fewest differences near the peak to steer (5).
-    margin : int
-        Peak must exceed the second peak by more than this (2, section 6.10.3).
+    votes : VoteConfig
+        Which correspondences vote and with what weight: the heading estimator shared
+        with ``exanav eval-features`` (default :data:`PRODUCT_VOTES`; the thesis's one-way
+        ratio test 0.8 is :data:`~pipeline.landmarks.matching.THESIS_VOTES`).
+    min_matches : float
+        Fewest votes near the peak to steer (5).
+    margin : float
+        Peak must exceed the second peak by more than this many votes (2, section 6.10.3).
+    min_confidence : float
+        Peak must also exceed the second peak by this fraction of the peak
+        (:attr:`HistogramVote.confidence`; 0 with the thesis's votes). With the
+        candidates voting the second peak is the top of a floor of wrong candidates
+        (hundreds of votes), whose noise alone exceeds ``margin``; 0.25 was set on the
+        simulator's views and random images (docs/TEACH_REPLAY.md).
     lost_speed_m_s : float
         Speed while lost [m/s] (0.07).
     lost_timeout_s : float
@@ -108,11 +119,12 @@ class ReplayConfig:
         sampled at a finite frame rate, not an extra correction.
     kidnap_ratio : float or None
         An extension beyond Algorithm 5 (off by default): stop (``stopped``, with
-        ``info["failure"]``) when the landmarks matched stay below this fraction of the
-        most matched in a frame of the segment so far for ``kidnap_frames`` frames in a
-        row. The view then no longer looks like the map's, as when the robot was carried
-        away: a lock on the few landmarks left would bring it to the segment's end by
-        distance alone, somewhere else. None: only a lock lost for ``lost_timeout_s``
+        ``info["failure"]``) when the matches that agree with the mode
+        (:attr:`FrameCorrection.inliers`) stay below this fraction of the most in a frame
+        of the segment so far for ``kidnap_frames`` frames in a row. The view then no
+        longer looks like the map's, as when the robot was carried away: a lock on the
+        few landmarks left would bring it to the segment's end by distance alone,
+        somewhere else. None: only a lock lost for ``lost_timeout_s``
         stops.
     kidnap_frames : int
         Frames in a row below ``kidnap_ratio`` that stop the replay (5).
@@ -125,9 +137,10 @@ class ReplayConfig:
     max_w_rad_s: float = 0.6
     turn_rate_rad_s: float = 0.5
     turn_tolerance_rad: float = 0.01
-    ratio: float = 0.8
-    min_matches: int = 5
-    margin: int = 2
+    votes: VoteConfig = PRODUCT_VOTES
+    min_matches: float = 5
+    margin: float = 2
+    min_confidence: float = 0.25
     lost_speed_m_s: float = 0.07
     lost_timeout_s: float = 10.0
     max_landmarks: int = 500
@@ -154,8 +167,12 @@ class ReplayConfig:
                 raise ValueError(f"{name}={getattr(self, name)} must be > 0")
         if self.gain_rad_s_per_px is not None and not self.gain_rad_s_per_px > 0:
             raise ValueError(f"gain_rad_s_per_px={self.gain_rad_s_per_px} must be > 0 or None")
-        if not 0.0 < self.ratio <= 1.0:
-            raise ValueError(f"ratio={self.ratio} must be in (0, 1] (the thesis uses 0.8)")
+        if not isinstance(self.votes, VoteConfig):
+            raise ValueError(
+                f"votes={self.votes!r} must be a VoteConfig (e.g. PRODUCT_VOTES or THESIS_VOTES)"
+            )
+        if not 0.0 <= self.min_confidence < 1.0:
+            raise ValueError(f"min_confidence={self.min_confidence} must be in [0, 1)")
         if self.min_matches < 1 or self.margin < 0 or self.max_landmarks < 1:
             raise ValueError(
                 f"min_matches={self.min_matches} (>= 1), margin={self.margin} (>= 0), "
@@ -215,10 +232,15 @@ class FrameCorrection:
     predicted : ndarray of shape (T, 2), float32
         Their expected positions (col, row) [px].
     pairs : ndarray of shape (M, 2), int64
-        (row into ``landmarks``, feature index) of accepted correspondences.
+        (row into ``landmarks``, feature index) of the estimator's matches (the ratio
+        test, mutual if the estimator says so): the correspondences drawn in figure 5.2
+        and used by :func:`estimate_distance`. Empty when only candidates vote.
     differences : ndarray of shape (M,), float64
         ``p_x - u_x`` [px] per pair.
     histogram : HistogramVote
+        The weighted vote of every correspondence in ``votes``.
+    votes : Votes or None
+        All votes (``a``: the rows of ``landmarks``, ``b``: the features).
     """
 
     landmarks: np.ndarray
@@ -226,6 +248,16 @@ class FrameCorrection:
     pairs: np.ndarray
     differences: np.ndarray
     histogram: HistogramVote
+    votes: Votes | None = None
+
+    @property
+    def inliers(self) -> int:
+        """Matches within the mode window (30 px) of the histogram's peak bin."""
+        hist = self.histogram
+        if hist.peak_bin < 0 or len(self.differences) == 0:
+            return 0
+        centre = hist.centres[hist.peak_bin]
+        return int(np.count_nonzero(np.abs(self.differences - centre) < MODE_RADIUS_PX))
 
 
 def correct_heading(
@@ -233,26 +265,50 @@ def correct_heading(
     features: Features,
     d: float,
     *,
-    ratio: float = 0.8,
+    votes: VoteConfig = PRODUCT_VOTES,
     max_landmarks: int = 500,
     device: str | None = None,
 ) -> FrameCorrection:
-    """Pair the landmarks visible at ``d`` with ``features`` and vote (Algorithm 5 body)."""
+    """Pair the landmarks visible at ``d`` with ``features`` and vote (Algorithm 5 body).
+
+    Parameters
+    ----------
+    segment : Segment
+    features : Features
+        The current frame's features.
+    d : float
+        Distance from the segment start [m].
+    votes : VoteConfig
+        The heading estimator (:func:`pipeline.landmarks.matching.heading_votes`), with
+        the landmarks at their predicted positions as ``a`` and the features as ``b``.
+    max_landmarks : int
+        Pair at most this many landmarks, highest ``k`` first.
+    device : str, optional
+        Warp device for the two-neighbour search.
+
+    Returns
+    -------
+    FrameCorrection
+    """
     index, p = predict(segment, d)
     index, p = index[:max_landmarks], p[:max_landmarks]
     pairs = np.zeros((0, 2), np.int64)
     diffs = np.zeros(0)
-    if len(index) and len(features):
-        idx1, dist1, idx2, dist2 = knn2(
-            segment.descriptors[index],
-            features.descriptors,
-            binary=segment.binary,
-            device=device,
-        )
-        ok = np.flatnonzero((idx2 >= 0) & (dist1 < np.float32(ratio) * dist2))
-        pairs = np.stack([ok, idx1[ok].astype(np.int64)], axis=1)
-        diffs = p[ok, 0].astype(np.float64) - features.xy[idx1[ok], 0].astype(np.float64)
-    return FrameCorrection(index, p, pairs, diffs, vote(diffs))
+    if not (len(index) and len(features)):
+        return FrameCorrection(index, p, pairs, diffs, vote(diffs))
+    cast = heading_votes(
+        p,
+        segment.descriptors[index],
+        features.xy,
+        features.descriptors,
+        votes,
+        binary=segment.binary,
+        device=device,
+    )
+    m = cast.is_match
+    pairs = np.stack([cast.idx_a[m], cast.idx_b[m]], axis=1)
+    hist = vote(cast.dx, weights=cast.weight, refine=cast.is_match)
+    return FrameCorrection(index, p, pairs, cast.dx[m], hist, cast)
 
 
 def estimate_distance(
@@ -444,7 +500,7 @@ class Replayer:
             self.segment,
             feats,
             self.distance_m,
-            ratio=self.config.ratio,
+            votes=self.config.votes,
             max_landmarks=self.config.max_landmarks,
             device=self.device,
         )
@@ -452,9 +508,9 @@ class Replayer:
         timings.update(features=1e3 * (t2 - t1), match=1e3 * (t3 - t2))
         self.last_correction, self.last_features = corr, feats
         hist = corr.histogram
-        locked = hist.locked(self.config.min_matches, self.config.margin)
         cfg = self.config
-        astray = self._astray(len(corr.differences))
+        locked = hist.locked(cfg.min_matches, cfg.margin, cfg.min_confidence)
+        astray = self._astray(corr.inliers)
         if astray is not None:
             self._phase = "stopped"
             _log.warning("stopped: %s", astray)
@@ -507,6 +563,7 @@ class Replayer:
             landmarks=len(corr.landmarks),
             features=len(feats),
             matches=len(corr.differences),
+            inliers=corr.inliers,
             histogram=hist.as_dict(),
             mode_px=hist.mode,
             confidence=hist.confidence,
