@@ -55,10 +55,12 @@ _log = logging.getLogger(__name__)
 FINAL_FAILURES = ("stopped", "failed")
 
 #: Default ``entry_min_support``: the fraction of predicted landmarks that must agree on the
-#: heading in one of a node's first frames. Where the map was taught the support is 0.55-0.8
-#: of the predicted landmarks (plaza, every nominal and faulty replay of the faults
-#: experiment); 2 m off the taught track it is 0.02-0.09.
-ENTRY_MIN_SUPPORT = 0.2
+#: heading in one of a node's first frames. Measured on the plaza route of the faults
+#: experiment (not cross-validated: one world): entries on the taught track gave 0.51-0.82,
+#: one 0.5 m off it (a pedestrian had pushed the robot aside; it ended 0.49 m off) 0.19,
+#: one 1 m to the left 0.11-0.17 (ended 1.2 m off), and every entry 1 to 2 m to the right or
+#: 2 m to the left 0.012-0.074 (they ended 2.5 to 4.1 m off, reporting done).
+ENTRY_MIN_SUPPORT = 0.1
 #: Default ``entry_frames``: frames in a row below it that fail the entry (one frame can
 #: be a blank or an occluded one; five is a second at the experiments' 5 Hz).
 ENTRY_FRAMES = 5
