@@ -31,7 +31,7 @@ def test_thesis_constants():
 
 def test_bins_and_centres_cover_minus_310_to_310():
     v = vote(np.array([0.0]))
-    assert v.counts.dtype == np.int64 and v.counts.shape == (31,)
+    assert v.counts.dtype == np.float64 and v.counts.shape == (31,)  # sums of weights
     assert v.centres.dtype == np.float64
     np.testing.assert_array_equal(v.centres, np.arange(-300.0, 301.0, 20.0))
 
@@ -245,3 +245,27 @@ def test_small_but_positive_widths_and_odd_counts_divisible_by_three():
     assert v.counts.tolist() == [0, 3, 0]
     assert v.mode == pytest.approx(0.1)
     assert vote(np.zeros(2), n_bins=9).counts.shape == (9,)
+
+
+def test_weighted_votes_sum_per_bin_and_matches_refine_the_mode():
+    from pipeline.landmarks.histogram import vote
+
+    d = np.array([-4.0, 2.0, 6.0, 25.0, 100.0, 105.0])
+    w = np.array([4.0, 1.0, 1.0, 1.0, 1.0, 2.0])
+    h = vote(d, weights=w)
+    assert h.counts[15] == 6.0 and h.counts[16] == 1.0 and h.counts[20] == 3.0
+    assert (h.peak, h.second, h.support, h.n) == (6.0, 3.0, 7.0, 6)
+    assert h.mode == pytest.approx((-16.0 + 2.0 + 6.0 + 25.0) / 7.0)
+    # the matches alone give the mode's value when they lie in the window
+    refined = vote(d, weights=w, refine=np.array([True, False, True, False, True, False]))
+    assert refined.peak_bin == h.peak_bin and refined.mode == pytest.approx(1.0)
+    # no match in the window: the weighted mean of every vote there
+    none = vote(d, weights=w, refine=np.array([False] * 4 + [True, True]))
+    assert none.mode == h.mode
+    assert h.locked(5, 2) and not h.locked(5, 2, min_confidence=0.6)  # 1 - 3/6 = 0.5
+    with pytest.raises(ValueError, match="weights shape"):
+        vote(d, weights=w[:3])
+    with pytest.raises(ValueError, match="weights shape"):
+        vote(d, weights=-w)
+    with pytest.raises(ValueError, match="refine shape"):
+        vote(d, refine=np.array([True]))

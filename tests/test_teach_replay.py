@@ -396,3 +396,63 @@ def test_scripted_operator_teaches_turn_move_in_the_loop():
     with pytest.raises(ValueError, match="max_steps=0"):
         ScriptedOperator(Teacher(default_extractor()), np.zeros((2, 2)), lambda: sim.true_pose,
                          max_steps=0)
+
+
+# ------------------------------------------------------- the shared heading estimator
+def test_replayer_votes_come_from_the_shared_estimator(scene, monkeypatch):
+    """The replayer's correspondences are heading_votes' (no ratio test of its own)."""
+    from pipeline.landmarks import replay as replay_module
+    from pipeline.landmarks.matching import PRODUCT_VOTES, THESIS_VOTES, heading_votes, knn2
+
+    route, _ = _teach_straight(scene, 0.4)
+    seg = route.segments[0]
+    feats = features.create("orb", 300).extract(view(scene, 520))
+    corr = correct_heading(seg, feats, 0.2)
+    index, p = predict(seg, 0.2)
+    ref = heading_votes(p, seg.descriptors[index], feats.xy, feats.descriptors, PRODUCT_VOTES,
+                        binary=seg.binary)
+    assert corr.votes is not None and len(corr.votes) == len(ref) > len(corr.pairs)
+    np.testing.assert_array_equal(corr.votes.dx, ref.dx)
+    np.testing.assert_array_equal(corr.votes.weight, ref.weight)
+    np.testing.assert_array_equal(corr.pairs, np.c_[ref.idx_a[ref.is_match],
+                                                    ref.idx_b[ref.is_match]])
+    expected = vote(ref.dx, weights=ref.weight, refine=ref.is_match)
+    np.testing.assert_array_equal(corr.histogram.counts, expected.counts)
+    assert corr.histogram.mode == expected.mode
+    # the thesis's rule through the same function: the one-way ratio test 0.8
+    thesis = correct_heading(seg, feats, 0.2, votes=THESIS_VOTES)
+    idx1, dist1, idx2, dist2 = knn2(seg.descriptors[index], feats.descriptors)
+    ok = np.flatnonzero((idx2 >= 0) & (dist1 < np.float32(0.8) * dist2))
+    np.testing.assert_array_equal(thesis.pairs, np.c_[ok, idx1[ok]])
+    np.testing.assert_array_equal(thesis.histogram.counts,
+                                  vote(p[ok, 0] - feats.xy[idx1[ok], 0]).counts)
+
+    # a Replayer step goes through heading_votes with its config's estimator
+    seen = []
+
+    def spy(*args, **kwargs):
+        seen.append(args[4])
+        return heading_votes(*args, **kwargs)
+
+    monkeypatch.setattr(replay_module, "heading_votes", spy)
+    cfg = ReplayConfig(votes=THESIS_VOTES, min_confidence=0.0)
+    rep = Replayer(route, features.create("orb", 300), cfg, clock=lambda: 0.0)
+    rep.step(view(scene, 500), Pose2D())
+    rep.step(view(scene, 500), Pose2D(0.05, 0.0, 0.0))
+    assert seen and all(v == THESIS_VOTES for v in seen)
+    assert ReplayConfig().votes == PRODUCT_VOTES
+
+
+def test_replay_cli_estimator_options_build_the_eval_features_estimators():
+    import argparse
+
+    from pipeline.cli.replay import replay_votes
+    from pipeline.landmarks.matching import PRODUCT_VOTES, THESIS_VOTES
+
+    def ns(**kw):
+        base = {"protocol": "grief", "voting": "weighted", "knn": 4, "match_weight": 4.0}
+        return argparse.Namespace(**(base | kw))
+
+    assert replay_votes(ns()) == {"votes": PRODUCT_VOTES, "min_confidence": 0.25}
+    assert replay_votes(ns(protocol="thesis", voting="matches")) == {
+        "votes": THESIS_VOTES, "min_confidence": 0.0}

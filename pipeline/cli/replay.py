@@ -92,8 +92,38 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--edge-end", choices=("open-area", "odometry"), default="open-area",
                         help="hybrid maps: end an edge at the open area seen near its recorded "
                              "length (open-area), or by odometry alone as the thesis does")
+    parser.add_argument(
+        "--protocol", choices=("grief", "thesis"), default="grief",
+        help="heading estimator's matches: grief (mutual nearest neighbours, rows within "
+             "100 px; default) or thesis (one-way ratio 0.8), as exanav eval-features",
+    )
+    parser.add_argument(
+        "--voting", choices=("weighted", "matches", "knn"), default="weighted",
+        help="which correspondences vote, as exanav eval-features: the matches weighted "
+             "--match-weight plus every feature's --knn nearest descriptors both ways "
+             "(weighted, default), the matches only (the thesis's rule with --protocol "
+             "thesis) or the candidates only",
+    )
+    parser.add_argument("--knn", type=int_in(1, 1000), default=4, metavar="K",
+                        help="candidates per feature and direction (4)")
+    parser.add_argument("--match-weight", type=positive_float, default=4.0, metavar="W",
+                        help="weight of a match's vote, a candidate's is 1 (4)")
     parser.add_argument("--json", action="store_true", help="print a JSON summary")
     parser.set_defaults(func=_run)
+
+
+def replay_votes(args: argparse.Namespace) -> dict[str, Any]:
+    """``ReplayConfig`` fields of the estimator options: ``votes`` and ``min_confidence``.
+
+    With the matches alone voting (the thesis's rule) the thesis's lock test applies
+    unchanged (``min_confidence = 0``).
+    """
+    from pipeline.landmarks.matching import vote_config
+    from pipeline.landmarks.replay import ReplayConfig
+
+    votes = vote_config(args.protocol, args.voting, args.knn, args.match_weight)
+    floor = 0.0 if args.voting == "matches" else ReplayConfig().min_confidence
+    return {"votes": votes, "min_confidence": floor}
 
 
 def _replay_status(record: Any) -> str:
@@ -133,6 +163,7 @@ def _run(args: argparse.Namespace) -> int:
         correct=not args.no_correction,
         visual_distance=args.visual_distance and not args.no_correction,
         hfov_rad=math.radians(66.0) if args.sim else ReplayConfig().hfov_rad,
+        **replay_votes(args),
     )
     hz = rate_hz(args)
     sinks = build_sinks(args, _replay_status)
@@ -161,6 +192,8 @@ def _run(args: argparse.Namespace) -> int:
         "loops": args.loops,
         "correction": not args.no_correction,
         "visual_distance": args.visual_distance and not args.no_correction,
+        "votes": {"protocol": args.protocol, "voting": args.voting, "knn": args.knn,
+                  "match_weight": args.match_weight},
         "stop_reason": log.stop_reason,
     }
     if final_true is not None:

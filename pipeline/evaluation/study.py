@@ -38,6 +38,7 @@ from pipeline.evaluation.heading import (
     judge,
 )
 from pipeline.evaluation.voting import DEFAULT_KNN, DEFAULT_MATCH_WEIGHT, VOTINGS
+from pipeline.landmarks.matching import PROTOCOLS as VOTE_PROTOCOLS
 from pipeline.landmarks.matching import VoteConfig, nearest_neighbours, select_votes
 
 __all__ = [
@@ -70,8 +71,8 @@ GREY_MODES: tuple[str, ...] = ("decoder", "bgr2gray")
 #: strict ratio of 1.0, and votes only from matches less than 100 rows apart). The
 #: default is GRIEF's, the matches of exanav's estimator (PRODUCT_VOTES).
 PROTOCOLS: dict[str, dict[str, Any]] = {
-    "thesis": {"ratio": 0.8, "cross_check": False, "vertical_limit_px": None},
-    "grief": {"ratio": 1.0, "cross_check": True, "vertical_limit_px": 100.0},
+    name: {"ratio": v.ratio, "cross_check": v.cross_check, "vertical_limit_px": v.vertical_limit_px}
+    for name, v in VOTE_PROTOCOLS.items()
 }
 TOLERANCES_PX: tuple[float, ...] = (20.0, 35.0)
 _EXTRACT_LOCK = threading.Lock()

@@ -23,13 +23,10 @@ are built by the one function the replayer uses too,
 
 from __future__ import annotations
 
-from pipeline.landmarks.matching import PRODUCT_VOTES
+from pipeline.landmarks.matching import PRODUCT_VOTES, VOTINGS
 
 __all__ = ["DEFAULT_KNN", "DEFAULT_MATCH_WEIGHT", "VOTINGS"]
 
-#: ``"weighted"``: matches weighted above k-NN candidates (exanav's estimator);
-#: ``"matches"``: the protocol's matches only (thesis, GRIEF); ``"knn"``: candidates only.
-VOTINGS: tuple[str, ...] = ("weighted", "matches", "knn")
 #: Candidates per feature and direction of the product estimator.
 DEFAULT_KNN = int(PRODUCT_VOTES.knn)
 #: Weight of a match's vote in the product estimator (a candidate's is 1).

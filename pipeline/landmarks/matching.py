@@ -21,7 +21,9 @@ import numpy as np
 __all__ = [
     "GRIEF_VOTES",
     "PRODUCT_VOTES",
+    "PROTOCOLS",
     "THESIS_VOTES",
+    "VOTINGS",
     "Matches",
     "Neighbours",
     "VoteConfig",
@@ -31,6 +33,7 @@ __all__ = [
     "match",
     "nearest_neighbours",
     "select_votes",
+    "vote_config",
 ]
 
 _NO_DISTANCE = np.float32(np.inf)
@@ -262,6 +265,52 @@ GRIEF_VOTES = VoteConfig(ratio=1.0, cross_check=True, knn=0, match_weight=1.0,
 #: GRIEF's mutual matches weighted 4, plus every feature's 4 nearest descriptors in
 #: both directions at weight 1 (chosen leave-one-source-out, docs/FEATURES.md).
 PRODUCT_VOTES = VoteConfig()
+
+
+#: The match presets by name (``--protocol``): the thesis's and GRIEF's.
+PROTOCOLS: dict[str, VoteConfig] = {"thesis": THESIS_VOTES, "grief": GRIEF_VOTES}
+#: Vote families (``--voting``): ``"weighted"`` (matches weighted above the candidates,
+#: the product), ``"matches"`` (the matches only), ``"knn"`` (the candidates only).
+VOTINGS: tuple[str, ...] = ("weighted", "matches", "knn")
+
+
+def vote_config(
+    protocol: str = "grief",
+    voting: str = "weighted",
+    knn: int = PRODUCT_VOTES.knn,
+    match_weight: float = PRODUCT_VOTES.match_weight,
+) -> VoteConfig:
+    """Build the estimator named by the ``--protocol`` / ``--voting`` options.
+
+    Parameters
+    ----------
+    protocol : {"grief", "thesis"}
+        The matches: mutual nearest neighbours with rows within 100 px (GRIEF's), or the
+        one-way ratio test 0.8 without a row limit (the thesis's).
+    voting : {"weighted", "matches", "knn"}
+        Which correspondences vote: the matches (weight ``match_weight``) and the
+        ``knn`` candidates (weight 1), the matches only (unit votes), or the candidates
+        only.
+    knn, match_weight
+        As :class:`VoteConfig` (ignored where the family does not use them).
+
+    Returns
+    -------
+    VoteConfig
+        The defaults give :data:`PRODUCT_VOTES`; ``("thesis", "matches")`` gives
+        :data:`THESIS_VOTES`.
+    """
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"protocol={protocol!r} is unknown; use {' or '.join(PROTOCOLS)}")
+    if voting not in VOTINGS:
+        raise ValueError(f"voting={voting!r} is unknown; use {' or '.join(VOTINGS)}")
+    base = PROTOCOLS[protocol]
+    if voting == "matches":
+        knn, match_weight = 0, 1.0
+    elif voting == "knn":
+        match_weight = 0.0
+    return VoteConfig(base.ratio, base.cross_check, int(knn), float(match_weight),
+                      base.vertical_limit_px)
 
 
 @dataclass(frozen=True)
