@@ -310,7 +310,8 @@ class DeviceFrame:
                                             models=max(m, 2 * size.classify.models),
                                             pinned=self.device.is_cuda)  # fmt: skip
             for other in size.crops.values():
-                other.classify = Recording()
+                # the online piece reads the classification's decisions too
+                other.classify, other.online = Recording(), Recording()
         buffers = size.classify
         buffers.stage(mean, cov, rgb, floor=floor, threshold=threshold,
                       min_saturation_for_hue=min_saturation_for_hue, shadow=shadow,
