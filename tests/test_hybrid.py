@@ -182,7 +182,7 @@ class VotingReplayer:
             return NavigatorOutput(Command.stop(), "done", info={"segment": 1})
         support = self.supports[self.k]
         self.k += 1
-        info = {"segment": 0, "landmarks": 100, "histogram": {"support": support}}
+        info = {"segment": 0, "landmarks": 100, "inliers": support}
         return NavigatorOutput(Command(0.1, 0.0), "ok", info=info)
 
 
@@ -198,13 +198,13 @@ def test_a_node_entered_where_its_map_does_not_match_fails_the_route():
     nav, plant, log = _entering([5, 3, 7, 2, 4, 60, 60])
     assert log.stop_reason == "failed" and plant.halted == 1
     assert nav.failure.startswith("node 'plaza'")
-    assert "4 of the 100 landmarks in view agree on a heading (4 %, below 10 %)" in nav.failure
+    assert "4 of the 100 landmarks in view agree on a heading (4 %, below 17 %)" in nav.failure
     assert "for 5 frames in a row" in nav.failure
 
 
 @pytest.mark.parametrize("supports", [
-    [5, 3, 7, 2, 11, 3, 3, 3, 3, 3, 3],  # one frame at the map's support confirms the entry
-    [9, 9, 9, 9, 10, 60],  # the threshold is inclusive
+    [5, 3, 7, 2, 18, 3, 3, 3, 3, 3, 3],  # one frame at the map's support confirms the entry
+    [16, 16, 16, 16, 17, 60],  # the threshold is inclusive
 ])
 def test_a_node_entry_confirmed_once_is_not_checked_again(supports):
     _, _, log = _entering(supports)

@@ -19,8 +19,9 @@ An open area is entered only where its map says: a robot carried away on an edge
 a path again and follows it to the edge's recorded length, somewhere else, and the
 landmark replayer's own test (landmarks matched against the most matched earlier in the
 segment) has no earlier frame to compare with. So until a node's replayer has had one
-frame where the landmarks that agree on its heading (the histogram's ``support``) are at
-least ``entry_min_support`` of the landmarks the map predicts in view, ``entry_frames``
+frame where the landmarks whose matches agree on its heading (``info["inliers"]``: the
+matches within the mode window) are at least ``entry_min_support`` of the landmarks the
+map predicts in view, ``entry_frames``
 frames in a row below it fail the route, saying where and why. The robot then stops
 where it was put down instead of reporting ``done`` metres away.
 
@@ -54,13 +55,14 @@ _log = logging.getLogger(__name__)
 #: Statuses of a primitive's navigator after which it never moves again.
 FINAL_FAILURES = ("stopped", "failed")
 
-#: Default ``entry_min_support``: the fraction of predicted landmarks that must agree on the
-#: heading in one of a node's first frames. Measured on the plaza route of the faults
-#: experiment (not cross-validated: one world): entries on the taught track gave 0.51-0.82,
-#: one 0.5 m off it (a pedestrian had pushed the robot aside; it ended 0.49 m off) 0.19,
-#: one 1 m to the left 0.11-0.17 (ended 1.2 m off), and every entry 1 to 2 m to the right or
-#: 2 m to the left 0.012-0.074 (they ended 2.5 to 4.1 m off, reporting done).
-ENTRY_MIN_SUPPORT = 0.1
+#: Default ``entry_min_support``: the fraction of predicted landmarks whose matches must
+#: agree on the heading in one of a node's first frames. Measured on the plaza route of
+#: the faults experiment with the product's estimator (not cross-validated: one world),
+#: the best of the first five entry frames was 0.83 on the taught track, 0.32 for an entry
+#: 0.4 m off it (a pedestrian had pushed the robot aside; it ended 0.37 m off) and 0.22
+#: for one 1 m to the left (ended 1.25 m off); carried 1 or 2 m to the right or 2 m to
+#: the left, the robot reported done 2.1 to 4.2 m off, and the best was 0.095 to 0.136.
+ENTRY_MIN_SUPPORT = 0.17
 #: Default ``entry_frames``: frames in a row below it that fail the entry (one frame can
 #: be a blank or an occluded one; five is a second at the experiments' 5 Hz).
 ENTRY_FRAMES = 5
@@ -306,18 +308,17 @@ class HybridNavigator:
 
     def _check_entry(self, prim: Primitive, out: NavigatorOutput) -> str | None:
         """Return why the node's view does not match its map at entry, else None."""
-        predicted = out.info.get("landmarks")
-        histogram = out.info.get("histogram")
-        if self.entry_min_support is None or prim.entered or not predicted or not histogram:
+        predicted, inliers = out.info.get("landmarks"), out.info.get("inliers")
+        if self.entry_min_support is None or prim.entered or not predicted or inliers is None:
             return None  # checked already, or a frame without a vote (turning on the spot)
-        support = histogram["support"] / predicted
+        support = inliers / predicted
         if support >= self.entry_min_support:
             prim.entered = True
             return None
         prim.entry_low += 1
         if prim.entry_low < self.entry_frames:
             return None
-        return (f"entered where its map does not match: {histogram['support']} of the "
+        return (f"entered where its map does not match: {inliers} of the "
                 f"{predicted} landmarks in view agree on a heading ({100 * support:.0f} %, "
                 f"below {100 * self.entry_min_support:.0f} %) for {prim.entry_low} frames "
                 "in a row (carried away on the way, or the route's previous edge measured "
