@@ -71,3 +71,38 @@ def test_extract(benchmark, scheme, shape):
     benchmark.group = f"extract {w}x{h}"
     f = benchmark(ext.extract, image)
     assert len(f) > 20
+
+
+@pytest.mark.parametrize("voting", ["thesis", "product"])
+def test_replay_votes(benchmark, voting):
+    """One replay frame's votes: 500 map landmarks against 600 features (5 Hz: < 200 ms).
+
+    ``thesis``: the one-way ratio test (two neighbours); ``product``: the default
+    estimator (mutual matches weighted 4 plus 4 nearest candidates both ways), both
+    followed by the weighted 5.3.5 histogram, on one OpenCV thread.
+    """
+    from pipeline.landmarks.histogram import vote
+    from pipeline.landmarks.matching import PRODUCT_VOTES, THESIS_VOTES, heading_votes
+
+    rng = np.random.default_rng(5)
+    lm = rng.integers(0, 256, (500, 32), dtype=np.uint8)
+    xy_lm = np.c_[rng.uniform(0, 320, 500), rng.uniform(0, 240, 500)]
+    seen = rng.choice(500, 400, replace=False)
+    feats = np.r_[lm[seen] ^ (rng.random((400, 32)) < 0.05).astype(np.uint8),
+                  rng.integers(0, 256, (200, 32), dtype=np.uint8)]
+    xy_f = np.r_[xy_lm[seen] - [12.0, 0.0], np.c_[rng.uniform(0, 320, 200),
+                                                   rng.uniform(0, 240, 200)]]
+    cfg = THESIS_VOTES if voting == "thesis" else PRODUCT_VOTES
+
+    def frame():
+        v = heading_votes(xy_lm, lm, xy_f, feats, cfg)
+        return vote(v.dx, weights=v.weight, refine=v.is_match)
+
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        benchmark.group = "replay votes 500 landmarks x 600 features"
+        h = benchmark(frame)
+    finally:
+        cv2.setNumThreads(threads)
+    assert h.mode == pytest.approx(12.0, abs=0.5)

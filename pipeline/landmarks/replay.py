@@ -85,8 +85,9 @@ class ReplayConfig:
         Peak must also exceed the second peak by this fraction of the peak
         (:attr:`HistogramVote.confidence`; 0 with the thesis's votes). With the
         candidates voting the second peak is the top of a floor of wrong candidates
-        (hundreds of votes), whose noise alone exceeds ``margin``; 0.25 was set on the
-        simulator's views and random images (docs/TEACH_REPLAY.md).
+        (hundreds of votes), whose noise alone exceeds ``margin``, and the floor is not
+        flat (random pairs of columns differ by little more often than by much), so
+        unrelated views reach confidences of 0.3 to 0.55; 0.5 (docs/TEACH_REPLAY.md).
     lost_speed_m_s : float
         Speed while lost [m/s] (0.07).
     lost_timeout_s : float
@@ -140,7 +141,7 @@ class ReplayConfig:
     votes: VoteConfig = PRODUCT_VOTES
     min_matches: float = 5
     margin: float = 2
-    min_confidence: float = 0.25
+    min_confidence: float = 0.5
     lost_speed_m_s: float = 0.07
     lost_timeout_s: float = 10.0
     max_landmarks: int = 500
