@@ -290,6 +290,9 @@ def test_cli_grid_reports_lopo_beside_in_sample(sets, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["config"]["voting"] == "weighted" and out["config"]["protocol"] == "grief"
     assert "lopo" not in out["results"][0] and out["results"][0]["error_rate_35px"] == 0.0
+    assert main([*args, "--cv", "--match-weight", "0,4"]) == 0  # the k grid, these weights
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["config"]["grid"]) == 5 * 2 and "lopo" in out["results"][0]
     assert main([*args, "--voting", "knn", "--knn", "0"]) == 2
     assert "must be comma-separated integers from 1 to 1000" in capsys.readouterr().err
     assert main([*args, "--match-weight", "-1"]) == 2

@@ -4,15 +4,15 @@
 [--counts 100,200,400,800,1000,1600] [--method histogram|epipolar|both] [--workers N]
 [--scheduler ADDRESS] [--px-per-degree 35] [--protocol grief|thesis] [--margin E]
 [--star MAX,LP,LB,NMS] [--pairs ordered|unordered] [--grey decoder|bgr2gray]
-[--voting weighted|matches|knn] [--knn K[,K...]] [--match-weight W[,W...]] [--json]
-[--report DIR]``
+[--voting weighted|matches|knn] [--knn K[,K...]] [--match-weight W[,W...]] [--cv]
+[--json] [--report DIR]``
 
 The defaults score the replayer's heading estimator
 (:data:`pipeline.landmarks.matching.PRODUCT_VOTES`: GRIEF's mutual matches weighted 4
 plus every feature's 4 nearest descriptors both ways); ``--protocol thesis --voting
 matches`` is the thesis's rule. Several values of ``--knn`` / ``--match-weight`` form a
-grid: each candidate is chosen leave-one-place-out and the JSON rows carry ``"lopo"``
-beside the in-sample figures.
+grid (``--cv``: the grid that chose the defaults): the candidate is chosen
+leave-one-place-out and the JSON rows carry ``"lopo"`` beside the in-sample figures.
 
 Also callable from Python as :func:`eval_features`, which returns the ``--json`` object.
 """
@@ -377,6 +377,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "leave-one-place-out, reported as 'lopo'",
     )
     parser.add_argument(
+        "--cv",
+        action="store_true",
+        help="choose k and the match weight leave-one-place-out from the grid that chose "
+        "the defaults (k 1,2,4,6,8 x weight 0,1,2,4,8,16; --knn/--match-weight lists "
+        "with several values replace their part), reported as 'lopo'",
+    )
+    parser.add_argument(
         "--match-weight",
         type=_weight_list,
         default=[4.0],
@@ -393,6 +400,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from pipeline.evaluation.voting import CV_KNN, CV_MATCH_WEIGHTS
+
     result, out = run_eval(
         args.dataset,
         features=args.features,
@@ -409,8 +418,12 @@ def _run(args: argparse.Namespace) -> int:
         pairs=args.pairs,
         grey=args.grey,
         voting=args.voting,
-        knn=args.knn,
-        match_weight=args.match_weight,
+        knn=args.knn if not args.cv or len(args.knn) > 1 else list(CV_KNN),
+        match_weight=(
+            args.match_weight
+            if not args.cv or len(args.match_weight) > 1
+            else list(CV_MATCH_WEIGHTS)
+        ),
         device=args.device,
         seed=args.seed,
         show_progress=True,

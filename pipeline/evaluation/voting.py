@@ -25,9 +25,12 @@ from __future__ import annotations
 
 from pipeline.landmarks.matching import PRODUCT_VOTES, VOTINGS
 
-__all__ = ["DEFAULT_KNN", "DEFAULT_MATCH_WEIGHT", "VOTINGS"]
+__all__ = ["CV_KNN", "CV_MATCH_WEIGHTS", "DEFAULT_KNN", "DEFAULT_MATCH_WEIGHT", "VOTINGS"]
 
 #: Candidates per feature and direction of the product estimator.
 DEFAULT_KNN = int(PRODUCT_VOTES.knn)
 #: Weight of a match's vote in the product estimator (a candidate's is 1).
 DEFAULT_MATCH_WEIGHT = float(PRODUCT_VOTES.match_weight)
+#: The grid the default was chosen from (``eval-features --cv``): k and match weights.
+CV_KNN: tuple[int, ...] = (1, 2, 4, 6, 8)
+CV_MATCH_WEIGHTS: tuple[float, ...] = (0.0, 1.0, 2.0, 4.0, 8.0, 16.0)
