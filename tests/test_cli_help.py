@@ -55,3 +55,15 @@ def test_robot_help_names_every_url_scheme(scheme: str) -> None:
     assert len(robots) >= 4  # follow, teach, replay, explore, record...
     assert all(ROBOT_URL_HELP in a.help for a in robots)
     assert scheme in ROBOT_URL_HELP
+
+
+def test_every_follower_preset_is_a_method_choice_with_its_help() -> None:
+    from pipeline.cli.common import METHOD_HELP
+    from pipeline.path_following.config import METHODS
+
+    assert tuple(METHOD_HELP) == METHODS
+    methods = [a for prog, parser in _parsers() for a in _options(parser)
+               if "--method" in a.option_strings and a.choices and "robust" in a.choices]
+    assert methods and all(tuple(a.choices) == METHODS for a in methods)
+    helped = [a.help for a in methods if a.help.startswith("robust: chapter 4")]
+    assert len(helped) >= 2 and all(METHOD_HELP["adaptive"] in h for h in helped)

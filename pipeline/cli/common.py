@@ -220,6 +220,16 @@ def add_device_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
+#: ``--method`` choices and their help: the presets of
+#: :data:`pipeline.path_following.config.METHODS` (a test keeps the two equal; importing the
+#: follower here would load Warp for every ``--help``).
+METHOD_HELP = {
+    "thesis": "thesis: chapter 4 as written",
+    "robust": "robust: chapter 4 with the changes that held up on real photos",
+    "adaptive": "adaptive: robust plus a per-segment classifier trained on every frame",
+}
+
+
 def add_follower_arguments(parser: argparse.ArgumentParser, default_method: str) -> None:
     """Add the path follower's ``--segmenter`` and ``--method`` options."""
     parser.add_argument(
@@ -228,16 +238,13 @@ def add_follower_arguments(parser: argparse.ArgumentParser, default_method: str)
         default=None,
         help="segmentation: quickshift (default on CUDA) or graph (default on the CPU)",
     )
-    other = "robust" if default_method == "thesis" else "thesis"
-    text = {
-        "thesis": "thesis: chapter 4 as written",
-        "robust": "robust: chapter 4 with the changes that held up on real photos",
-    }
+    methods = tuple(METHOD_HELP)
+    others = "; ".join(METHOD_HELP[m] for m in methods if m != default_method)
     parser.add_argument(
         "--method",
-        choices=("thesis", "robust"),
+        choices=methods,
         default=default_method,
-        help=f"{text[default_method]} (default); {text[other]}",
+        help=f"{METHOD_HELP[default_method]} (default); {others}",
     )
 
 

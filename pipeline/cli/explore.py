@@ -30,6 +30,7 @@ from typing import Any
 from pipeline.cli._mapsave import add_overwrite_argument, check_target, save_map
 from pipeline.cli._view import add_view_arguments, path_overlay, view_sinks
 from pipeline.cli.common import (
+    METHOD_HELP,
     UsageError,
     add_device_argument,
     finite_float,
@@ -69,7 +70,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         metavar=("X", "Y", "THETA_DEG"),
                         help="--sim only: start here [m, m, deg] instead of the world's start "
                              "(on the path, facing along it)")
-    parser.add_argument("--method", choices=("thesis", "robust"), default="robust",
+    parser.add_argument("--method", choices=tuple(METHOD_HELP), default="robust",
                         help="path follower preset (robust)")
     parser.add_argument("--max-time", type=positive_float, default=1200.0, metavar="S",
                         help="give up after this long [s] (1200)")

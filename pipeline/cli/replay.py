@@ -20,6 +20,7 @@ from typing import Any
 
 from pipeline.cli._view import view_sinks
 from pipeline.cli.common import (
+    METHOD_HELP,
     UsageError,
     finite_float,
     int_in,
@@ -87,7 +88,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="write every N-th frame's overlay (5)")
     parser.add_argument("--max-steps", type=positive_int, default=100000,
                         help="safety limit on frames (100000)")
-    parser.add_argument("--method", choices=("thesis", "robust"), default="robust",
+    parser.add_argument("--method", choices=tuple(METHOD_HELP), default="robust",
                         help="hybrid maps: the path follower's preset on the edges (robust)")
     parser.add_argument("--edge-end", choices=("open-area", "odometry"), default="open-area",
                         help="hybrid maps: end an edge at the open area seen near its recorded "

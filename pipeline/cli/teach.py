@@ -30,6 +30,7 @@ from typing import Any
 from pipeline.cli._mapsave import add_overwrite_argument, check_target, save_map
 from pipeline.cli._view import add_view_arguments, teleop_inputs, view_sinks
 from pipeline.cli.common import (
+    METHOD_HELP,
     UsageError,
     add_device_argument,
     int_in,
@@ -97,7 +98,7 @@ def add_hybrid_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--nodes", default=None, metavar="A,B,...",
                         help="--hybrid with the keyboard: names of the open areas in the "
                              "order they are reached (default area-1, area-2, ...)")
-    parser.add_argument("--method", choices=("thesis", "robust"), default="robust",
+    parser.add_argument("--method", choices=tuple(METHOD_HELP), default="robust",
                         help="--hybrid: path follower preset (robust)")
 
 

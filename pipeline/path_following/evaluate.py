@@ -402,7 +402,7 @@ class Candidate:
     name : str
         Label in tables and JSON.
     method : str
-        Preset (``"thesis"`` or ``"robust"``, :data:`.config.PRESETS`).
+        Preset (a name of :data:`.config.PRESETS`: ``"thesis"``, ``"robust"``, ``"adaptive"``).
     overrides : dict
         Settings on top, as :meth:`.PathFollowerConfig.override` takes them
         (``"stage.field"`` keys or flat names).
