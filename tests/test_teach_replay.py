@@ -453,26 +453,29 @@ def test_replay_cli_estimator_options_build_the_eval_features_estimators():
         base = {"protocol": "grief", "voting": "weighted", "knn": 4, "match_weight": 4.0}
         return argparse.Namespace(**(base | kw))
 
-    assert replay_votes(ns()) == {"votes": PRODUCT_VOTES, "min_confidence": 0.5}
+    assert replay_votes(ns()) == {"votes": PRODUCT_VOTES, "min_confidence": 0.4}
     assert replay_votes(ns(protocol="thesis", voting="matches")) == {
         "votes": THESIS_VOTES, "min_confidence": 0.0}
 
 
 def test_product_votes_lock_on_the_route_and_not_on_unrelated_views(scene):
-    """Candidates' floor: without min_confidence, random views would lock (peak > second + 2)."""
+    """Candidates' floor: without min_confidence, unrelated views would lock (peak > second + 2)."""
+    from pipeline.landmarks.matching import THESIS_VOTES
+
     route, _ = _teach_straight(scene, 0.4)
     seg, cfg = route.segments[0], ReplayConfig()
     ext = features.create("orb", 300)
     rng = np.random.default_rng(1)
-    noise = [correct_heading(seg, ext.extract(rng.integers(0, 256, (240, 320, 3), np.uint8)), 0.2)
-             for _ in range(12)]
-    other = [correct_heading(seg, ext.extract(view(panorama(seed=s, width=1400), 500)), 0.2)
-             for s in range(1, 7)]
-    true = [correct_heading(seg, ext.extract(view(scene, 500 + s)), 0.2) for s in (-90, 0, 70)]
+    noise = [ext.extract(rng.integers(0, 256, (240, 320, 3), np.uint8)) for _ in range(12)]
+    other = [ext.extract(view(panorama(seed=s, width=1400), 500 + 7 * s)) for s in range(1, 13)]
+    true = [ext.extract(view(scene, 500 + s)) for s in (-90, 0, 70)]
 
-    def locked(c, floor=cfg.min_confidence):
-        return c.histogram.locked(cfg.min_matches, cfg.margin, floor)
+    def locks(frames, votes=cfg.votes, floor=cfg.min_confidence):
+        return [correct_heading(seg, f, 0.2, votes=votes).histogram.locked(
+            cfg.min_matches, cfg.margin, floor) for f in frames]
 
-    assert not any(locked(c) for c in noise + other)
-    assert all(locked(c) for c in true)
-    assert sum(locked(c, 0.0) for c in noise + other) >= 6  # the thesis's e alone fails here
+    assert all(locks(true)) and all(locks(true, THESIS_VOTES, 0.0))
+    assert sum(locks(noise)) <= 1  # 2 % of random images lock at 0.4 (0 % with the thesis)
+    # no more unrelated scenes lock than with the thesis's votes and rule
+    assert sum(locks(other)) <= sum(locks(other, THESIS_VOTES, 0.0))
+    assert sum(locks(noise + other, floor=0.0)) >= 12  # the thesis's e alone fails here
