@@ -24,9 +24,27 @@ ALL = (True,) * 10
 APPEARANCE = tuple(i < 5 for i in range(10))
 
 
+# The CPU/CUDA parity tests also run where OpenCV lacks contrib (the GPU machines): there
+# the follower segments by Quick shift, and the kernel tests take colour-quantised
+# connected regions as their segments (the features and the training take any labelling).
+HAS_GRAPH = hasattr(cv2, "ximgproc")
+SEGMENTER = "graph" if HAS_GRAPH else "quickshift"
+
+
 def _segmented(img: np.ndarray, k: float = 140.0) -> np.ndarray:
-    labels, _ = graph_segment(cv2.medianBlur(img, 5), k, sigma=0.0, min_size=50)
-    return labels.astype(np.int32)
+    blurred = cv2.medianBlur(img, 5)
+    if HAS_GRAPH:
+        labels, _ = graph_segment(blurred, k, sigma=0.0, min_size=50)
+        return labels.astype(np.int32)
+    q = (blurred // 64).astype(np.int32)
+    code = q[..., 0] * 16 + q[..., 1] * 4 + q[..., 2]
+    labels, start = np.zeros(code.shape, np.int32), 0
+    for c in np.unique(code):
+        n, parts = cv2.connectedComponents((code == c).astype(np.uint8), connectivity=4)
+        inside = parts > 0
+        labels[inside] = parts[inside] - 1 + start
+        start += n - 1
+    return labels
 
 
 def _case(name: str = "coffee") -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
@@ -165,7 +183,7 @@ def test_cpu_and_cuda_agree(cuda_device):
 
 
 def test_cuda_follower_matches_the_cpu_with_the_classifier_on(cuda_device):
-    config = method_config("robust", segmenter="graph", online_exclude_matched=True)
+    config = method_config("robust", segmenter=SEGMENTER, online_exclude_matched=True)
     frames = [make_scene(kind, seed=1).image for kind in ("straight", "curved_left", "shadow")]
     cpu, gpu = PathFollower(config, device="cpu"), PathFollower(config, device=cuda_device)
     for frame in frames + frames:  # the second round replays recorded graphs on CUDA
