@@ -453,7 +453,7 @@ def test_replay_cli_estimator_options_build_the_eval_features_estimators():
         base = {"protocol": "grief", "voting": "weighted", "knn": 4, "match_weight": 4.0}
         return argparse.Namespace(**(base | kw))
 
-    assert replay_votes(ns()) == {"votes": PRODUCT_VOTES, "min_confidence": 0.4}
+    assert replay_votes(ns()) == {"votes": PRODUCT_VOTES, "min_confidence": 0.3}
     assert replay_votes(ns(protocol="thesis", voting="matches")) == {
         "votes": THESIS_VOTES, "min_confidence": 0.0}
 
@@ -475,7 +475,7 @@ def test_product_votes_lock_on_the_route_and_not_on_unrelated_views(scene):
             cfg.min_matches, cfg.margin, floor) for f in frames]
 
     assert all(locks(true)) and all(locks(true, THESIS_VOTES, 0.0))
-    assert sum(locks(noise)) <= 1  # 2 % of random images lock at 0.4 (0 % with the thesis)
+    assert sum(locks(noise)) <= 1  # 10 % of 60 random images lock at 0.3 (0 % with the thesis)
     # no more unrelated scenes lock than with the thesis's votes and rule
     assert sum(locks(other)) <= sum(locks(other, THESIS_VOTES, 0.0))
     assert sum(locks(noise + other, floor=0.0)) >= 12  # the thesis's e alone fails here

@@ -87,10 +87,10 @@ class ReplayConfig:
         candidates voting the second peak is the top of a floor of wrong candidates
         (hundreds of votes), whose noise alone exceeds ``margin``, and the floor is not
         flat (random pairs of columns differ by little more often than by much), so
-        unrelated views reach confidences of 0.3 to 0.55. 0.4: a corridor replay
-        started 0.3 m off the route needs it (at 0.5 it lost the route); random images
-        lock 2 % of the time and unrelated scenes 10 % (thesis votes: 0 % and 20 %;
-        docs/TEACH_REPLAY.md).
+        unrelated views reach confidences of 0.3 to 0.55. 0.3: the replays started off
+        the route need it (the square 1 m right lost the route at 0.4, the corridor
+        0.3 m right at 0.5); random images then lock 10 % of the time and unrelated
+        scenes 27 % (thesis votes: 0 % and 20 %; docs/TEACH_REPLAY.md).
     lost_speed_m_s : float
         Speed while lost [m/s] (0.07).
     lost_timeout_s : float
@@ -144,7 +144,7 @@ class ReplayConfig:
     votes: VoteConfig = PRODUCT_VOTES
     min_matches: float = 5
     margin: float = 2
-    min_confidence: float = 0.4
+    min_confidence: float = 0.3
     lost_speed_m_s: float = 0.07
     lost_timeout_s: float = 10.0
     max_landmarks: int = 500
