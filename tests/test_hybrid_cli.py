@@ -42,6 +42,30 @@ def test_hybrid_teach_then_replay_from_an_offset_start(tmp_path, capsys):
     assert any(line.get("info", {}).get("handover") == "edge east-straight -> node lawn"
                for line in lines)
     assert len(list(overlays.glob("hybrid_*.png"))) >= 2
+    _hybrid_replay_takes_the_estimator_options(d, capsys)
+
+
+def _hybrid_replay_takes_the_estimator_options(maps_dir, capsys):
+    """The heading estimator options reach the open areas' replayers."""
+    from pipeline.cli.common import UsageError
+    from pipeline.hybrid import navigator
+    from pipeline.landmarks.matching import THESIS_VOTES
+
+    seen = []
+
+    def record(tmap, extractor, replay_config, *args, **kwargs):
+        seen.append(replay_config)
+        raise UsageError("stopped by the test")
+
+    real = navigator.make_hybrid_navigator
+    navigator.make_hybrid_navigator = record
+    try:
+        code = main(["replay", "--map", "spur", "--sim", "plaza", "--maps-dir", maps_dir,
+                     "--protocol", "thesis", "--voting", "matches"])
+    finally:
+        navigator.make_hybrid_navigator = real
+    assert code == 2 and "stopped by the test" in capsys.readouterr().err
+    assert seen and seen[0].votes == THESIS_VOTES and seen[0].min_confidence == 0.0
 
 
 def test_typed_edge_length_is_not_driven(tmp_path, capsys):

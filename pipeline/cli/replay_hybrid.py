@@ -36,6 +36,7 @@ def run_hybrid_replay(args: argparse.Namespace) -> int:
     from pipeline.cli._view import view_sinks
     from pipeline.cli.common import UsageError, print_json
     from pipeline.cli.plants import rate_hz, run_and_close
+    from pipeline.cli.replay import replay_votes
     from pipeline.cli.teach import build_plant, build_sinks, make_extractor
     from pipeline.hybrid.navigator import make_hybrid_navigator
     from pipeline.hybrid.overlay import draw_hybrid_overlay
@@ -55,6 +56,7 @@ def run_hybrid_replay(args: argparse.Namespace) -> int:
         speed_m_s=args.speed, lost_speed_m_s=min(0.5 * args.speed, 0.15),
         lost_timeout_s=args.lost_timeout, visual_distance=True,
         hfov_rad=math.radians(66.0) if args.sim else ReplayConfig().hfov_rad,
+        **replay_votes(args),
     )
     plant = build_plant(args, start_right_m=args.start_right) if args.sim else build_plant(args)
 
