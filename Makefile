@@ -26,13 +26,22 @@ bench: $(STAMP)
 	$(PY) -m pytest bench -q --benchmark-columns=min,median,mean,max,rounds
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check kernels pipeline robot maps tests bench
+	$(VENV)/bin/ruff check exanav kernels pipeline robot maps tests bench
 
 # mutation score of the protocol, map formats, control law, histogram and horizon
-# ([tool.mutmut] in pyproject.toml; docs/RELIABILITY.md); its kernel cache stays in mutants/
+# ([tool.mutmut] in pyproject.toml; docs/RELIABILITY.md). mutmut names each mutant after its
+# file's path and matches that name with the module the tests import (exanav.kernels.horizon),
+# so it runs in a copy laid out as installed, build/mutation/exanav/kernels/..., which also
+# keeps its results and kernel cache
+MUTATION := build/mutation
 mutation: $(STAMP)
-	WARP_CACHE_PATH=$(CURDIR)/mutants/warp-cache nice -n 15 $(VENV)/bin/mutmut run --max-children 2
-	$(VENV)/bin/mutmut results
+	rm -rf $(MUTATION)/exanav $(MUTATION)/tests
+	mkdir -p $(MUTATION)/exanav
+	cp -a kernels pipeline robot maps exanav/__init__.py $(MUTATION)/exanav/
+	cp -a tests pyproject.toml $(MUTATION)/
+	cd $(MUTATION) && WARP_CACHE_PATH=$(CURDIR)/$(MUTATION)/warp-cache nice -n 15 \
+		$(CURDIR)/$(VENV)/bin/mutmut run --max-children 2
+	cd $(MUTATION) && $(CURDIR)/$(VENV)/bin/mutmut results
 
 clean:
 	rm -rf $(VENV) demo-output .pytest_cache .benchmarks

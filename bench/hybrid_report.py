@@ -19,7 +19,7 @@ import statistics
 from pathlib import Path
 from typing import Any
 
-from maps.atomic import atomic_write_text
+from exanav.maps.atomic import atomic_write_text
 
 
 def _cm(value: float | None) -> str:

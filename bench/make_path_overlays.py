@@ -7,7 +7,7 @@ Usage::
 Each image is the figure 4.5 overlay of the thesis method (left) and of the robust
 method (right), graph segmenter on the CPU, with the hand-drawn path outline in red for
 labelled photographs; panels are scaled to 320 px wide and saved as 128-colour PNGs
-(< 200 KB each). Campus frames come from the simulator (``robot.sim``), outlined with
+(< 200 KB each). Campus frames come from the simulator (``exanav.robot.sim``), outlined with
 its own path mask.
 """
 
@@ -24,10 +24,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from maps.atomic import atomic_write_bytes  # noqa: E402
-from pipeline.path_following import PathFollower  # noqa: E402
-from pipeline.path_following.config import method_config  # noqa: E402
-from pipeline.path_following.evaluate import labelled_iou  # noqa: E402
+from exanav.maps.atomic import atomic_write_bytes  # noqa: E402
+from exanav.pipeline.path_following import PathFollower  # noqa: E402
+from exanav.pipeline.path_following.config import method_config  # noqa: E402
+from exanav.pipeline.path_following.evaluate import labelled_iou  # noqa: E402
 
 #: Photographs shown, (folder, stem).
 PHOTOS = (
@@ -84,8 +84,8 @@ def main() -> int:
         items.append(
             (stem, rgb, None if truth is None else np.where(truth > 127, 255, 0).astype(np.uint8))
         )
-    from robot.sim import CameraConfig, Simulation
-    from robot.types import Pose2D
+    from exanav.robot.sim import CameraConfig, Simulation
+    from exanav.robot.types import Pose2D
 
     sim = Simulation("campus", seed=0, device="cpu", camera=CameraConfig(320, 240))
     a, b = sim.route("short").waypoints[1:3]

@@ -24,9 +24,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pipeline.path_following import PathFollower  # noqa: E402
-from pipeline.path_following.config import METHODS, method_config  # noqa: E402
-from pipeline.path_following.evaluate import evaluate_dataset  # noqa: E402
+from exanav.pipeline.path_following import PathFollower  # noqa: E402
+from exanav.pipeline.path_following.config import METHODS, method_config  # noqa: E402
+from exanav.pipeline.path_following.evaluate import evaluate_dataset  # noqa: E402
 
 CELL_W, CELL_H, CAPTION_H, COLUMNS = 300, 169, 18, 4  # [px]
 

@@ -26,9 +26,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pipeline.path_following import PathFollower
-from pipeline.path_following.config import method_config
-from pipeline.path_following.evaluate import find_frames
+from exanav.pipeline.path_following import PathFollower
+from exanav.pipeline.path_following.config import method_config
+from exanav.pipeline.path_following.evaluate import find_frames
 from tests.scenes import KINDS, make_scene
 
 DATASET = Path(__file__).resolve().parents[2] / "shared" / "data" / "paths-dev"
@@ -44,7 +44,7 @@ def _frames(dataset: Path, course: int) -> list[tuple[str, np.ndarray]]:
     for kind in KINDS:
         out.append((f"scene/{kind}", make_scene(kind, seed=0).image))
     if course > 0:
-        from pipeline.experiments.follow import FollowSettings, course_frames
+        from exanav.pipeline.experiments.follow import FollowSettings, course_frames
 
         for k, rgb in enumerate(course_frames(FollowSettings(), "cpu", n=course)):
             out.append((f"course/{k}", rgb))

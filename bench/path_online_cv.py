@@ -4,7 +4,7 @@ Run: ``nice .venv/bin/python -m bench.path_online_cv [DATASET] [--out FILE]``. S
 every candidate of :data:`GRID` (and the ``robust`` preset, which has no knob here) on
 every labelled photo of ``paths-dev`` with both segmenters on the CPU, keeps the per-photo
 IoUs and steering signs in a JSON file, and cross-validates the choice among the online
-candidates with :func:`pipeline.evaluation.cross_validation.leave_one_group_out`, the
+candidates with :func:`exanav.pipeline.evaluation.cross_validation.leave_one_group_out`, the
 groups being the photos' sources (the part of the name before the first ``_``).
 """
 
@@ -17,10 +17,10 @@ import logging
 import time
 from pathlib import Path
 
-from pipeline.evaluation.cross_validation import leave_one_group_out
-from pipeline.path_following import PathFollower
-from pipeline.path_following.config import method_config
-from pipeline.path_following.evaluate import evaluate_dataset
+from exanav.pipeline.evaluation.cross_validation import leave_one_group_out
+from exanav.pipeline.path_following import PathFollower
+from exanav.pipeline.path_following.config import method_config
+from exanav.pipeline.path_following.evaluate import evaluate_dataset
 
 DEFAULT_DATASET = Path(__file__).resolve().parents[2] / "shared" / "data" / "paths-dev"
 

@@ -6,7 +6,7 @@ Usage::
         [--method robust] [--dataset ../shared/data/paths-dev] [--quick]
 
 The JSON object holds settings on top of ``--method``: ``"stage.field"`` keys or the flat
-names of :data:`pipeline.path_following.config.FLAT_KEYS`.
+names of :data:`exanav.pipeline.path_following.config.FLAT_KEYS`.
 For each segmenter it prints the mean IoU on the labelled photographs with the per-image
 IoU (``+`` / ``X``: steering sign right / wrong where the mask is clearly off-centre),
 and, unless ``--quick``: the minimum IoU over the synthetic scenes (graph 320x240, Quick
@@ -28,9 +28,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pipeline.path_following import PathFollower  # noqa: E402
-from pipeline.path_following.config import method_config  # noqa: E402
-from pipeline.path_following.evaluate import evaluate_dataset  # noqa: E402
+from exanav.pipeline.path_following import PathFollower  # noqa: E402
+from exanav.pipeline.path_following.config import method_config  # noqa: E402
+from exanav.pipeline.path_following.evaluate import evaluate_dataset  # noqa: E402
 from tests.scenes import KINDS, iou, make_scene  # noqa: E402
 
 SIZES = {"graph": (320, 240), "quickshift": (160, 120)}
@@ -38,10 +38,10 @@ SIZES = {"graph": (320, 240), "quickshift": (160, 120)}
 
 def render_sets() -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
     """Render the campus, route and autumn frames of docs/PATHS.md (seeded)."""
-    from pipeline.experiments.follow import CHANGED_APPEARANCE, FollowSettings, path_line
-    from robot.sim import Appearance, CameraConfig, Simulation
-    from robot.sim.world import build_world
-    from robot.types import Pose2D
+    from exanav.pipeline.experiments.follow import CHANGED_APPEARANCE, FollowSettings, path_line
+    from exanav.robot.sim import Appearance, CameraConfig, Simulation
+    from exanav.robot.sim.world import build_world
+    from exanav.robot.types import Pose2D
 
     out: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     for w, h in sorted(set(SIZES.values())):

@@ -20,13 +20,13 @@ from importlib import resources
 import cv2
 import numpy as np
 
-from kernels.device import resolve_device
-from pipeline.path_following import STAGES, PathFollower
-from pipeline.path_following.config import method_config
+from exanav.kernels.device import resolve_device
+from exanav.pipeline.path_following import STAGES, PathFollower
+from exanav.pipeline.path_following.config import method_config
 
 
 def _frame(width: int, height: int) -> np.ndarray:
-    data = (resources.files("pipeline.data") / "demo_gravel_path.png").read_bytes()
+    data = (resources.files("exanav.pipeline.data") / "demo_gravel_path.png").read_bytes()
     bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
     rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
     return np.ascontiguousarray(cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA))

@@ -2,7 +2,7 @@
 
 Run: ``python bench/profile_horizon.py [--device cuda:0]``. For several row chunks it
 prints the time per launch [us] of each of the three horizon kernels
-(:mod:`kernels._horizon_kernels`: Sobel + histogram, Otsu, erosion + row counts) on the
+(:mod:`exanav.kernels._horizon_kernels`: Sobel + histogram, Otsu, erosion + row counts) on the
 bundled photo at 320x240, Otsu also as it ran before 2026-12-20 (one bin per load, the
 baseline of the eight-bin reads), then the whole eager launch. CUDA times come from events around
 500 launches; CPU times from the wall clock. Writes nothing.
@@ -17,9 +17,9 @@ from collections.abc import Callable
 import warp as wp
 from profile_follower import _frame
 
-from kernels import _horizon_kernels as _k
-from kernels import horizon
-from kernels.device import resolve_device
+from exanav.kernels import _horizon_kernels as _k
+from exanav.kernels import horizon
+from exanav.kernels.device import resolve_device
 
 
 @wp.kernel

@@ -1,10 +1,10 @@
 """Soak: a long simulated replay, sampled for memory, per-frame latency and open files.
 
 The 5 m ``square`` route (20 m, closed) is taught once, then one landmark replayer
-(:class:`~pipeline.landmarks.replay.Replayer`) drives it loop after loop for ``--minutes``
+(:class:`~exanav.pipeline.landmarks.replay.Replayer`) drives it loop after loop for ``--minutes``
 of simulated time, in the one run loop, as fast as the CPU allows. The loop runs in
 segments of ``--sample-s`` simulated seconds on the same navigator and simulator; after
-each segment (its :class:`~pipeline.runner.RunLog` dropped: a run's log keeps a row per
+each segment (its :class:`~exanav.pipeline.runner.RunLog` dropped: a run's log keeps a row per
 frame by design, and its size per frame is reported on its own) it samples:
 
 * Python heap in use (``tracemalloc``) and the process's resident memory (VmRSS);
@@ -86,13 +86,13 @@ def _open_fds() -> int:
 
 
 def _teach(seed: int, device: str | None) -> tuple[Any, Any]:
-    from pipeline.experiments.landmarks import (
+    from exanav.pipeline.experiments.landmarks import (
         TEACH_SPEED_M_S,
         default_extractor,
         make_sim,
         teach_route,
     )
-    from pipeline.landmarks.teach import TeachConfig, Teacher
+    from exanav.pipeline.landmarks.teach import TeachConfig, Teacher
 
     extractor = default_extractor()
     sim = make_sim("square", 1000 * seed + 1, device)
@@ -127,9 +127,9 @@ def soak(minutes: float, *, seed: int = 0, device: str | None = None,
         ``growth`` (last sample minus the first after warm-up; cycle times as the ratio of
         the last quarter's median to the first quarter's), ``verdict`` and the run's setup.
     """
-    from pipeline.experiments.landmarks import make_sim, replay_config
-    from pipeline.landmarks.replay import Replayer
-    from pipeline.runner import run
+    from exanav.pipeline.experiments.landmarks import make_sim, replay_config
+    from exanav.pipeline.landmarks.replay import Replayer
+    from exanav.pipeline.runner import run
 
     if not (math.isfinite(minutes) and minutes > 0):
         raise ValueError(f"minutes={minutes!r} must be a simulated duration > 0")
@@ -237,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(exc))
     text = json.dumps(result, indent=1) + "\n"
     if args.out is not None:
-        from maps.atomic import atomic_write_text
+        from exanav.maps.atomic import atomic_write_text
 
         atomic_write_text(args.out, text)
     print(text, end="")

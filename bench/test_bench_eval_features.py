@@ -27,11 +27,11 @@ from pathlib import Path
 import cv2
 import pytest
 
-from pipeline.evaluation.datasets import load_dataset, read_image
-from pipeline.evaluation.heading import camera_matrix, epipolar_heading, histogram_voting
-from pipeline.evaluation.study import StudyConfig, run_study
-from pipeline.landmarks.features import SCHEMES, create
-from pipeline.landmarks.matching import match
+from exanav.pipeline.evaluation.datasets import load_dataset, read_image
+from exanav.pipeline.evaluation.heading import camera_matrix, epipolar_heading, histogram_voting
+from exanav.pipeline.evaluation.study import StudyConfig, run_study
+from exanav.pipeline.landmarks.features import SCHEMES, create
+from exanav.pipeline.landmarks.matching import match
 
 ROOT = Path(os.environ.get("EXANAV_STROMOVKA", "/work/shared/data/stromovka-5x12"))
 
@@ -90,7 +90,7 @@ def test_pair(benchmark, dataset, method, matcher, device):
 @pytest.mark.parametrize("voting", ["matches", "knn", "weighted"])
 def test_voting(benchmark, dataset, voting):
     """One pair at 1600 features: neighbour search, votes and histogram voting."""
-    from pipeline.landmarks.matching import heading_votes
+    from exanav.pipeline.landmarks.matching import heading_votes
 
     votes = StudyConfig(counts=(1600,), margin=None, voting=voting).vote_config()
     ext = create("star-brief", 1600, threshold=1)

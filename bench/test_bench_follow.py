@@ -27,9 +27,9 @@ import pytest
 import warp as wp
 
 from bench._info import git_commit as _commit
-from maps.atomic import atomic_write_text
-from pipeline.path_following import STAGES, PathFollower
-from pipeline.path_following.config import method_config
+from exanav.maps.atomic import atomic_write_text
+from exanav.pipeline.path_following import STAGES, PathFollower
+from exanav.pipeline.path_following.config import method_config
 
 SIZES = {"320x240": (320, 240), "640x480": (640, 480)}
 RESULTS = Path(__file__).parent / "RESULTS.md"
@@ -43,7 +43,7 @@ _LABEL = {"thesis": "{}", "robust": "{}, robust"}
 
 @pytest.fixture(scope="module")
 def frames() -> dict[str, np.ndarray]:
-    data = (resources.files("pipeline.data") / "demo_gravel_path.png").read_bytes()
+    data = (resources.files("exanav.pipeline.data") / "demo_gravel_path.png").read_bytes()
     rgb = cv2.cvtColor(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR),
                        cv2.COLOR_BGR2RGB)  # fmt: skip
     return {name: cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)

@@ -5,7 +5,7 @@ Run: ``.venv/bin/pytest bench/test_bench_follow_closed_loop.py --device all``.
 ``exanav experiment follow`` applies the navigator's median step time on the device as
 the frame-to-command latency in simulated time. This benchmark times what the experiment
 and ``exanav follow --sim`` drive: the
-:class:`~pipeline.path_following.navigator.PathNavigator` built by
+:class:`~exanav.pipeline.path_following.navigator.PathNavigator` built by
 :meth:`FollowSettings.make_navigator` (the segmentation follower behind the look-ahead
 law, with the robot profile's band and gains, and the acquisition scan). It times the
 navigator's step on 320x240 frames rendered along the campus south path, without the scan,
@@ -21,8 +21,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.experiments.follow import FollowSettings, course_frames, path_line
-from robot.types import Pose2D
+from exanav.pipeline.experiments.follow import FollowSettings, course_frames, path_line
+from exanav.robot.types import Pose2D
 
 # Cycles allowed for the acquisition scan before following: a full scan (90 degrees right,
 # 180 left, back to the best view at 0.8 rad/s) takes about 32 cycles at 4 Hz.
@@ -56,8 +56,8 @@ def test_bench_follow_step(benchmark, device, settings):
 
 def test_bench_closed_loop_cycle(benchmark, device, settings):
     """Render + navigator + 0.25 s of simulated drive: one 4 Hz cycle of the experiment."""
-    from robot.sim import Simulation
-    from robot.sim.world import build_world
+    from exanav.robot.sim import Simulation
+    from exanav.robot.sim.world import build_world
 
     world = build_world(settings.world)
     line = path_line(world, settings.path)

@@ -27,8 +27,8 @@ import pytest
 import warp as wp
 
 from bench._info import git_commit
-from pipeline.path_following import PathFollower
-from pipeline.path_following.config import method_config
+from exanav.pipeline.path_following import PathFollower
+from exanav.pipeline.path_following.config import method_config
 
 SIZES = {"320x240": (320, 240), "640x480": (640, 480)}
 CYCLES = 4

@@ -20,16 +20,16 @@ import pytest
 import warp as wp
 
 from bench._info import git_commit as _commit
-from kernels.color import rgb_to_hsv_device
-from kernels.device import init
-from kernels.filters import (
+from exanav.kernels.color import rgb_to_hsv_device
+from exanav.kernels.device import init
+from exanav.kernels.filters import (
     erode3x3_device,
     median_blur_device,
     otsu_threshold_device,
     sobel_y_device,
 )
-from kernels.horizon import detect_horizon_device
-from kernels.stats import segment_stats_device
+from exanav.kernels.horizon import detect_horizon_device
+from exanav.kernels.stats import segment_stats_device
 
 SIZES = {"320x240": (240, 320), "640x480": (480, 640)}
 ROUNDS = 30

@@ -18,8 +18,8 @@ import cv2
 import numpy as np
 import pytest
 
-from kernels.hamming import knn2_hamming
-from pipeline.landmarks import features
+from exanav.kernels.hamming import knn2_hamming
+from exanav.pipeline.landmarks import features
 from tests._landmarks_synth import panorama
 
 SIZES = {"1000x1000": (1000, 1000), "1000x20000": (1000, 20000)}
@@ -81,8 +81,8 @@ def test_replay_votes(benchmark, voting):
     estimator (mutual matches weighted 4 plus 4 nearest candidates both ways), both
     followed by the weighted 5.3.5 histogram, on one OpenCV thread.
     """
-    from pipeline.landmarks.histogram import vote
-    from pipeline.landmarks.matching import PRODUCT_VOTES, THESIS_VOTES, heading_votes
+    from exanav.pipeline.landmarks.histogram import vote
+    from exanav.pipeline.landmarks.matching import PRODUCT_VOTES, THESIS_VOTES, heading_votes
 
     rng = np.random.default_rng(5)
     lm = rng.integers(0, 256, (500, 32), dtype=np.uint8)

@@ -14,10 +14,10 @@ import tty
 import pytest
 import serial
 
-from robot.exabot import ExaBot
-from robot.firmware import FirmwareEmulator, FirmwareServer
-from robot.link import FdTransport, UdpServerTransport, UdpTransport
-from robot.protocol import Decoder, SetWheelSpeeds, Telemetry, encode
+from exanav.robot.exabot import ExaBot
+from exanav.robot.firmware import FirmwareEmulator, FirmwareServer
+from exanav.robot.link import FdTransport, UdpServerTransport, UdpTransport
+from exanav.robot.protocol import Decoder, SetWheelSpeeds, Telemetry, encode
 
 TELEMETRY = Telemetry(time_ms=123, left_count=1000, right_count=-1000, ir_mm=(150,) * 8, seq=9)
 

@@ -15,9 +15,9 @@ import pytest
 import warp as wp
 
 from bench._info import git_commit as _commit
-from kernels import _quickshift as qs
-from kernels import _quickshift_kernels as _k
-from kernels.device import init
+from exanav.kernels import _quickshift as qs
+from exanav.kernels import _quickshift_kernels as _k
+from exanav.kernels.device import init
 
 SIZES = {"320x240": (240, 320), "640x480": (480, 640)}
 SIGMA, TAU, RATIO = 2.0, 8.0, 1.0 / 255.0

@@ -3,7 +3,7 @@
 Run: ``.venv/bin/pytest bench/test_bench_render.py --device all``. The ``campus`` world is
 baked and the kernel compiled (one warm-up frame) before timing. Each timed call renders
 the next of 24 poses along the campus ``short`` route: ``frame`` is the whole
-:meth:`robot.sim.Simulation.render` (host culling and tile binning of the rectangles,
+:meth:`exanav.robot.sim.Simulation.render` (host culling and tile binning of the rectangles,
 the kernel, synchronisation, copy back to NumPy); ``kernel`` is only the device part.
 The peer, in the same session, is OpenCV ``warpPerspective`` of the ground map to the
 image through the ground-plane homography (a ground-only renderer without objects, sky,
@@ -24,8 +24,8 @@ import pytest
 import warp as wp
 
 from bench._info import git_commit as _commit
-from robot.sim import CameraConfig, Simulation
-from robot.types import Pose2D
+from exanav.robot.sim import CameraConfig, Simulation
+from exanav.robot.types import Pose2D
 
 SIZES = ("320x240", "640x480")
 ROUNDS = 60

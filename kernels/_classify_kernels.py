@@ -1,8 +1,8 @@
-"""Warp kernels of the path class (thesis 4.6.2), wrapped by :mod:`kernels.classify`.
+"""Warp kernels of the path class (thesis 4.6.2), wrapped by :mod:`exanav.kernels.classify`.
 
 The floored distance, the ROI merging and the classification of every segment.
 
-Segment statistics come as rows of the (C, 18) table of :mod:`kernels.stats` (mean RGB
+Segment statistics come as rows of the (C, 18) table of :mod:`exanav.kernels.stats` (mean RGB
 in columns 1-3, HSV mean in 4-6, the HSV covariance row-major in 7-15); path models as
 packed (M, 12) rows (HSV mean, then the covariance row-major) with their mean RGB in a
 separate (M, 3) array. Every per-frame value (K, M, the parameters) is read from device

@@ -1,4 +1,4 @@
-"""Warp kernels for colour conversion; wrapped by :mod:`kernels.color`.
+"""Warp kernels for colour conversion; wrapped by :mod:`exanav.kernels.color`.
 
 The helpers are shared with the horizon and segment-statistics kernels so that every
 stage converts colour with exactly the same arithmetic.

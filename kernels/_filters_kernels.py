@@ -1,8 +1,8 @@
-"""Warp kernels for median blur, Sobel, Otsu and erosion; wrapped by :mod:`kernels.filters`.
+"""Warp kernels for median blur, Sobel, Otsu and erosion; wrapped by :mod:`exanav.kernels.filters`.
 
 The 5x5 median network between the GENERATED markers comes from
-:mod:`kernels._median_network` (``python -m kernels._median_network``); a test checks that
-it matches it.
+:mod:`exanav.kernels._median_network` (``python -m exanav.kernels._median_network``); a test checks
+that it matches it.
 """
 
 import warp as wp

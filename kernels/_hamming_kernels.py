@@ -1,4 +1,4 @@
-"""Warp kernels for binary descriptor matching; wrapped by :mod:`kernels.hamming`."""
+"""Warp kernels for binary descriptor matching; wrapped by :mod:`exanav.kernels.hamming`."""
 
 # Warp needs typed constructors (int(0)) for variables mutated inside dynamic loops:
 # a bare literal is a constant to Warp and cannot be reassigned there.

@@ -1,4 +1,4 @@
-"""Warp kernels of the horizon detector; wrapped by :mod:`kernels.horizon`.
+"""Warp kernels of the horizon detector; wrapped by :mod:`exanav.kernels.horizon`.
 
 Three launches per frame: grey + Sobel + |.| + histogram fused, Otsu's threshold in one
 thread, erosion + per-row foreground counts fused.
@@ -6,8 +6,8 @@ thread, erosion + per-row foreground counts fused.
 
 import warp as wp
 
-from kernels._color_kernels import grey_milli_at
-from kernels._filters_kernels import otsu_from_histogram, reflect101_index
+from exanav.kernels._color_kernels import grey_milli_at
+from exanav.kernels._filters_kernels import otsu_from_histogram, reflect101_index
 
 wp.set_module_options({"enable_backward": False})
 

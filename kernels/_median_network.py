@@ -100,7 +100,7 @@ def emit_median_func(n: int) -> str:
     return "\n".join(lines) + "\n"
 
 
-if __name__ == "__main__":  # regenerate: python -m kernels._median_network
+if __name__ == "__main__":  # regenerate: python -m exanav.kernels._median_network
     import sys
 
     sys.stdout.write(emit_median_func(25))

@@ -3,7 +3,7 @@
 Quick shift (Vedaldi and Soatto, 2008) estimates a Parzen density at every pixel in the
 joint (row, col, colour * ratio) space, links every pixel to its nearest neighbour of
 higher density within joint distance tau, and labels each resulting tree. The kernels
-are in :mod:`kernels._quickshift_kernels`; this module validates, builds the lookup
+are in :mod:`exanav.kernels._quickshift_kernels`; this module validates, builds the lookup
 tables, caches device buffers per (device, shape) and, on CUDA, replays a captured graph.
 """
 
@@ -21,8 +21,8 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from kernels import _quickshift_kernels as _k
-from kernels.device import init, resolve_device
+from exanav.kernels import _quickshift_kernels as _k
+from exanav.kernels.device import init, resolve_device
 
 __all__ = [
     "QuickshiftTables",
@@ -551,7 +551,7 @@ def quickshift(
         (row, col, ratio * R, ratio * G, ratio * B). 1/255 puts colour in [0, 1].
     device : str or None
         Warp device (``"cpu"``, ``"cuda:0"``, ...); None resolves as
-        :func:`kernels.device.resolve_device`.
+        :func:`exanav.kernels.device.resolve_device`.
 
     Returns
     -------

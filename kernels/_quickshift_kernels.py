@@ -1,4 +1,4 @@
-"""Warp kernels for Quick shift (private; the API is :func:`kernels.quickshift`).
+"""Warp kernels for Quick shift (private; the API is :func:`exanav.kernels.quickshift`).
 
 Four kernels, launched in this order on ``dim=(rows, width)`` (``density``, ``link``,
 ``relabel``) or ``dim=height * width`` (``find_roots``), with an exclusive prefix sum
@@ -17,7 +17,7 @@ Floating point is used only for products of table values (density; the one addit
 for sums of table values (link distances; no products to fuse). The module also turns
 FMA contraction off. With IEEE rounding, CPU and CUDA therefore compute identical
 densities, distances and labels; the density sum itself is an integer. The tables are
-built on the host by :func:`kernels.quickshift`.
+built on the host by :func:`exanav.kernels.quickshift`.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Warp kernels of the simulator's camera; wrapped by :mod:`kernels.render`.
+"""Warp kernels of the simulator's camera; wrapped by :mod:`exanav.kernels.render`.
 
 One thread renders one pixel (``dim=(H, W)``, ``i, j = wp.tid()`` as row, col): its
 world ray is tested against the vertical rectangles binned to its screen tile, the

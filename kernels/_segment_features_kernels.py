@@ -1,6 +1,6 @@
 """Warp kernels of the per-segment features and the online classifier.
 
-Wrapped by :mod:`kernels.segment_features`.
+Wrapped by :mod:`exanav.kernels.segment_features`.
 
 Every per-pixel sum is an integer atomic (counts, colour sums, gradient sums, row and
 column sums) or an integer min/max (bounding boxes), so the sums are exact and the same
@@ -153,7 +153,7 @@ def finalize_features(
     width: int,
     table: wp.array2d[wp.float64],
 ):
-    """Turn label ``k``'s sums into its features (see :mod:`kernels.segment_features`).
+    """Turn label ``k``'s sums into its features (see :mod:`exanav.kernels.segment_features`).
 
     An unused label (no pixels) gets a row of zeros.
     """

@@ -1,4 +1,4 @@
-"""Warp kernels of the segment statistics; wrapped by :mod:`kernels.stats`.
+"""Warp kernels of the segment statistics; wrapped by :mod:`exanav.kernels.stats`.
 
 Pass 1 sums integer counts and RGB values per label (exact, so identical on every device);
 pass 2 sums the HSV deviations from each label's mean in float64 (order-dependent only in
@@ -11,7 +11,7 @@ closer loads).
 
 import warp as wp
 
-from kernels._color_kernels import hsv_from_rgb64
+from exanav.kernels._color_kernels import hsv_from_rgb64
 
 wp.set_module_options({"enable_backward": False})
 
@@ -202,7 +202,7 @@ def finalize_row(
 def segment_finalize(
     sums: wp.array2d[wp.int32], moments: wp.array2d[wp.float64], out: wp.array2d[wp.float64]
 ):
-    """Pass 3, one thread per label: the table of :func:`kernels.stats.segment_stats`.
+    """Pass 3, one thread per label: the table of :func:`exanav.kernels.stats.segment_stats`.
 
     Columns: count, R, G, B means, H, S, V of the mean colour, the 3x3 HSV covariance
     (row major, denominator count - 1; 0 when count < 2), roi_count, roi_fraction. Empty

@@ -31,9 +31,9 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from kernels import _classify_kernels as _k
-from kernels import stats
-from kernels.device import init
+from exanav.kernels import _classify_kernels as _k
+from exanav.kernels import stats
+from exanav.kernels.device import init
 
 __all__ = ["ClassifyBuffers", "ShadowParams", "check_floor", "merge_models"]
 
@@ -334,7 +334,7 @@ class ClassifyBuffers:
         Parameters
         ----------
         table : wp.array2d of shape (>= dim, 18), float64
-            Segment statistics (:mod:`kernels.stats`).
+            Segment statistics (:mod:`exanav.kernels.stats`).
         labels : wp.array2d of shape (H, W), int32
             The crop's labels.
         n_labels : wp.array of shape (1,), int32

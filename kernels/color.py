@@ -13,9 +13,9 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from kernels import _color_kernels as _k
-from kernels._image_checks import check_device_array, check_rgb, output_array
-from kernels.device import init, resolve_device
+from exanav.kernels import _color_kernels as _k
+from exanav.kernels._image_checks import check_device_array, check_rgb, output_array
+from exanav.kernels.device import init, resolve_device
 
 __all__ = ["rgb_to_grey", "rgb_to_grey_device", "rgb_to_hsv", "rgb_to_hsv_device"]
 
@@ -110,7 +110,7 @@ def rgb_to_hsv(image: np.ndarray, *, device: str | None = None) -> np.ndarray:
         RGB image (not BGR: OpenCV's ``imread`` returns BGR; flip it with ``[..., ::-1]``).
     device : str, optional
         Warp device (``"cpu"``, ``"cuda:0"``); None resolves as in
-        :func:`kernels.device.resolve_device`.
+        :func:`exanav.kernels.device.resolve_device`.
 
     Returns
     -------
@@ -147,7 +147,7 @@ def rgb_to_grey(image: np.ndarray, *, device: str | None = None) -> np.ndarray:
     image : ndarray of shape (H, W, 3), uint8 in [0, 255] or float32/float64 in [0, 1]
         RGB image.
     device : str, optional
-        Warp device; None resolves as in :func:`kernels.device.resolve_device`.
+        Warp device; None resolves as in :func:`exanav.kernels.device.resolve_device`.
 
     Returns
     -------

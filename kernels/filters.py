@@ -18,9 +18,14 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from kernels import _filters_kernels as _k
-from kernels._image_checks import check_device_array, check_grey_u8, check_u8_image, output_array
-from kernels.device import init, resolve_device
+from exanav.kernels import _filters_kernels as _k
+from exanav.kernels._image_checks import (
+    check_device_array,
+    check_grey_u8,
+    check_u8_image,
+    output_array,
+)
+from exanav.kernels.device import init, resolve_device
 
 __all__ = [
     "erode3x3",
@@ -157,7 +162,7 @@ def median_blur(
     method : {"auto", "network", "histogram"}
         Algorithm (see :func:`median_blur_device`); all give the same result.
     device : str, optional
-        Warp device; None resolves as in :func:`kernels.device.resolve_device`.
+        Warp device; None resolves as in :func:`exanav.kernels.device.resolve_device`.
 
     Returns
     -------
@@ -173,7 +178,7 @@ def median_blur(
     Notes
     -----
     Borders replicate the edge pixels, as OpenCV. The network method selects the median
-    of 25 values with a comparator network (see :mod:`kernels._median_network`) and of 9
+    of 25 values with a comparator network (see :mod:`exanav.kernels._median_network`) and of 9
     values from sorted columns, without data-dependent branches; the histogram method is
     Huang's sliding histogram.
     """
@@ -217,7 +222,7 @@ def sobel_y(grey: np.ndarray, *, device: str | None = None) -> np.ndarray:
     grey : ndarray of shape (H, W), uint8 or float32/float64
         Grey image (any finite values; floats are converted to float32).
     device : str, optional
-        Warp device; None resolves as in :func:`kernels.device.resolve_device`.
+        Warp device; None resolves as in :func:`exanav.kernels.device.resolve_device`.
 
     Returns
     -------
@@ -286,7 +291,7 @@ def otsu_threshold(values_uint8: np.ndarray, *, device: str | None = None) -> in
     values_uint8 : ndarray of any shape, uint8
         The values (an image, or a flat sample).
     device : str, optional
-        Warp device; None resolves as in :func:`kernels.device.resolve_device`.
+        Warp device; None resolves as in :func:`exanav.kernels.device.resolve_device`.
 
     Returns
     -------
@@ -351,7 +356,7 @@ def erode3x3(mask: np.ndarray, *, device: str | None = None) -> np.ndarray:
     mask : ndarray of shape (H, W), uint8
         Binary mask (any two levels, e.g. 0/255) or grey image.
     device : str, optional
-        Warp device; None resolves as in :func:`kernels.device.resolve_device`.
+        Warp device; None resolves as in :func:`exanav.kernels.device.resolve_device`.
 
     Returns
     -------

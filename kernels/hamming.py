@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from kernels.device import init, resolve_device
+from exanav.kernels.device import init, resolve_device
 
 __all__ = ["HammingIndex", "Knn2", "knn2_hamming", "pack_words"]
 
@@ -70,7 +70,7 @@ class HammingIndex:
     train : ndarray of shape (M, D), uint8
         Packed binary descriptors.
     device : str, optional
-        Warp device; None resolves as in :func:`kernels.device.resolve_device`.
+        Warp device; None resolves as in :func:`exanav.kernels.device.resolve_device`.
     """
 
     def __init__(self, train: np.ndarray, *, device: str | None = None) -> None:
@@ -95,7 +95,7 @@ class HammingIndex:
             idx = np.full(n, -1, np.int32)
             dist = np.full(n, np.iinfo(np.int32).max, np.int32)
             return Knn2(idx, dist, idx.copy(), dist.copy())
-        from kernels import _hamming_kernels as k
+        from exanav.kernels import _hamming_kernels as k
 
         with wp.ScopedDevice(self.device):
             a = wp.array(qa, dtype=wp.uint64)
@@ -123,7 +123,7 @@ def knn2_hamming(query: np.ndarray, train: np.ndarray, *, device: str | None = N
         Packed binary descriptors with the same D.
     device : str, optional
         Warp device (``"cpu"``, ``"cuda:0"``); None resolves as in
-        :func:`kernels.device.resolve_device`.
+        :func:`exanav.kernels.device.resolve_device`.
 
     Returns
     -------

@@ -35,9 +35,9 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from kernels import _horizon_kernels as _k
-from kernels._image_checks import check_device_array, check_rgb, output_array
-from kernels.device import init, resolve_device
+from exanav.kernels import _horizon_kernels as _k
+from exanav.kernels._image_checks import check_device_array, check_rgb, output_array
+from exanav.kernels.device import init, resolve_device
 
 # columns walked by one thread of the horizon kernels (results do not depend on it)
 ROW_CHUNK_CPU = 64
@@ -226,7 +226,7 @@ def detect_horizon(
     stripes : int
         Stripes per pass, 1 <= stripes <= H // 2; the thesis uses 10.
     device : str, optional
-        Warp device; None resolves as in :func:`kernels.device.resolve_device`.
+        Warp device; None resolves as in :func:`exanav.kernels.device.resolve_device`.
 
     Returns
     -------

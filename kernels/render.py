@@ -4,7 +4,7 @@ The scene is a ground plane ``z = 0`` carrying a big texture map (with mip level
 per-texel traversable weight and material id), vertical textured rectangles (walls,
 trunks, crowns, posters, pedestrians; alpha-tested), an optional ceiling plane and a sky
 panorama. One Warp kernel renders a frame on CPU or CUDA from one source
-(:mod:`kernels._render_kernels`).
+(:mod:`exanav.kernels._render_kernels`).
 
 This module knows nothing about robots: it takes a pinhole camera model, a camera pose
 (world-from-camera rotation and optical centre) and arrays. Rectangles are culled and
@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 import warp as wp
 
-from kernels.device import init, resolve_device
+from exanav.kernels.device import init, resolve_device
 
 __all__ = [
     "RECT_FIELDS",
@@ -43,7 +43,7 @@ _log = logging.getLogger(__name__)
 
 RECT_FIELDS = 16
 """Floats per rectangle record: px, py, pz, ux, uy, width, height, tex col0, row0, w, h,
-repeat_u, repeat_v, tint r, g, b (see :mod:`kernels._render_kernels`)."""
+repeat_u, repeat_v, tint r, g, b (see :mod:`exanav.kernels._render_kernels`)."""
 
 _NEAR_M = 0.02  # [m] near clipping plane for binning
 
@@ -580,7 +580,7 @@ class Renderer:
     model : PinholeModel
         The camera (its ray table is uploaded once).
     device : str, optional
-        Warp device; None resolves as in :func:`kernels.device.resolve_device`.
+        Warp device; None resolves as in :func:`exanav.kernels.device.resolve_device`.
     tile : int
         Screen tile edge for rectangle binning [px].
     capacity : int
@@ -602,7 +602,7 @@ class Renderer:
         capacity: int = 48,
     ) -> None:
         init()
-        from kernels import _render_kernels
+        from exanav.kernels import _render_kernels
 
         self._k = _render_kernels
         if tile < 4 or tile > 256:

@@ -48,10 +48,10 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from kernels import _segment_features_kernels as _k
-from kernels import stats
-from kernels._image_checks import check_device_array
-from kernels.device import init, resolve_device
+from exanav.kernels import _segment_features_kernels as _k
+from exanav.kernels import stats
+from exanav.kernels._image_checks import check_device_array
+from exanav.kernels.device import init, resolve_device
 
 __all__ = [
     "FEATURE_NAMES",
@@ -333,7 +333,7 @@ def online_classify(
     exclude : ndarray of shape (K,), bool, optional
         Segments never taken as negatives.
     device : str, optional
-        Warp device (default: :func:`kernels.device.resolve_device`).
+        Warp device (default: :func:`exanav.kernels.device.resolve_device`).
 
     Returns
     -------

@@ -18,9 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from kernels import _stats_kernels as _k
-from kernels._image_checks import check_device_array, check_rgb, output_array
-from kernels.device import init, resolve_device
+from exanav.kernels import _stats_kernels as _k
+from exanav.kernels._image_checks import check_device_array, check_rgb, output_array
+from exanav.kernels.device import init, resolve_device
 
 __all__ = [
     "TABLE_COLUMNS",
@@ -243,7 +243,7 @@ def segment_stats_counted_launch(
     rgb_dev, labels_dev, roi
         As in :func:`segment_stats_device`; labels must be ``< buffers.capacity``.
     n_labels_dev : wp.array of shape (1,), int32
-        K on the same device (e.g. from :func:`kernels.quickshift_launch`).
+        K on the same device (e.g. from :func:`exanav.kernels.quickshift_launch`).
     buffers : StatsBuffers
         Zeroed buffers (from :meth:`StatsBuffers.allocate`; they stay zero between calls).
 
@@ -401,7 +401,7 @@ def segment_stats(
     rgb : ndarray of shape (H, W, 3), uint8
         RGB image (in the pipeline, the median-blurred frame).
     labels : ndarray of shape (H, W), integer
-        Segment labels in ``0 .. n_labels - 1`` (e.g. from :func:`kernels.quickshift`).
+        Segment labels in ``0 .. n_labels - 1`` (e.g. from :func:`exanav.kernels.quickshift`).
     roi : (r0, c0, r1, c1), optional
         Region of interest, half-open: rows r0..r1-1, cols c0..c1-1; None is the whole
         image.
@@ -409,7 +409,7 @@ def segment_stats(
         Number of labels K; default ``labels.max() + 1``. Labels without pixels get a
         count of 0.
     device : str, optional
-        Warp device; None resolves as in :func:`kernels.device.resolve_device`.
+        Warp device; None resolves as in :func:`exanav.kernels.device.resolve_device`.
 
     Returns
     -------
@@ -426,7 +426,7 @@ def segment_stats(
 
     Notes
     -----
-    Pixel HSV is computed from the RGB values as in :func:`kernels.color.rgb_to_hsv` but
+    Pixel HSV is computed from the RGB values as in :func:`exanav.kernels.color.rgb_to_hsv` but
     in float64. The mean hue of a segment is the hue of its mean RGB colour, never an
     average of hues; grey pixels (S = 0) have H = 0 by convention, so a segment mixing
     greys with colours has a large hue variance.

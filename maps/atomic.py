@@ -40,7 +40,7 @@ def atomic_write_bytes(
     data : bytes
     mtime_ns : int, optional
         Modification time to give the file [ns since the epoch], set before the rename
-        (:class:`maps.store.MapStore` uses it to make a new map file strictly newer than
+        (:class:`exanav.maps.store.MapStore` uses it to make a new map file strictly newer than
         the one it replaces).
 
     Raises

@@ -2,7 +2,7 @@
 
 Both carry a format version and CRC-32 checksums over every byte that affects behaviour,
 so a damaged file is refused rather than read differently. Writes are atomic
-(:mod:`maps.atomic`). Loading a damaged file, or one written by a newer format version,
+(:mod:`exanav.maps.atomic`). Loading a damaged file, or one written by a newer format version,
 raises :class:`MapFormatError`, which names the file, the record and what is wrong.
 
 Text format (``.txt``), version 2; fields are separated by a tab, a third column names the
@@ -49,7 +49,7 @@ before anything is allocated: image width and height in ``1..65536``, descriptor
 Version 1 files (no checksum over the text, nor over the binary header) are still read,
 with a logged warning naming the file: saving the map again writes version 2. Node files
 of a hybrid map are read without the warning, since its manifest records the CRC-32 of
-each whole node file (:mod:`maps.topological_io`).
+each whole node file (:mod:`exanav.maps.topological_io`).
 """
 
 from __future__ import annotations
@@ -65,8 +65,8 @@ from typing import Any
 
 import numpy as np
 
-from maps.atomic import atomic_write_bytes
-from maps.landmarks import Route, Segment
+from exanav.maps.atomic import atomic_write_bytes
+from exanav.maps.landmarks import Route, Segment
 
 __all__ = [
     "BINARY_SUFFIX",
@@ -121,7 +121,7 @@ def _warn_old_version(path: str, version: int) -> None:
     _log.warning(
         "map file %s is format version %d, whose header has no checksum: it was read, "
         "but damage to it could go unnoticed; save the map again (teach it again, or "
-        "maps.io.save_map(maps.io.load_map(path), path)) to write version %d",
+        "exanav.maps.io.save_map(exanav.maps.io.load_map(path), path)) to write version %d",
         path, version, FORMAT_VERSION,
     )
 
@@ -654,7 +654,8 @@ def save_map(
 ) -> Path:
     """Write ``route`` atomically; the format follows the suffix unless ``format`` is given.
 
-    ``mtime_ns`` sets the file's modification time (see :func:`maps.atomic.atomic_write_bytes`).
+    ``mtime_ns`` sets the file's modification time (see
+    :func:`exanav.maps.atomic.atomic_write_bytes`).
 
     Returns
     -------

@@ -191,7 +191,7 @@ class Route:
     ----------
     segments : list of Segment
     scheme : str
-        Feature scheme the descriptors come from (``pipeline.landmarks.features``).
+        Feature scheme the descriptors come from (``exanav.pipeline.landmarks.features``).
     image_size : tuple of int
         (width, height) [px] of the teaching camera.
     name : str

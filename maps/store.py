@@ -5,12 +5,12 @@ The directory is, in order: the ``root`` argument (the CLI's ``--maps-dir``),
 (Windows: ``%LOCALAPPDATA%/exanav/maps``). A map ``NAME`` is one of
 
 - a landmark map (thesis chapter 5): the file ``NAME.lmap`` (binary) or ``NAME.txt``
-  (text), :mod:`maps.io`;
+  (text), :mod:`exanav.maps.io`;
 - a hybrid map (chapter 7): the manifest ``NAME.hmap`` and its node maps in
-  ``NAME.nodes/``, :mod:`maps.topological_io`.
+  ``NAME.nodes/``, :mod:`exanav.maps.topological_io`.
 
 A name is unique across kinds: saving a map replaces any other file of that name. The new
-file is written first (atomically, :mod:`maps.atomic`) with a modification time strictly
+file is written first (atomically, :mod:`exanav.maps.atomic`) with a modification time strictly
 later than every other file of that name, and the others are removed after it; should a
 crash between the two leave both, the newest file is the map. Two files of one name that
 are equally new (copied in by hand) are refused as ambiguous, naming both. Listing the
@@ -26,12 +26,12 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from maps.atomic import remove_stale_temporaries
-from maps.io import BINARY_SUFFIX, TEXT_SUFFIX, MapFormatError, load_map, save_map
-from maps.landmarks import Route
-from maps.names import NAME_PATTERN, check_name
-from maps.topological import Edge, Step, TopologicalMap
-from maps.topological_io import (
+from exanav.maps.atomic import remove_stale_temporaries
+from exanav.maps.io import BINARY_SUFFIX, TEXT_SUFFIX, MapFormatError, load_map, save_map
+from exanav.maps.landmarks import Route
+from exanav.maps.names import NAME_PATTERN, check_name
+from exanav.maps.topological import Edge, Step, TopologicalMap
+from exanav.maps.topological_io import (
     HYBRID_SUFFIX,
     delete_topological,
     load_topological_files,
@@ -370,7 +370,7 @@ class MapStore:
         self.check_name(name)
         if not isinstance(tmap, TopologicalMap):
             raise ValueError(
-                f"tmap={type(tmap).__name__} must be a maps.topological.TopologicalMap; "
+                f"tmap={type(tmap).__name__} must be a exanav.maps.topological.TopologicalMap; "
                 "save landmark routes with save()"
             )
         if tmap.name != name:

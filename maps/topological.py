@@ -2,7 +2,7 @@
 
 The map is a directed graph. A :class:`Node` is an open area, crossed by the landmark
 teach-and-replay method of chapter 5 with its own landmark segment map
-(:class:`maps.landmarks.Route`). An :class:`Edge` is a naturally delimited path, followed
+(:class:`exanav.maps.landmarks.Route`). An :class:`Edge` is a naturally delimited path, followed
 by segmentation-based path following (chapter 4) until odometry has measured the edge's
 length. That length was recorded while teaching (``"driven"``), measured while exploring
 (``"explored"``) or typed in without driving the path (``"typed"``: "if the length of the
@@ -11,7 +11,7 @@ path is known in advance, it can be incorporated into the map", section 7.2).
 The route is a walk through the graph, the "scripted sequence" of movement primitives the
 robot replays: a list of :class:`Step`, each naming a node to cross or an edge to follow.
 
-Files: :mod:`maps.topological_io` (``NAME.hmap`` plus ``NAME.nodes/<node>.lmap``).
+Files: :mod:`exanav.maps.topological_io` (``NAME.hmap`` plus ``NAME.nodes/<node>.lmap``).
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ import math
 import numbers
 from dataclasses import dataclass, field
 
-from maps.landmarks import Route
-from maps.names import check_name
+from exanav.maps.landmarks import Route
+from exanav.maps.names import check_name
 
 __all__ = ["EDGE_SOURCES", "STEP_KINDS", "Edge", "Node", "Step", "TopologicalMap"]
 
@@ -36,7 +36,7 @@ class Node:
     Attributes
     ----------
     name : str
-        Unique within the map; follows :func:`maps.names.check_name` (it names the node's
+        Unique within the map; follows :func:`exanav.maps.names.check_name` (it names the node's
         map file).
     landmarks : Route or None
         The area's landmark segment map; None for an open area not taught yet (for
@@ -58,7 +58,7 @@ class Node:
         if self.landmarks is not None and not isinstance(self.landmarks, Route):
             raise ValueError(
                 f"node {self.name!r}: landmarks={type(self.landmarks).__name__} must be a "
-                "maps.landmarks.Route, or None for an open area not taught yet"
+                "exanav.maps.landmarks.Route, or None for an open area not taught yet"
             )
         if not isinstance(self.description, str):
             raise ValueError(f"node {self.name!r}: description={self.description!r} must be a str")
@@ -81,7 +81,7 @@ class Edge:
     Attributes
     ----------
     name : str
-        Unique within the map; follows :func:`maps.names.check_name`.
+        Unique within the map; follows :func:`exanav.maps.names.check_name`.
     source, target : str
         Names of the node the path leaves and the node it arrives at (may be equal).
     length_m : float
@@ -147,7 +147,7 @@ class TopologicalMap:
     Attributes
     ----------
     name : str
-        The map name (follows :func:`maps.names.check_name`).
+        The map name (follows :func:`exanav.maps.names.check_name`).
     scheme : str
         Feature scheme of every node's landmark route (``"star-brief"``, thesis ch. 6).
     nodes : dict of str to Node

@@ -1,7 +1,7 @@
 """Hybrid (topological) map files: a small versioned manifest plus the nodes' landmark maps.
 
 A map ``NAME`` in a maps directory is the manifest ``NAME.hmap`` and the landmark maps of
-its taught nodes, ``NAME.nodes/<node>.lmap`` in the binary format of :mod:`maps.io`.
+its taught nodes, ``NAME.nodes/<node>.lmap`` in the binary format of :mod:`exanav.maps.io`.
 
 Manifest (``.hmap``), format version 1: UTF-8 text, three parts::
 
@@ -35,7 +35,7 @@ and ``crc32`` null; a taught node's ``file`` is relative to the maps directory a
 truncated, replaced or swapped with another node's is caught too. Lengths are metres;
 numbers are written in their shortest exact form, so round trips are exact.
 
-Writing (:func:`save_topological`) is atomic per file (:mod:`maps.atomic`) and ordered:
+Writing (:func:`save_topological`) is atomic per file (:mod:`exanav.maps.atomic`) and ordered:
 node maps first, the manifest last. The manifest is the commit point: a crash before it
 leaves the previous manifest and the node files it names untouched, because a node map
 whose bytes change is written under a second name (``<node>~1.lmap``, ``~`` cannot occur
@@ -43,8 +43,8 @@ in a name) while the previous manifest still names the first. Node files that no
 manifest names any more are removed after the commit. One writer at a time per map.
 
 Loading (:func:`load_topological`) checks the title, version, CRC, every field's type and
-range, the graph (:meth:`maps.topological.TopologicalMap.validate`) and every node file's
-size and CRC-32; any damage raises :class:`maps.io.MapFormatError` naming the file, the
+range, the graph (:meth:`exanav.maps.topological.TopologicalMap.validate`) and every node file's
+size and CRC-32; any damage raises :class:`exanav.maps.io.MapFormatError` naming the file, the
 record and the problem.
 """
 
@@ -60,9 +60,15 @@ from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any
 
-from maps.atomic import atomic_write_bytes
-from maps.io import BINARY_SUFFIX, MapFormatError, dumps_binary, loads_binary, loads_strict_json
-from maps.topological import Edge, Node, Step, TopologicalMap
+from exanav.maps.atomic import atomic_write_bytes
+from exanav.maps.io import (
+    BINARY_SUFFIX,
+    MapFormatError,
+    dumps_binary,
+    loads_binary,
+    loads_strict_json,
+)
+from exanav.maps.topological import Edge, Node, Step, TopologicalMap
 
 __all__ = [
     "HYBRID_FORMAT_VERSION",
@@ -193,7 +199,7 @@ def save_topological(
         The maps directory; created if missing.
     mtime_ns : int, optional
         Modification time to give the manifest [ns since the epoch]
-        (:func:`maps.atomic.atomic_write_bytes`).
+        (:func:`exanav.maps.atomic.atomic_write_bytes`).
 
     Returns
     -------

@@ -1,7 +1,7 @@
-"""``python -m pipeline`` runs the exanav command line."""
+"""``python -m exanav.pipeline`` runs the exanav command line."""
 
 import sys
 
-from pipeline.cli import main
+from exanav.pipeline.cli import main
 
 sys.exit(main())

@@ -13,7 +13,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from robot.types import Command, Pose2D
+from exanav.robot.types import Command, Pose2D
 
 __all__ = ["Command", "Navigator", "NavigatorOutput", "Pose2D"]
 

@@ -2,13 +2,13 @@
 
 :func:`run` feeds camera frames and odometry poses from a *plant* (the simulator, a
 real robot, anything with the members of :class:`Plant`) into a
-:class:`~pipeline.navigator.Navigator` and sends the navigator's commands back, one
+:class:`~exanav.pipeline.navigator.Navigator` and sends the navigator's commands back, one
 camera period at a time (15 Hz by default; the thesis camera gives 30 Hz at 320x240
 and 15 Hz at 640x480). Every mode runs through it: path following, teach (keyboard
 or scripted operator), replay, on the simulator or on the robot. The loop owns
 timing (camera rate, frame-to-command latency) and stale input (no frame, no
 telemetry: the robot is stopped); navigators own only their decisions; sinks
-(:mod:`pipeline.sinks`) see every step. The true and estimated trajectories,
+(:mod:`exanav.pipeline.sinks`) see every step. The true and estimated trajectories,
 commands and statuses are logged in a :class:`RunLog`, which writes
 ``trajectory.csv``, ``summary.json`` and a ``trajectory.png`` plot (drawn with
 OpenCV), all atomically.
@@ -37,10 +37,10 @@ from typing import Any, Protocol, runtime_checkable
 import cv2
 import numpy as np
 
-from maps.atomic import atomic_write_bytes, atomic_write_text
-from pipeline.navigator import Navigator, NavigatorOutput
-from robot.errors import LinkError
-from robot.types import Command, Pose2D
+from exanav.maps.atomic import atomic_write_bytes, atomic_write_text
+from exanav.pipeline.navigator import Navigator, NavigatorOutput
+from exanav.robot.errors import LinkError
+from exanav.robot.types import Command, Pose2D
 
 __all__ = [
     "STOP_REASONS",
@@ -68,13 +68,13 @@ _LATENCY_EPS_S = 1e-9
 class Plant(Protocol):
     """What :func:`run` drives: a camera, an odometry pose and a command input.
 
-    :class:`robot.sim.Simulation` is one; :class:`robot.plant.RobotPlant` (a frame
+    :class:`exanav.robot.sim.Simulation` is one; :class:`exanav.robot.plant.RobotPlant` (a frame
     source plus an ExaBot link) is another.
 
     Notes
     -----
     ``camera()`` returning None, ``odometry_pose`` being None, or either raising
-    :class:`robot.errors.LinkError` or :class:`OSError` is *stale input*: the loop
+    :class:`exanav.robot.errors.LinkError` or :class:`OSError` is *stale input*: the loop
     commands a stop for that cycle and ends the run after ``stale_timeout_s`` of it.
     A plant may also have ``halt() -> None``; :func:`run` calls it once when the run
     ends, for any reason (a real robot stops its motors there); and ``take_alerts() ->
@@ -386,7 +386,7 @@ def run(
     navigator : Navigator
         Anything with ``step(frame, odometry) -> NavigatorOutput``.
     plant : Plant
-        The simulator, a real robot (:class:`robot.plant.RobotPlant`) or any
+        The simulator, a real robot (:class:`exanav.robot.plant.RobotPlant`) or any
         :class:`Plant`.
     rate_hz : float
         Camera rate [Hz] (> 0).
@@ -425,7 +425,7 @@ def run(
     Notes
     -----
     Stale input (``camera()`` or ``odometry_pose`` None, or raising
-    :class:`robot.errors.LinkError` or :class:`OSError`): the navigator is not
+    :class:`exanav.robot.errors.LinkError` or :class:`OSError`): the navigator is not
     stepped; the loop commands :meth:`Command.stop` at once for the whole period and
     logs status ``"stale"``; fresh input resumes normally. A navigator status
     ``"done"`` ends the run with ``finished=True``; ``"failed"`` and ``"stopped"``
@@ -433,7 +433,7 @@ def run(
     ``KeyboardInterrupt`` ends it with ``"interrupted"`` (the log is returned).
     ``plant.halt()``, when the plant has one, and every sink's ``close`` are called
     once whatever ends the run, exceptions included. A plant with ``take_alerts() ->
-    sequence of str`` (:meth:`robot.plant.RobotPlant.take_alerts`: a frozen camera, a
+    sequence of str`` (:meth:`exanav.robot.plant.RobotPlant.take_alerts`: a frozen camera, a
     board restart, link trouble) has them added to each cycle's ``info["alerts"]``.
     """
     if not (math.isfinite(rate_hz) and rate_hz > 0):
@@ -613,7 +613,7 @@ class RouteOdometryNavigator:
     Parameters
     ----------
     segments : sequence of (turn_rad, move_m)
-        As produced by :meth:`robot.sim.world.Route.segments`.
+        As produced by :meth:`exanav.robot.sim.world.Route.segments`.
     speed_m_s : float
         Forward speed [m/s].
     turn_rate_rad_s : float

@@ -1,8 +1,8 @@
-"""Ready-made sinks for :func:`pipeline.runner.run`: JSON lines, a status line, overlays.
+"""Ready-made sinks for :func:`exanav.pipeline.runner.run`: JSON lines, a status line, overlays.
 
-A sink sees every cycle of a run as a :class:`~pipeline.runner.StepRecord` and is closed
+A sink sees every cycle of a run as a :class:`~exanav.pipeline.runner.StepRecord` and is closed
 once when the run ends (also after an exception). The trajectory log itself is the
-:class:`~pipeline.runner.RunLog` that ``run`` returns.
+:class:`~exanav.pipeline.runner.RunLog` that ``run`` returns.
 """
 
 from __future__ import annotations
@@ -16,11 +16,11 @@ from typing import IO, Any
 import cv2
 import numpy as np
 
-from maps.atomic import atomic_write_bytes
-from pipeline.progress import Task
-from pipeline.progress import task as progress_task
-from pipeline.runner import StepRecord
-from robot.types import Pose2D
+from exanav.maps.atomic import atomic_write_bytes
+from exanav.pipeline.progress import Task
+from exanav.pipeline.progress import task as progress_task
+from exanav.pipeline.runner import StepRecord
+from exanav.robot.types import Pose2D
 
 __all__ = ["JsonLinesSink", "OverlaySink", "ProgressSink", "json_safe"]
 
@@ -150,7 +150,7 @@ def default_progress(record: StepRecord) -> str:
 
 
 class ProgressSink:
-    """The run's progress through :mod:`pipeline.progress`, its status line as the note.
+    """The run's progress through :mod:`exanav.pipeline.progress`, its status line as the note.
 
     On a terminal one line is rewritten as the run goes (with a bar and ETA when
     ``fraction`` is given); elsewhere a plain line every 10 s or tenth of the run.
@@ -162,7 +162,7 @@ class ProgressSink:
     stream : text stream, optional
         Show on this stream with a reporter of the sink's own (a bar on a terminal,
         plain lines otherwise). Default: the active reporter
-        (:func:`pipeline.progress.reporting`; the command line's, on stderr); none
+        (:func:`exanav.pipeline.progress.reporting`; the command line's, on stderr); none
         active, nothing is shown.
     fraction : callable, optional
         ``fraction(record) -> float``, the share of the run done in [0, 1] (a taught
@@ -179,7 +179,7 @@ class ProgressSink:
         fraction: Callable[[StepRecord], float] | None = None,
         label: str = "run",
     ) -> None:
-        from pipeline.progress import Reporter
+        from exanav.pipeline.progress import Reporter
 
         self.format = format or default_progress
         self.fraction = fraction

@@ -4,9 +4,9 @@ __all__ = ["ExaBot"]
 
 
 def __getattr__(name: str) -> object:
-    """Lazily export :class:`robot.exabot.ExaBot` as ``robot.ExaBot``."""
+    """Lazily export :class:`exanav.robot.exabot.ExaBot` as ``exanav.robot.ExaBot``."""
     if name == "ExaBot":
-        from robot.exabot import ExaBot
+        from exanav.robot.exabot import ExaBot
 
         return ExaBot
-    raise AttributeError(f"module 'robot' has no attribute {name!r}")
+    raise AttributeError(f"module 'exanav.robot' has no attribute {name!r}")

@@ -3,7 +3,7 @@
 One frozen dataclass holds every number the robot layer needs, so the simulator, the
 firmware emulator, the driver and the odometry agree on geometry and units. It is also
 the robot profile of the path follower: the camera's mounting (which the simulated
-camera, :class:`robot.sim.CameraConfig`, takes its defaults from) and the gains and
+camera, :class:`exanav.robot.sim.CameraConfig`, takes its defaults from) and the gains and
 look-ahead band of the control law (4.8).
 
 Notes
@@ -64,7 +64,7 @@ class RobotConfig:
     follow_alpha : float
         Angular gain of the path-following law 4.8 [rad/s per px of summed middle-point
         offset] at 320x240, applied to the look-ahead band's middle points
-        (:class:`pipeline.path_following.navigator.PathNavigator` scales it by
+        (:class:`exanav.pipeline.path_following.navigator.PathNavigator` scales it by
         ``(320 / W) * (240 / H)`` for a W x H frame: the sum has H / 240 times the rows,
         each offset W / 320 times the pixels). 6e-4 was tuned in closed loop on the
         simulated campus path with the look-ahead band below (docs/FOLLOW.md: lateral
@@ -77,7 +77,7 @@ class RobotConfig:
         0.042 completes too, at the motors' limit).
     follow_slowdown : {"inverse", "subtract"}
         How the path-following law slows down for a turn
-        (:func:`pipeline.path_following.control.control_law`): ``"inverse"``, the
+        (:func:`exanav.pipeline.path_following.control.control_law`): ``"inverse"``, the
         thesis's "inversely proportional", never stops the robot while the look-ahead
         band shows path; ``"subtract"``, its printed formula ``v = beta n - |w|``, turns
         it on the spot when the path lies far off centre.
@@ -105,13 +105,13 @@ class RobotConfig:
         Firmware PID gains in PWM duty fractions per pulse per period: the thesis's
         Kp = 8 and Ki = 4 duty counts per pulse and the Ziegler-Nichols-consistent
         Kd = Kp Pu / 8 = 4 (Pu = 2 Kp / Ki = 4 loops; the printed Kd = 400 is not
-        consistent with its own Kp and Ki, see :func:`robot.pid.ziegler_nichols`),
+        consistent with its own Kp and Ki, see :func:`exanav.robot.pid.ziegler_nichols`),
         divided by :attr:`pwm_full_scale`.
     pwm_full_scale : int
         Duty register counts that mean 100 % duty. The thesis does not give it; 128
         counts makes its gains settle the motor model in under 100 loops (figure 3.10).
     pid_form : {"velocity", "thesis", "positional"}
-        PID form the firmware runs (see :mod:`robot.pid`). Equation 3.4 as printed
+        PID form the firmware runs (see :mod:`exanav.robot.pid`). Equation 3.4 as printed
         ("thesis") does not settle with any duty scale (``tests/test_pid.py``); the textbook
         velocity form does, so it is the default.
     watchdog_s : float

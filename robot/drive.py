@@ -2,7 +2,7 @@
 
 Each wheel runs what one PIC18F2431 does in the robot: every PID period (8.1 ms) it reads
 the encoder counter, takes the pulses counted during the last period as the measured
-speed, runs the PID of :mod:`robot.pid` against the commanded pulses per period and
+speed, runs the PID of :mod:`exanav.robot.pid` against the commanded pulses per period and
 applies the new PWM duty to the motor for the next period.
 
 The simulator uses :attr:`DriveTrain.wheel_travel_m` as the true motion of each
@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import math
 
-from robot.config import RobotConfig
-from robot.motor import DCMotor
-from robot.pid import PID, Form
+from exanav.robot.config import RobotConfig
+from exanav.robot.motor import DCMotor
+from exanav.robot.pid import PID, Form
 
 __all__ = ["DriveTrain", "Wheel"]
 
@@ -28,7 +28,7 @@ class Wheel:
     config : RobotConfig
         Motor, encoder and PID parameters.
     form : {"thesis", "velocity", "positional"}, optional
-        PID form (see :class:`robot.pid.PID`); default ``config.pid_form``.
+        PID form (see :class:`exanav.robot.pid.PID`); default ``config.pid_form``.
     """
 
     def __init__(self, config: RobotConfig, *, form: Form | None = None) -> None:

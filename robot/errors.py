@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from robot.protocol import Message, NackReason
+    from exanav.robot.protocol import Message, NackReason
 
 __all__ = [
     "AuthenticationError",

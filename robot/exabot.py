@@ -1,7 +1,7 @@
 """The host-side ExaBot driver: commands, telemetry, heartbeat and safety.
 
 :class:`ExaBot` talks ``robot/PROTOCOL.md`` over an injected transport (see
-:mod:`robot.link`); :meth:`ExaBot.open` builds one from a URL. Two daemon threads run
+:mod:`exanav.robot.link`); :meth:`ExaBot.open` builds one from a URL. Two daemon threads run
 beside the caller: a *reader* that decodes every incoming frame and hands each reply to
 the request waiting for its sequence number, and a *heartbeat* that keeps the firmware's
 250 ms watchdog fed while the link works.
@@ -19,7 +19,7 @@ Safety rules (host side):
   never kept alive.
 - ``link_loss_after`` consecutive heartbeat failures declare the link lost: the driver
   sends best-effort ``Stop`` frames, calls ``on_link_lost`` and refuses speed commands
-  (:class:`~robot.errors.LinkLostError`) until a heartbeat succeeds again; speeds are
+  (:class:`~exanav.robot.errors.LinkLostError`) until a heartbeat succeeds again; speeds are
   never restored automatically.
 
 Authentication: with ``key=`` every frame is signed (a fresh timestamp per frame, retries
@@ -37,8 +37,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 
-from robot.config import RobotConfig
-from robot.errors import (
+from exanav.robot.config import RobotConfig
+from exanav.robot.errors import (
     AuthenticationError,
     ChecksumError,
     FrameError,
@@ -47,9 +47,9 @@ from robot.errors import (
     NoResponseError,
     RobotReportedError,
 )
-from robot.link import Transport, as_transport, open_transport
-from robot.odometry import velocity_to_pulse_rates
-from robot.protocol import (
+from exanav.robot.link import Transport, as_transport, open_transport
+from exanav.robot.odometry import velocity_to_pulse_rates
+from exanav.robot.protocol import (
     Ack,
     ClearEmergencyStop,
     Decoder,
@@ -68,7 +68,7 @@ from robot.protocol import (
     TelemetryRequest,
     encode,
 )
-from robot.signing import Role, Signing
+from exanav.robot.signing import Role, Signing
 
 __all__ = ["DriverStats", "ExaBot", "check_link_security"]
 
@@ -148,9 +148,9 @@ class ExaBot:
     clock : callable
         ``clock() -> seconds`` for deadlines and the TTL (default ``time.monotonic``).
     on_link_lost : callable, optional
-        Called with the :class:`~robot.errors.LinkLostError` when the link is declared lost.
+        Called with the :class:`~exanav.robot.errors.LinkLostError` when the link is declared lost.
     key : bytes, optional
-        The link's 32-byte key (:func:`robot.signing.load_key`): frames are signed and
+        The link's 32-byte key (:func:`exanav.robot.signing.load_key`): frames are signed and
         only replies signed by the board are accepted. None: unsigned (a serial link
         with signing off; see :meth:`open` for UDP).
     wall_clock : callable
@@ -159,7 +159,7 @@ class ExaBot:
 
     Examples
     --------
-    >>> from robot.signing import load_key
+    >>> from exanav.robot.signing import load_key
     >>> bot = ExaBot.open("udp://192.168.0.10:5005", key=load_key("robot.key"))  # doctest: +SKIP
     >>> bot.set_velocity(0.3, 0.0)  # doctest: +SKIP
     >>> bot.telemetry().sonar_mm  # doctest: +SKIP
@@ -237,7 +237,7 @@ class ExaBot:
         insecure: bool = False,
         **kwargs: object,
     ) -> ExaBot:
-        """Open ``url`` (see :func:`robot.link.open_transport`) and return a driver on it.
+        """Open ``url`` (see :func:`exanav.robot.link.open_transport`) and return a driver on it.
 
         ``key`` signs the link; a ``udp://`` URL without one is refused unless
         ``insecure`` (:func:`check_link_security`). ``kwargs`` go to the constructor
@@ -483,7 +483,7 @@ class ExaBot:
         """Latch the firmware's e-stop now, even while another request is in flight.
 
         Three copies of the frame go out immediately; with ``wait`` the call then waits
-        (with retries) for the ack and raises :class:`~robot.errors.NoResponseError` if
+        (with retries) for the ack and raises :class:`~exanav.robot.errors.NoResponseError` if
         none comes. Returns True when acknowledged (False when ``wait=False``).
         """
         with self._state_lock:
@@ -500,11 +500,11 @@ class ExaBot:
         self.request(ClearEmergencyStop())
 
     def set_pid_gains(self, kp: float, ki: float, kd: float) -> None:
-        """Set both motors' PID gains (PWM duty per pulse; see :mod:`robot.pid`)."""
+        """Set both motors' PID gains (PWM duty per pulse; see :mod:`exanav.robot.pid`)."""
         self.request(SetPidGains(kp, ki, kd))
 
     def telemetry(self) -> Telemetry:
-        """Request and return one :class:`~robot.protocol.Telemetry`.
+        """Request and return one :class:`~exanav.robot.protocol.Telemetry`.
 
         The reply is also kept as :attr:`last_telemetry`. A reported watchdog trip is
         logged and stops the heartbeat from keeping the old command alive.

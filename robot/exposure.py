@@ -4,7 +4,7 @@ A covered lens, a failed exposure or a camera turned to the sun gives a frame wh
 pixels are nearly all clipped at one end of the range. Segmenting such a frame finds
 shapes in what is left (a few dark pixels under a saturated white) and can report a
 path, or an open area, that is not there; a landmark replayer finds no landmarks and
-drives on by odometry. So the real robot's plant (:class:`robot.plant.RobotPlant`)
+drives on by odometry. So the real robot's plant (:class:`exanav.robot.plant.RobotPlant`)
 treats such a frame as no frame: stale input, on which the loop stops the robot.
 """
 

@@ -3,17 +3,17 @@
 Each injector sits where the fault happens on a real robot, so the product code above it
 meets the fault as it would in the field:
 
-- :class:`FaultyFrames` is a frame source (:class:`robot.camera.FrameSource`) that drops
+- :class:`FaultyFrames` is a frame source (:class:`exanav.robot.camera.FrameSource`) that drops
   frames, freezes (hands back the same frame), blanks, over-exposes and occludes them;
-- :class:`FaultyTransport` is a link (:class:`robot.link.Transport`) that flips bits at a
+- :class:`FaultyTransport` is a link (:class:`exanav.robot.link.Transport`) that flips bits at a
   bit error rate, goes silent for an outage and carries a hostile sender's frames;
 - :class:`FaultyPlant` wraps any run-loop plant and, through the simulator, makes the
-  tracks slip (:meth:`robot.sim.Simulation.set_slip`) or carries the robot away
-  (:meth:`robot.sim.Simulation.carry`);
+  tracks slip (:meth:`exanav.robot.sim.Simulation.set_slip`) or carries the robot away
+  (:meth:`exanav.robot.sim.Simulation.carry`);
 - :class:`LinkedSimulation` is the simulator driven as a real robot: its wheels belong to
-  the firmware emulator (:class:`robot.firmware.FirmwareEmulator`), served over a pty to
-  an :class:`robot.exabot.ExaBot` driver inside a :class:`robot.plant.RobotPlant`, with
-  the rendered camera as its frame source. :meth:`LinkedSimulation.reset_board` restarts
+  the firmware emulator (:class:`exanav.robot.firmware.FirmwareEmulator`), served over a pty to
+  an :class:`exanav.robot.exabot.ExaBot` driver inside a :class:`exanav.robot.plant.RobotPlant`,
+  with the rendered camera as its frame source. :meth:`LinkedSimulation.reset_board` restarts
   the board mid-run.
 
 Every schedule is in the plant's time (the simulator's clock, injected as ``clock``) and
@@ -36,15 +36,15 @@ from typing import Any
 import numpy as np
 import serial
 
-from robot.camera import FrameSource
-from robot.config import RobotConfig
-from robot.exabot import ExaBot
-from robot.firmware import FirmwareEmulator, FirmwareServer
-from robot.link import FdTransport, Transport
-from robot.plant import RobotPlant
-from robot.protocol import SetWheelSpeeds, Telemetry, encode
-from robot.signing import Role, Signing
-from robot.types import Command, Pose2D
+from exanav.robot.camera import FrameSource
+from exanav.robot.config import RobotConfig
+from exanav.robot.exabot import ExaBot
+from exanav.robot.firmware import FirmwareEmulator, FirmwareServer
+from exanav.robot.link import FdTransport, Transport
+from exanav.robot.plant import RobotPlant
+from exanav.robot.protocol import SetWheelSpeeds, Telemetry, encode
+from exanav.robot.signing import Role, Signing
+from exanav.robot.types import Command, Pose2D
 
 __all__ = [
     "FaultyFrames",
@@ -107,7 +107,7 @@ class _LostInput:
 
 # ----------------------------------------------------------------------------- camera
 class SimulatedCamera:
-    """The simulator's rendered camera as a :class:`~robot.camera.FrameSource`."""
+    """The simulator's rendered camera as a :class:`~exanav.robot.camera.FrameSource`."""
 
     def __init__(self, sim: Any) -> None:
         self.sim = sim
@@ -341,11 +341,11 @@ class FaultyPlant:
     ----------
     plant : Plant
         Any run-loop plant; every member is passed through.
-    sim : robot.sim.Simulation
+    sim : exanav.robot.sim.Simulation
         The simulator behind it (``set_slip``, ``carry``, ``true_pose``, ``time_s``).
     slip : (Window, left, right), optional
         A slip burst: in the window a fraction ``left`` / ``right`` of each track's travel
-        is lost (:meth:`robot.sim.Simulation.set_slip`).
+        is lost (:meth:`exanav.robot.sim.Simulation.set_slip`).
     kidnap : (time_s, right_m), optional
         At ``time_s`` the robot is lifted and put down ``right_m`` to its right
         (negative: left), stopped; its odometry does not see it.
@@ -382,7 +382,7 @@ class FaultyPlant:
             window, left, right = self.slip
             self.sim.set_slip(*((left, right) if t in window else (0.0, 0.0)))
         if self.kidnap is not None and self.kidnapped_at is None and t >= self.kidnap[0]:
-            from robot.sim.offset import pose_right_of
+            from exanav.robot.sim.offset import pose_right_of
 
             self.kidnapped_at = pose_right_of(self.sim.true_pose, self.kidnap[1])
             _log.info("kidnap: robot carried to %s", self.kidnapped_at)
@@ -429,16 +429,16 @@ class LinkedSimulation:
     """The simulator as a real robot: camera frames, and wheels behind a serial link.
 
     The firmware emulator owns the simulator's drive train (``sim.attach_firmware``) and
-    is served on a pty by a :class:`~robot.firmware.FirmwareServer` thread; a signed
-    :class:`~robot.exabot.ExaBot` on the other end is the driver of a
-    :class:`~robot.plant.RobotPlant`, whose frames are the rendered camera and whose
+    is served on a pty by a :class:`~exanav.robot.firmware.FirmwareServer` thread; a signed
+    :class:`~exanav.robot.exabot.ExaBot` on the other end is the driver of a
+    :class:`~exanav.robot.plant.RobotPlant`, whose frames are the rendered camera and whose
     clock is the simulator's: its ``sleep`` advances the simulation (and so the board)
     one PID period at a time. Nothing depends on the wall clock except the driver's
     reply timeouts.
 
     Parameters
     ----------
-    sim : robot.sim.Simulation
+    sim : exanav.robot.sim.Simulation
         A simulation without firmware attached.
     key : bytes
         The link's 32-byte signing key (both ends).

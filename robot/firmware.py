@@ -9,12 +9,12 @@ PID period it
 2. applies the safety rules: the 250 ms command watchdog (motors stop, flag set), the
    front bumpers (no forward motion while pressed), the e-stop latch, the motor fault
    (over-current for 0.25 s cuts the motors and latches) and the low-battery flag,
-3. runs each wheel's encoder + PID + motor model (:class:`robot.drive.DriveTrain`).
+3. runs each wheel's encoder + PID + motor model (:class:`exanav.robot.drive.DriveTrain`).
 
 With a key (``FirmwareEmulator(key=...)``) the board obeys only frames signed with it
 (``robot/PROTOCOL.md``, section 2.1) and signs its replies; unsigned, badly signed and
 replayed frames are refused, never executed and never feed the watchdog. They are counted
-(:class:`~robot.protocol.LinkStats`, answered to ``LinkStatsRequest``) and raise the
+(:class:`~exanav.robot.protocol.LinkStats`, answered to ``LinkStatsRequest``) and raise the
 telemetry flag ``AUTH_REFUSED`` for :data:`AUTH_FLAG_S`.
 
 :class:`FirmwareServer` connects an emulator to a transport: it reads frames, writes the
@@ -31,10 +31,10 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from robot.config import RobotConfig
-from robot.drive import DriveTrain
-from robot.link import Transport
-from robot.protocol import (
+from exanav.robot.config import RobotConfig
+from exanav.robot.drive import DriveTrain
+from exanav.robot.link import Transport
+from exanav.robot.protocol import (
     Ack,
     ClearEmergencyStop,
     Decoder,
@@ -55,7 +55,7 @@ from robot.protocol import (
     TelemetryRequest,
     encode,
 )
-from robot.signing import Role, Signing
+from exanav.robot.signing import Role, Signing
 
 __all__ = ["FirmwareEmulator", "FirmwareServer", "SensorReadings"]
 
@@ -162,7 +162,7 @@ class FirmwareEmulator:
         own so the board's PIDs move the simulated robot. The emulator steps it: nobody
         else should.
     key : bytes, optional
-        The link's 32-byte key (:func:`robot.signing.load_key`): only frames signed with
+        The link's 32-byte key (:func:`exanav.robot.signing.load_key`): only frames signed with
         it are obeyed, and replies are signed. None: unsigned frames only (a serial link
         where signing is off).
     wall_clock : callable

@@ -8,7 +8,7 @@ The driver and the firmware emulator take any object with ``read(size) -> bytes`
 ``serial.serial_for_url``. UDP (the robot's Ethernet/Wi-Fi link; section 3.4.1 explains
 why UDP, not TCP) is :class:`UdpTransport`, one frame per datagram; it takes datagrams
 only from the robot's address (host and port). Who may *command* the robot is decided by
-frame signing (:mod:`robot.signing`), not by addresses, which anyone on the network can
+frame signing (:mod:`exanav.robot.signing`), not by addresses, which anyone on the network can
 forge.
 
 Server-side transports for the emulator: :class:`FdTransport` (a pty master),
@@ -159,7 +159,7 @@ def as_transport(link: object) -> Transport:
         if not callable(getattr(link, name, None)):
             raise TypeError(
                 f"{type(link).__name__} is not a transport: it needs read(size), write(data) "
-                "and close() (see robot.link.Transport)"
+                "and close() (see exanav.robot.link.Transport)"
             )
     return link  # type: ignore[return-value]
 
@@ -257,10 +257,10 @@ class UdpTransport:
 class UdpServerTransport:
     """The emulator's UDP side: bound to ``(host, port)``, replies to the last sender.
 
-    ``port=0`` picks a free port (see :attr:`address`). :class:`robot.firmware.FirmwareServer`
-    answers each datagram before reading the next, so a reply goes to the sender of the
-    frame it answers; whether that sender may command the board is the signature's
-    business (:class:`robot.firmware.FirmwareEmulator` with a key).
+    ``port=0`` picks a free port (see :attr:`address`).
+    :class:`exanav.robot.firmware.FirmwareServer` answers each datagram before reading the next, so
+    a reply goes to the sender of the frame it answers; whether that sender may command the board is
+    the signature's business (:class:`exanav.robot.firmware.FirmwareEmulator` with a key).
     """
 
     def __init__(

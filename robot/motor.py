@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 
-from robot.config import RobotConfig
+from exanav.robot.config import RobotConfig
 
 __all__ = ["DCMotor"]
 

@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import math
 
-from robot.config import RobotConfig
-from robot.types import Pose2D
+from exanav.robot.config import RobotConfig
+from exanav.robot.types import Pose2D
 
 __all__ = [
     "Odometry",

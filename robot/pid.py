@@ -24,7 +24,7 @@ sum leaves a slow, lightly damped mode), with Kd = 400 or Kd = 4; Kd = 400 fails
 form; the textbook velocity (or positional) form with Kp = 8, Ki = 4, Kd = 4 reproduces
 figure 3.10 (all setpoints 5..30 settled in under 100 loops). The three forms are
 selectable (``form="thesis" | "velocity" | "positional"``); this class defaults to the
-printed one, the firmware (:class:`robot.config.RobotConfig`) to the velocity form.
+printed one, the firmware (:class:`exanav.robot.config.RobotConfig`) to the velocity form.
 
 Anti-windup: the output is clamped to ``[out_min, out_max]`` (the PWM duty range), the
 stored ``u(t-1)`` is the clamped value, and the error is not added to the sum while the

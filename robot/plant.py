@@ -1,15 +1,15 @@
-"""The real robot as a plant of :func:`pipeline.runner.run`: a frame source plus an ExaBot.
+"""The real robot as a plant of :func:`exanav.pipeline.runner.run`: a frame source plus an ExaBot.
 
-:class:`RobotPlant` reads frames from a :class:`~robot.camera.FrameSource`, integrates
-the odometry from the firmware's encoder counts (:class:`robot.odometry.Odometry`),
-sends each command with :meth:`robot.exabot.ExaBot.set_velocity` and paces the loop
+:class:`RobotPlant` reads frames from a :class:`~exanav.robot.camera.FrameSource`, integrates
+the odometry from the firmware's encoder counts (:class:`exanav.robot.odometry.Odometry`),
+sends each command with :meth:`exanav.robot.exabot.ExaBot.set_velocity` and paces the loop
 to real time. A missing frame or a failed telemetry request is *stale input* (None),
 which the loop turns into a stop; :meth:`RobotPlant.halt` stops the motors when the
 run ends.
 
 Faults of real hardware are caught here, where the frames and the telemetry arrive:
 
-- a blind camera: a black or over-exposed frame (:func:`robot.exposure.exposure_fault`)
+- a blind camera: a black or over-exposed frame (:func:`exanav.robot.exposure.exposure_fault`)
   is stale input, not a picture to steer by;
 - a frozen camera (a driver handing back its last buffer): a frame identical to the
   previous one while the robot was commanded to move is stale, and so is every identical
@@ -43,14 +43,14 @@ from collections.abc import Callable
 import cv2
 import numpy as np
 
-from robot.camera import FrameSource
-from robot.config import RobotConfig
-from robot.errors import LinkError
-from robot.exabot import ExaBot
-from robot.exposure import exposure_fault
-from robot.odometry import Odometry
-from robot.protocol import Flags, Telemetry
-from robot.types import Command, Pose2D
+from exanav.robot.camera import FrameSource
+from exanav.robot.config import RobotConfig
+from exanav.robot.errors import LinkError
+from exanav.robot.exabot import ExaBot
+from exanav.robot.exposure import exposure_fault
+from exanav.robot.odometry import Odometry
+from exanav.robot.protocol import Flags, Telemetry
+from exanav.robot.types import Command, Pose2D
 
 __all__ = ["ALERTS", "RobotPlant"]
 
@@ -177,7 +177,7 @@ class RobotPlant:
         None when the source has no frame; for a frozen camera's repeats (see the
         module notes), counted in :attr:`frozen_frames` and alerted as
         ``camera_frozen``; and for a black or over-exposed frame
-        (:func:`robot.exposure.exposure_fault`), alerted as ``camera_black`` or
+        (:func:`exanav.robot.exposure.exposure_fault`), alerted as ``camera_black`` or
         ``camera_overexposed``.
         """
         self._start()

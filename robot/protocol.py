@@ -9,7 +9,7 @@ with little-endian integers, CRC-16/CCITT-FALSE over every byte before it and
 Consistent Overhead Byte Stuffing (COBS) so that ``0x00`` only ever appears as the frame
 delimiter. A receiver that joins mid-stream or sees garbage resynchronises at the next
 ``0x00``. A *signed* frame (bit 7 of the version byte set) carries a signature block
-(link id, timestamp, truncated HMAC-SHA256; :mod:`robot.signing`) between the payload and
+(link id, timestamp, truncated HMAC-SHA256; :mod:`exanav.robot.signing`) between the payload and
 the CRC.
 
 API
@@ -36,7 +36,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from typing import ClassVar
 
-from robot.signing import SIGNATURE_BYTES, AuthError, Signing
+from exanav.robot.signing import SIGNATURE_BYTES, AuthError, Signing
 
 __all__ = [
     "MAX_FRAME_BYTES",

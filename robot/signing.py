@@ -17,7 +17,7 @@ its timestamp is newer than the newest one accepted from that peer, and it is no
 than :data:`REPLAY_WINDOW_S` older than the receiver's own clock. A recorded frame
 therefore cannot be played again.
 
-:class:`Signing` holds one endpoint's key and timestamp state; :mod:`robot.protocol`
+:class:`Signing` holds one endpoint's key and timestamp state; :mod:`exanav.robot.protocol`
 calls it from ``encode`` and the ``Decoder``. The key file helpers (:func:`new_key`,
 :func:`write_key`, :func:`load_key`) implement the key setup of PROTOCOL.md.
 """
@@ -116,7 +116,7 @@ def _check_key(key: bytes) -> bytes:
         size = len(key) if isinstance(key, bytes | bytearray) else type(key).__name__
         raise ValueError(
             f"key of {size} bytes: a link key is exactly {KEY_BYTES} bytes "
-            "(load one with robot.signing.load_key; create it with `exanav keygen FILE`)"
+            "(load one with exanav.robot.signing.load_key; create it with `exanav keygen FILE`)"
         )
     return bytes(key)
 

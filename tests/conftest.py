@@ -22,7 +22,7 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 
 
 def _devices(config: pytest.Config) -> list[str]:
-    from kernels.device import cuda_available
+    from exanav.kernels.device import cuda_available
 
     choice = config.getoption("--device")
     if choice == "cpu":
@@ -45,7 +45,7 @@ def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
 @pytest.fixture
 def cuda_device() -> str:
     """``cuda:0`` when present; the test is skipped otherwise."""
-    from kernels.device import cuda_available
+    from exanav.kernels.device import cuda_available
 
     if not cuda_available():
         pytest.skip("no CUDA device")

@@ -1,7 +1,7 @@
-"""NumPy references of the path class kernels (``kernels.classify``), for the tests only.
+"""NumPy references of the path class kernels (``exanav.kernels.classify``), for the tests only.
 
 The product computes equations 4.3 and 4.4, the ROI merging, the shadow rules and the
-blanket test once, in Warp (:mod:`kernels._classify_kernels`); these are the same rules
+blanket test once, in Warp (:mod:`exanav.kernels._classify_kernels`); these are the same rules
 written independently in NumPy (the floored distance by ``eigh`` instead of the closed
 form), so the tests can hold the kernels to them.
 """
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.path_following.model import PathModel, SegmentModels
+from exanav.pipeline.path_following.model import PathModel, SegmentModels
 
 
 def hsv_difference(
@@ -191,7 +191,7 @@ def merge_roi_segments(
         Segment labels of ``models`` (default ``0..K-1``), reported in the groups.
     pairwise : callable
         Distance back end (:data:`Pairwise`): the NumPy reference by default, or
-        :class:`pipeline.path_following.distance.WarpPairwise`.
+        :class:`exanav.pipeline.path_following.distance.WarpPairwise`.
 
     Returns
     -------
@@ -289,7 +289,7 @@ def match_segments(
         See :func:`hsv_difference`.
     pairwise : callable
         Distance back end (:data:`Pairwise`): the NumPy reference by default, or
-        :class:`pipeline.path_following.distance.WarpPairwise`.
+        :class:`exanav.pipeline.path_following.distance.WarpPairwise`.
     extra_d2 : ndarray of shape (K, M), optional
         Squared distances of further channels independent of HSV, one column per kept
         model (e.g. :func:`.texture.texture_distance_sq`), added to the HSV term before
@@ -416,7 +416,7 @@ def blankets_from_coverage(
     ----------
     covered : ndarray of shape (H, M)
         Pixels of each crop row that each model's matched segments cover (e.g. from
-        :func:`kernels.stats.row_flag_counts_launch`, on the device).
+        :func:`exanav.kernels.stats.row_flag_counts_launch`, on the device).
     width : int
         Crop width W [px].
     max_rows, min_width_frac
@@ -490,7 +490,7 @@ class ChromaModels:
         """
         # the product's pooling (host code, no kernel twin needed): the tests' fixed
         # values then check it
-        from pipeline.path_following.model import pool_colours
+        from exanav.pipeline.path_following.model import pool_colours
 
         return cls(pool_colours(rgb_mean, count, groups))
 
@@ -667,9 +667,9 @@ def same_surface(
     return (d <= tolerance) & (ratio <= max_ratio) & ~other
 
 
-# -- the online classifier (kernels.segment_features) ------------------------------------------
+# -- the online classifier (exanav.kernels.segment_features) ---------------------------------------
 def online_features(rgb: np.ndarray, labels: np.ndarray, roi_col: float) -> np.ndarray:
-    """Return the (K, 13) feature table of :mod:`kernels.segment_features`, in NumPy.
+    """Return the (K, 13) feature table of :mod:`exanav.kernels.segment_features`, in NumPy.
 
     Written from the module's table of features by bincounts over every pixel, not by
     the kernel's runs of labels.

@@ -1,10 +1,10 @@
-"""Plain NumPy Quick shift, the test oracle for :func:`kernels.quickshift` (small images).
+"""Plain NumPy Quick shift, the test oracle for :func:`exanav.kernels.quickshift` (small images).
 
 Written from the algorithm's definition (thesis Algorithm 3; Vedaldi & Soatto 2008), not
 from the Warp code: it loops over window offsets in raster order and vectorises over
 pixels. Two density modes:
 
-- ``exact=False`` (default): the discretisation that :func:`kernels.quickshift`
+- ``exact=False`` (default): the discretisation that :func:`exanav.kernels.quickshift`
   documents (float32 table products, scaled by a power of two and rounded to integers;
   float32 distances added in a fixed order). The Warp kernels must match this bit for
   bit, so the labels must be identical, not just equal up to renumbering.

@@ -14,19 +14,19 @@ import math
 import numpy as np
 import pytest
 
-from pipeline.path_following.acquisition import (
+from exanav.pipeline.path_following.acquisition import (
     GroundCamera,
     Scan,
     band_score,
     best_heading,
 )
-from robot.config import RobotConfig
-from robot.types import Command, Pose2D
+from exanav.robot.config import RobotConfig
+from exanav.robot.types import Command, Pose2D
 
 
 # ------------------------------------------------------------------- geometry
 def test_ground_rows_match_the_simulators_projection():
-    from robot.sim import CameraConfig
+    from exanav.robot.sim import CameraConfig
 
     cfg = CameraConfig()
     ground = GroundCamera(cfg.height_m, cfg.tilt_deg, cfg.hfov_deg, cfg.forward_m)
@@ -53,7 +53,7 @@ def test_ground_rows_match_the_simulators_projection():
 
 
 def test_the_ground_camera_of_the_robot_profile_is_the_simulators():
-    from robot.sim import CameraConfig
+    from exanav.robot.sim import CameraConfig
 
     cfg, ground = CameraConfig(), GroundCamera.from_robot(RobotConfig())
     assert (ground.height_m, ground.tilt_deg, ground.hfov_deg, ground.forward_m) == (
@@ -194,9 +194,9 @@ def test_band_score_rejects_bad_arguments():
 @pytest.fixture(scope="module")
 def campus_views():
     """Score views from literally at the south path's left edge (0.9 m from its centre)."""
-    from pipeline.experiments.follow import FollowSettings, path_line
-    from robot.sim import CameraConfig, Simulation
-    from robot.sim.world import build_world
+    from exanav.pipeline.experiments.follow import FollowSettings, path_line
+    from exanav.robot.sim import CameraConfig, Simulation
+    from exanav.robot.sim.world import build_world
 
     world = build_world("campus")
     line = path_line(world, "south path")
@@ -330,7 +330,7 @@ def test_short_closed_loop_from_literally_at_the_edge_pointing_45_degrees_away()
     Without the scan the follower models the verge in its ROI and follows it off the
     path; with it, the robot turns to the path and drives the first 5 m on it.
     """
-    from pipeline.experiments.follow import run_follow
+    from exanav.pipeline.experiments.follow import run_follow
 
     opts = dict(seed=0, device="cpu", starts=["edge_left_45deg"], start_s_m=1.5,
                 end_s_m=6.5, latency_s=0.04)

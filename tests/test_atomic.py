@@ -2,7 +2,7 @@ import os
 
 import pytest
 
-from maps.atomic import atomic_write_bytes, atomic_write_text
+from exanav.maps.atomic import atomic_write_bytes, atomic_write_text
 
 
 def test_writes_and_creates_parents(tmp_path):
@@ -37,7 +37,7 @@ def test_new_files_get_the_umask_mode_and_rewrites_keep_theirs(tmp_path):
     import os
     import stat
 
-    from maps.atomic import atomic_write_bytes
+    from exanav.maps.atomic import atomic_write_bytes
 
     old = os.umask(0o022)
     try:

@@ -1,6 +1,6 @@
 import pytest
 
-from pipeline.cli import build_parser, main
+from exanav.pipeline.cli import build_parser, main
 
 
 def test_help_lists_subcommands(capsys):

@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.cli import build_parser, main
-from pipeline.experiments import registry
-from pipeline.experiments.params import ConfigError, Parameter, parameters_of, parse_options
+from exanav.pipeline.cli import build_parser, main
+from exanav.pipeline.experiments import registry
+from exanav.pipeline.experiments.params import ConfigError, Parameter, parameters_of, parse_options
 
 
 def _png_header(path: Path, width: int, height: int) -> None:
@@ -155,12 +155,12 @@ def test_bad_input_is_one_line_and_exit_2(argv, names, files, capsys, monkeypatc
 
 
 def test_a_robot_that_does_not_answer_is_one_line_naming_the_url(files, capsys, monkeypatch):
-    from robot.errors import NoResponseError
+    from exanav.robot.errors import NoResponseError
 
     def silent(args, **options):
         raise NoResponseError("Ping seq=1: no reply in 4 attempt(s) of 50 ms")
 
-    monkeypatch.setattr("pipeline.cli.plants.open_plant", silent)
+    monkeypatch.setattr("exanav.pipeline.cli.plants.open_plant", silent)
     assert main(["follow", "--images", files["folder"], "--robot", "socket://robot:5000"]) == 2
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert line == ("exanav follow: error: no reply from the robot at socket://robot:5000 (Ping "
@@ -172,14 +172,14 @@ def test_a_fault_that_is_a_bug_is_one_line_and_exit_1(files, capsys, monkeypatch
     def broken(args, **options):
         raise ZeroDivisionError("division by zero")
 
-    monkeypatch.setattr("pipeline.cli.plants.open_plant", broken)
+    monkeypatch.setattr("exanav.pipeline.cli.plants.open_plant", broken)
     assert main(["follow", "--images", files["folder"], "--robot", "loop://"]) == 1
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert "internal error: ZeroDivisionError" in line and "-v" in line
 
 
 def _exanav(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "exanav.pipeline", *args], capture_output=True,
                           text=True, timeout=120)
 
 

@@ -6,8 +6,8 @@ import argparse
 
 import pytest
 
-from pipeline.cli import _subparsers, build_parser
-from pipeline.cli.plants import ROBOT_URL_HELP
+from exanav.pipeline.cli import _subparsers, build_parser
+from exanav.pipeline.cli.plants import ROBOT_URL_HELP
 
 
 def _parsers() -> list[tuple[str, argparse.ArgumentParser]]:
@@ -58,8 +58,8 @@ def test_robot_help_names_every_url_scheme(scheme: str) -> None:
 
 
 def test_every_follower_preset_is_a_method_choice_with_its_help() -> None:
-    from pipeline.cli.common import METHOD_HELP
-    from pipeline.path_following.config import METHODS
+    from exanav.pipeline.cli.common import METHOD_HELP
+    from exanav.pipeline.path_following.config import METHODS
 
     assert tuple(METHOD_HELP) == METHODS
     methods = [a for prog, parser in _parsers() for a in _options(parser)

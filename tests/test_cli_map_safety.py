@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from maps.landmarks import Route, Segment
-from maps.store import MapStore
-from pipeline.cli import _mapsave, main
-from pipeline.cli._mapsave import MapNotSavedError, save_map
+from exanav.maps.landmarks import Route, Segment
+from exanav.maps.store import MapStore
+from exanav.pipeline.cli import _mapsave, main
+from exanav.pipeline.cli._mapsave import MapNotSavedError, save_map
 
 WORLD = {
     "name": "lane", "description": "a 1 m route on a short lane", "seed": 1,
@@ -51,7 +51,7 @@ def _one_error_line(err: str) -> str:
 def test_teach_refuses_to_replace_a_map_before_the_robot_moves(tmp_path, teach, capsys,
                                                                  monkeypatch):
     _old_map(tmp_path / "maps")
-    monkeypatch.setattr("pipeline.cli.teach.build_plant", _must_not_open)
+    monkeypatch.setattr("exanav.pipeline.cli.teach.build_plant", _must_not_open)
     assert main([*teach, "--maps-dir", str(tmp_path / "maps")]) == 2
     line = _one_error_line(capsys.readouterr().err)
     assert "map 'm' exists" in line and "--overwrite" in line and "m.bak" in line
@@ -78,7 +78,7 @@ def test_an_unusable_maps_dir_is_refused_before_teaching(tmp_path, teach, capsys
                                                            make_bad):
     (tmp_path / "file").write_text("not a directory")
     bad = tmp_path / "file" / "maps" if make_bad == "under_a_file" else tmp_path / "file"
-    monkeypatch.setattr("pipeline.cli.teach.build_plant", _must_not_open)
+    monkeypatch.setattr("exanav.pipeline.cli.teach.build_plant", _must_not_open)
     assert main([*teach, "--maps-dir", str(bad)]) == 2
     line = _one_error_line(capsys.readouterr().err)
     assert str(bad) in line and "--maps-dir" in line
@@ -89,7 +89,7 @@ def test_a_full_maps_dir_is_refused_before_teaching(tmp_path, teach, capsys, mon
         free = 1024
 
     monkeypatch.setattr(_mapsave.shutil, "disk_usage", lambda path: Usage)
-    monkeypatch.setattr("pipeline.cli.teach.build_plant", _must_not_open)
+    monkeypatch.setattr("exanav.pipeline.cli.teach.build_plant", _must_not_open)
     assert main([*teach, "--maps-dir", str(tmp_path / "maps")]) == 2
     line = _one_error_line(capsys.readouterr().err)
     assert "1 KiB free" in line and "16 MiB" in line
@@ -159,8 +159,8 @@ def test_save_says_the_route_is_lost_only_when_nothing_can_be_written(tmp_path, 
 
 
 def test_completing_an_explored_map_keeps_the_explored_one(tmp_path):
-    from maps.topological import Edge, Node, Step, TopologicalMap
-    from pipeline.cli._mapsave import check_target
+    from exanav.maps.topological import Edge, Node, Step, TopologicalMap
+    from exanav.pipeline.cli._mapsave import check_target
 
     store = MapStore(tmp_path)
     explored = TopologicalMap("yard", "star-brief", {"a": Node("a"), "b": Node("b")},

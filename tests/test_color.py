@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from kernels.color import rgb_to_grey, rgb_to_grey_device, rgb_to_hsv, rgb_to_hsv_device
+from exanav.kernels.color import rgb_to_grey, rgb_to_grey_device, rgb_to_hsv, rgb_to_hsv_device
 from tests.kernel_refs import TOL, hsv_reference, hue_distance
 
 
@@ -116,7 +116,7 @@ def test_device_variant_rejects_host_arrays_and_bad_out(device):
 
 @pytest.mark.parametrize("chunk", [1, 3, 1000])
 def test_results_do_not_depend_on_the_column_chunk(device, rng, monkeypatch, chunk):
-    import kernels.color as color_module
+    import exanav.kernels.color as color_module
 
     img = rng.integers(0, 256, (11, 37, 3), dtype=np.uint8)
     expect_hsv = rgb_to_hsv(img, device=device)

@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.path_following.control import SLOWDOWNS, control_law
-from robot.types import Command
+from exanav.pipeline.path_following.control import SLOWDOWNS, control_law
+from exanav.robot.types import Command
 
 # small gains so that neither clip is reached unless a case asks for it
 GAINS = {"alpha": 0.001, "beta": 0.02, "max_v": 1.0, "max_w": 1.0}

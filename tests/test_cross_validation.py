@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.evaluation.cross_validation import CVResult, FoldResult, leave_one_group_out
+from exanav.pipeline.evaluation.cross_validation import CVResult, FoldResult, leave_one_group_out
 
 
 def _memorisers_table(sizes: dict[str, int], steady: float = 0.6):

@@ -16,11 +16,11 @@ import cv2
 import numpy as np
 import pytest
 
-from maps.store import MapStore
-from pipeline.cli import build_parser, main
-from pipeline.demo.plots import PlotLine, image_strip, trajectory_plot
-from pipeline.demo.report import FILES, latency_medians
-from pipeline.demo.session import DemoSettings, check_route
+from exanav.maps.store import MapStore
+from exanav.pipeline.cli import build_parser, main
+from exanav.pipeline.demo.plots import PlotLine, image_strip, trajectory_plot
+from exanav.pipeline.demo.report import FILES, latency_medians
+from exanav.pipeline.demo.session import DemoSettings, check_route
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -69,7 +69,7 @@ def spur_report(tmp_path_factory):
     """
     out = tmp_path_factory.mktemp("demo")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "pipeline", "demo", "--world", "plaza", "--route", "spur",
+        [sys.executable, "-m", "exanav.pipeline", "demo", "--world", "plaza", "--route", "spur",
          "--loops", "1", "--repeat", "1", "--device", "cpu", "--out", str(out),
          "--view", "0"],
         stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -168,7 +168,7 @@ def test_make_demo_runs_the_campus_loop_by_default():
 
 
 def test_the_campus_demo_route_is_a_short_closed_hybrid_loop_starting_on_its_path():
-    from robot.sim.world import build_world
+    from exanav.robot.sim.world import build_world
 
     route = check_route(DemoSettings())
     kinds = [p.kind for p in route.primitives]

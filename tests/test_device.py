@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from kernels import device as kdev
+from exanav.kernels import device as kdev
 
 
 def test_explicit_cpu_wins_over_environment(monkeypatch):
@@ -54,13 +54,13 @@ def test_cache_dir_is_inside_the_virtualenv(monkeypatch):
 
 
 def test_package_level_kernels_are_the_callables(rng):
-    """``kernels.quickshift(img)`` works whichever submodules were imported first."""
+    """``exanav.kernels.quickshift(img)`` works whichever submodules were imported first."""
     import importlib
 
-    import kernels
+    from exanav import kernels
 
     for name in kernels.__all__:
-        importlib.import_module(kernels._LAZY.get(name, "kernels.device"))
+        importlib.import_module(kernels._LAZY.get(name, "exanav.kernels.device"))
     img = rng.integers(0, 256, (24, 32, 3), dtype=np.uint8)
     labels = kernels.quickshift(img, device="cpu")
     assert labels.shape == (24, 32) and labels.min() == 0

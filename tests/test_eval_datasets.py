@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.evaluation.datasets import ImageReadError, load_dataset, read_image
+from exanav.pipeline.evaluation.datasets import ImageReadError, load_dataset, read_image
 from tests.eval_synthetic import OFFSETS, write_5x12, write_grief
 
 

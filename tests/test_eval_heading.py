@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.evaluation.heading import (
+from exanav.pipeline.evaluation.heading import (
     Outcome,
     camera_matrix,
     decompose_essential,

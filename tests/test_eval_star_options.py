@@ -8,9 +8,9 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.evaluation.datasets import load_dataset
-from pipeline.evaluation.study import StudyConfig, run_study
-from pipeline.landmarks import features
+from exanav.pipeline.evaluation.datasets import load_dataset
+from exanav.pipeline.evaluation.study import StudyConfig, run_study
+from exanav.pipeline.landmarks import features
 from tests.eval_synthetic import OFFSETS, PX_PER_DEGREE, write_5x12
 
 
@@ -124,7 +124,7 @@ def test_study_config_names_bad_options():
 
 
 def test_cli_passes_star_pairs_and_grey(dataset, capsys):
-    from pipeline.cli import main
+    from exanav.pipeline.cli import main
 
     code = main(
         [
@@ -155,7 +155,7 @@ def test_cli_passes_star_pairs_and_grey(dataset, capsys):
 
 
 def test_margin_none_never_fails_on_a_tie_like_grief():
-    from pipeline.evaluation.heading import histogram_voting
+    from exanav.pipeline.evaluation.heading import histogram_voting
 
     # two displacement clusters of equal size: a tie
     xy_b = np.zeros((8, 2))
@@ -169,7 +169,7 @@ def test_margin_none_never_fails_on_a_tie_like_grief():
 
 
 def test_cli_margin_none(dataset, capsys):
-    from pipeline.cli import main
+    from exanav.pipeline.cli import main
 
     args = ["eval-features", str(dataset.root), "--features", "orb", "--counts", "200"]
     assert main([*args, "--margin", "none", "--json"]) == 0

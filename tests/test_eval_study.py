@@ -9,10 +9,10 @@ from dataclasses import replace
 import cv2
 import pytest
 
-from pipeline.evaluation.datasets import load_dataset
-from pipeline.evaluation.executor import run_tasks
-from pipeline.evaluation.heading import Outcome
-from pipeline.evaluation.study import PlaceResult, StudyConfig, evaluate_place, run_study
+from exanav.pipeline.evaluation.datasets import load_dataset
+from exanav.pipeline.evaluation.executor import run_tasks
+from exanav.pipeline.evaluation.heading import Outcome
+from exanav.pipeline.evaluation.study import PlaceResult, StudyConfig, evaluate_place, run_study
 from tests.eval_synthetic import OFFSETS, PX_PER_DEGREE, write_5x12, write_grief
 
 SCHEMES = ("star-brief", "orb", "sift", "brisk", "fast-brief")
@@ -106,7 +106,7 @@ def test_extraction_times_come_from_the_injected_clock(sets):
     ticks = iter(range(0, 10_000, 2))
     d = load_dataset(sets["5x12"])
     cfg = replace(CONFIG, features=("orb",), methods=("histogram",))
-    from pipeline.evaluation.study import _PlaceTask
+    from exanav.pipeline.evaluation.study import _PlaceTask
 
     task = _PlaceTask("orb", 300, 0, d.images[0], cfg)
     result = evaluate_place(task, clock=lambda: float(next(ticks)))
@@ -170,7 +170,7 @@ def test_study_config_names_bad_values():
 
 
 def test_report_writes_tables_csv_and_plots(study, tmp_path):
-    from pipeline.evaluation.report import format_location_table, write_report
+    from exanav.pipeline.evaluation.report import format_location_table, write_report
 
     paths = write_report(study, tmp_path / "rep")
     for key in ("summary_csv", "pairs_csv", "locations_csv", "extraction_csv", "summary_md"):
@@ -189,7 +189,7 @@ def test_report_writes_tables_csv_and_plots(study, tmp_path):
 
 
 def test_cli_json_and_errors(sets, capsys):
-    from pipeline.cli import main
+    from exanav.pipeline.cli import main
 
     code = main(
         [
@@ -239,7 +239,7 @@ def test_cli_json_and_errors(sets, capsys):
 
 
 def test_python_api_writes_a_report(sets, tmp_path):
-    from pipeline.cli.eval_features import eval_features
+    from exanav.pipeline.cli.eval_features import eval_features
 
     out = eval_features(
         sets["5x12"],

@@ -1,4 +1,4 @@
-"""The heading estimator's votes (pipeline.landmarks.matching.heading_votes), shared by
+"""The heading estimator's votes (exanav.pipeline.landmarks.matching.heading_votes), shared by
 the feature study and the replayer, and the study's leave-one-place-out report."""
 
 from __future__ import annotations
@@ -10,16 +10,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from pipeline.evaluation.datasets import load_dataset
-from pipeline.evaluation.heading import Outcome, histogram_voting
-from pipeline.evaluation.study import (
+from exanav.pipeline.evaluation.datasets import load_dataset
+from exanav.pipeline.evaluation.heading import Outcome, histogram_voting
+from exanav.pipeline.evaluation.study import (
     PairRecord,
     PlaceResult,
     StudyConfig,
     StudyResult,
     run_study,
 )
-from pipeline.landmarks.matching import (
+from exanav.pipeline.landmarks.matching import (
     PRODUCT_VOTES,
     THESIS_VOTES,
     VoteConfig,
@@ -202,8 +202,8 @@ def test_bad_vote_configs_are_named():
 
 
 def test_eval_features_default_is_the_replayers_estimator():
-    from pipeline.cli.eval_features import run_eval
-    from pipeline.landmarks.replay import ReplayConfig
+    from exanav.pipeline.cli.eval_features import run_eval
+    from exanav.pipeline.landmarks.replay import ReplayConfig
 
     assert StudyConfig().vote_config() == PRODUCT_VOTES == ReplayConfig().votes
     # and the CLI's defaults build that StudyConfig
@@ -212,7 +212,7 @@ def test_eval_features_default_is_the_replayers_estimator():
         voting=defaults["voting"],
         knn=defaults["knn"],
         match_weight=defaults["match_weight"],
-        **__import__("pipeline.evaluation.study", fromlist=["PROTOCOLS"]).PROTOCOLS[
+        **__import__("exanav.pipeline.evaluation.study", fromlist=["PROTOCOLS"]).PROTOCOLS[
             defaults["protocol"]
         ],
     )
@@ -272,7 +272,7 @@ def test_lopo_report_prices_a_choice_made_on_the_data():
 
 
 def test_cli_grid_reports_lopo_beside_in_sample(sets, capsys):
-    from pipeline.cli import main
+    from exanav.pipeline.cli import main
 
     args = ["eval-features", str(sets["grief"]), "--features", "orb", "--counts", "300"]
     args += ["--px-per-degree", str(PX_PER_DEGREE), "--json"]

@@ -20,9 +20,9 @@ from pathlib import Path
 import pytest
 import serial
 
-from pipeline.cli import main
-from robot.config import RobotConfig
-from robot.errors import (
+from exanav.pipeline.cli import main
+from exanav.robot.config import RobotConfig
+from exanav.robot.errors import (
     ChecksumError,
     FrameError,
     LinkError,
@@ -30,10 +30,10 @@ from robot.errors import (
     NoResponseError,
     RobotReportedError,
 )
-from robot.exabot import ExaBot
-from robot.firmware import FirmwareEmulator, FirmwareServer
-from robot.link import FdTransport, LossyTransport, UdpServerTransport, UdpTransport
-from robot.protocol import (
+from exanav.robot.exabot import ExaBot
+from exanav.robot.firmware import FirmwareEmulator, FirmwareServer
+from exanav.robot.link import FdTransport, LossyTransport, UdpServerTransport, UdpTransport
+from exanav.robot.protocol import (
     Ack,
     Decoder,
     Flags,
@@ -46,7 +46,7 @@ from robot.protocol import (
     TelemetryRequest,
     encode,
 )
-from robot.signing import load_key
+from exanav.robot.signing import load_key
 
 CFG = RobotConfig()
 REPO = Path(__file__).resolve().parents[1]
@@ -402,7 +402,7 @@ def test_echoed_requests_are_not_replies():
 # --------------------------------------------------------------------- the CLI
 @pytest.mark.parametrize("mode", ["--udp", "--pty"])
 def test_firmware_sim_cli_in_real_time(mode, tmp_path):
-    args = [sys.executable, "-m", "pipeline", "firmware-sim", mode]
+    args = [sys.executable, "-m", "exanav.pipeline", "firmware-sim", mode]
     key = None
     if mode == "--udp":  # signed (UDP needs a key); the pty runs unsigned
         key_file = tmp_path / "robot.key"

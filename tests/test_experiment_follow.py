@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from pipeline.experiments import registry
-from pipeline.experiments.follow import (
+from exanav.pipeline.experiments import registry
+from exanav.pipeline.experiments.follow import (
     CentreLine,
     FollowSettings,
     SampledPlant,
@@ -30,10 +30,10 @@ from pipeline.experiments.follow import (
     run_follow,
     standard_starts,
 )
-from pipeline.path_following.follower import PathResult
-from pipeline.path_following.navigator import PathNavigator
-from robot.sim.world import Route
-from robot.types import Command, Pose2D
+from exanav.pipeline.path_following.follower import PathResult
+from exanav.pipeline.path_following.navigator import PathNavigator
+from exanav.robot.sim.world import Route
+from exanav.robot.types import Command, Pose2D
 
 RUN_KEYS = {"start", "completed", "distance_m", "lateral_rms_m", "lateral_max_m",
             "time_off_path_s"}
@@ -185,14 +185,14 @@ def test_sampled_plant_records_the_true_pose_every_sample_period():
 
 
 def test_the_runner_applies_the_latency_to_the_sampled_plant():
-    from pipeline.runner import run
+    from exanav.pipeline.runner import run
 
     class Constant:
         def __init__(self):
             self.k = 0
 
         def step(self, frame, odometry):
-            from pipeline.navigator import NavigatorOutput
+            from exanav.pipeline.navigator import NavigatorOutput
 
             self.k += 1
             return NavigatorOutput(Command(0.1 * self.k, 0.0))
@@ -235,7 +235,7 @@ def test_measure_latency_is_the_median_after_warmup():
 
 # -------------------------------------------------------------------- settings
 def test_settings_pick_the_followers_method():
-    from pipeline.path_following.config import ROBUST
+    from exanav.pipeline.path_following.config import ROBUST
 
     cfg = FollowSettings(method="robust", follower={"opening_ksize": 5}).follower_config()
     assert cfg == ROBUST.override(opening_ksize=5) and ROBUST.region.opening_ksize != 5
@@ -328,7 +328,7 @@ def test_short_closed_loop_from_the_right(tmp_path):
 
 
 def test_cli_runs_a_short_follow_and_prints_one_json_object(capsys):
-    from pipeline.cli import main
+    from exanav.pipeline.cli import main
 
     code = main(["experiment", "follow", "--device", "cpu", "--json", "--seed", "1",
                  "--set", "starts=centre", "--set", "start_s_m=11", "--set", "end_s_m=14",
@@ -341,7 +341,7 @@ def test_cli_runs_a_short_follow_and_prints_one_json_object(capsys):
 
 
 def test_cli_rejects_malformed_options(capsys):
-    from pipeline.cli import main
+    from exanav.pipeline.cli import main
 
     assert main(["experiment", "follow", "--set", "beta"]) == 2
     assert "KEY=VALUE" in capsys.readouterr().err
@@ -377,7 +377,7 @@ def test_short_closed_loop_through_the_tree_shadows_of_the_changed_appearance():
 
 
 def test_device_rate_is_back_to_back_frames_capped_by_the_camera():
-    from pipeline.experiments.follow import device_rate_hz
+    from exanav.pipeline.experiments.follow import device_rate_hz
 
     assert device_rate_hz(0.179) == pytest.approx(1 / 0.179)
     assert device_rate_hz(0.179) * 0.179 < 1.0  # the command lands inside its own period

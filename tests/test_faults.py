@@ -16,18 +16,18 @@ import math
 import numpy as np
 import pytest
 
-from pipeline.experiments.faults import FaultTrace, unsafe_drive_s
-from pipeline.navigator import NavigatorOutput
-from pipeline.runner import run
-from robot.errors import NoResponseError
-from robot.exabot import DriverStats
-from robot.exposure import exposure_fault
-from robot.faults import FaultyFrames, FaultyPlant, FaultyTransport, LinkedSimulation, Window
-from robot.odometry import velocity_to_pulse_rates
-from robot.plant import RobotPlant
-from robot.protocol import Decoder, Flags, SetWheelSpeeds, Telemetry, encode
-from robot.signing import Role, Signing
-from robot.types import Command, Pose2D
+from exanav.pipeline.experiments.faults import FaultTrace, unsafe_drive_s
+from exanav.pipeline.navigator import NavigatorOutput
+from exanav.pipeline.runner import run
+from exanav.robot.errors import NoResponseError
+from exanav.robot.exabot import DriverStats
+from exanav.robot.exposure import exposure_fault
+from exanav.robot.faults import FaultyFrames, FaultyPlant, FaultyTransport, LinkedSimulation, Window
+from exanav.robot.odometry import velocity_to_pulse_rates
+from exanav.robot.plant import RobotPlant
+from exanav.robot.protocol import Decoder, Flags, SetWheelSpeeds, Telemetry, encode
+from exanav.robot.signing import Role, Signing
+from exanav.robot.types import Command, Pose2D
 
 KEY = bytes(range(32))
 RATE_HZ = 5.0
@@ -292,7 +292,7 @@ def drive(*, frames=None, link=None, plant=None, navigator=None, reset_at_s=None
 
     ``navigator`` is a navigator, or a callable that makes one from the simulation.
     """
-    from robot.sim import Simulation
+    from exanav.robot.sim import Simulation
 
     sim = Simulation("plaza", seed=0, start=start)
     if callable(navigator) and not hasattr(navigator, "step"):
@@ -371,7 +371,7 @@ def test_black_and_overexposed_frames_stop_the_robot(kind, alert):
 
 
 def test_a_pedestrian_over_half_the_view_leaves_the_path_follower_on_the_path():
-    from pipeline.path_following.navigator import make_path_navigator
+    from exanav.pipeline.path_following.navigator import make_path_navigator
 
     nav = make_path_navigator("robust", acquire="auto")
     r = drive(frames={"occlude": Window(1.0, 3.0)}, navigator=nav, max_time_s=6.0)
@@ -428,7 +428,7 @@ def test_a_hostile_sender_is_refused_reported_and_never_obeyed():
 
 def test_a_kidnapped_robot_is_stopped_at_the_end_and_never_raises():
     """The path follower cannot tell it was carried: it follows what it sees."""
-    from pipeline.path_following.navigator import make_path_navigator
+    from exanav.pipeline.path_following.navigator import make_path_navigator
 
     nav = make_path_navigator("robust", acquire="auto")
     r = drive(plant={"kidnap": (1.0, 2.0)}, navigator=nav, max_time_s=4.0)
@@ -443,14 +443,14 @@ def test_a_replayer_carried_away_stops_and_says_why():
     """With ``kidnap_ratio`` the landmark replayer notices the view no longer matches."""
     from dataclasses import replace
 
-    from pipeline.experiments.landmarks import (
+    from exanav.pipeline.experiments.landmarks import (
         default_extractor,
         make_sim,
         replay_config,
         teach_route,
     )
-    from pipeline.landmarks.replay import Replayer
-    from pipeline.landmarks.teach import TeachConfig, Teacher
+    from exanav.pipeline.landmarks.replay import Replayer
+    from exanav.pipeline.landmarks.teach import TeachConfig, Teacher
 
     extractor = default_extractor()
     teach_sim = make_sim("plaza", 1, None, start=Pose2D(7.0, 0.0, 0.0))

@@ -7,9 +7,9 @@ import json
 import pytest
 
 from bench.soak import soak
-from pipeline.cli import main
-from pipeline.experiments import registry
-from pipeline.experiments.faults import FAULTS, FaultSettings, run_faults
+from exanav.pipeline.cli import main
+from exanav.pipeline.experiments import registry
+from exanav.pipeline.experiments.faults import FAULTS, FaultSettings, run_faults
 
 pytestmark = pytest.mark.slow
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from pipeline.landmarks import features
+from exanav.pipeline.landmarks import features
 from tests._landmarks_synth import panorama, view
 
 
@@ -27,7 +27,7 @@ def test_every_scheme_extracts_capped_sorted_upright_features(scheme, scene):
 @pytest.mark.parametrize("scheme", features.SCHEMES)
 def test_shifted_view_moves_features_by_the_shift(scheme, scene):
     """Upright and translation-covariant: a 40 px pan moves matched features by 40 px."""
-    from pipeline.landmarks.matching import match
+    from exanav.pipeline.landmarks.matching import match
 
     ext = features.create(scheme, n_features=300)
     a = ext.extract(view(scene, 100))

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import warp as wp
 
-from kernels import _median_network as net
-from kernels.filters import (
+from exanav.kernels import _median_network as net
+from exanav.kernels.filters import (
     erode3x3,
     erode3x3_device,
     median_blur,
@@ -325,7 +325,7 @@ def test_device_variants_reject_wrong_arrays():
 
 @pytest.mark.parametrize("chunk", [1, 3, 1000])
 def test_results_do_not_depend_on_the_column_chunk(device, rng, monkeypatch, chunk):
-    import kernels.filters as filters_module
+    import exanav.kernels.filters as filters_module
 
     monkeypatch.setattr(filters_module, "CHUNK_CPU", chunk)
     monkeypatch.setattr(filters_module, "CHUNK_CUDA", chunk)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from robot.config import RobotConfig
-from robot.firmware import FirmwareEmulator, SensorReadings
-from robot.protocol import (
+from exanav.robot.config import RobotConfig
+from exanav.robot.firmware import FirmwareEmulator, SensorReadings
+from exanav.robot.protocol import (
     Ack,
     ClearEmergencyStop,
     Decoder,
@@ -159,7 +159,7 @@ def test_out_of_range_and_non_commands_are_refused():
 def test_bad_version_and_unknown_type_get_nacks_crc_errors_silence():
     import struct
 
-    from robot.protocol import cobs_encode, crc16
+    from exanav.robot.protocol import cobs_encode, crc16
 
     def raw(version, mtype, crc_fix=0):
         body = struct.pack("<BHB", version, 42, mtype)
@@ -219,7 +219,7 @@ def test_observers_and_validation():
 
 
 def test_emulator_runs_an_injected_drivetrain():
-    from robot.drive import DriveTrain
+    from exanav.robot.drive import DriveTrain
 
     drive = DriveTrain(CFG)  # e.g. the simulator's
     fw = FirmwareEmulator(CFG, drive=drive)

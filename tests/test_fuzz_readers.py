@@ -22,12 +22,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from maps.io import MapFormatError, dumps_text, loads_binary, loads_map
-from maps.landmarks import Route, Segment
-from maps.topological import Node, Step, TopologicalMap
-from maps.topological_io import loads_topological, save_topological
-from pipeline.evaluation.datasets import load_dataset
-from robot.sim.world import WORLD_DIR, load_world, parse_world
+from exanav.maps.io import MapFormatError, dumps_text, loads_binary, loads_map
+from exanav.maps.landmarks import Route, Segment
+from exanav.maps.topological import Node, Step, TopologicalMap
+from exanav.maps.topological_io import loads_topological, save_topological
+from exanav.pipeline.evaluation.datasets import load_dataset
+from exanav.robot.sim.world import WORLD_DIR, load_world, parse_world
 
 FIXTURES = Path(__file__).parent / "fixtures" / "maps"
 _SLOW_S = 5  # [s] far beyond any honest parse of these small inputs
@@ -77,7 +77,7 @@ def _bounded_memory(limit: int = _MAX_PEAK_BYTES) -> Iterator[None]:
 @pytest.fixture(autouse=True)
 def _quiet_old_versions():
     """Version 1 inputs log a warning per read; thousands of them are noise here."""
-    logger = logging.getLogger("maps.io")
+    logger = logging.getLogger("exanav.maps.io")
     level = logger.level
     logger.setLevel(logging.ERROR)
     yield

@@ -2,7 +2,7 @@ import cv2
 import numpy as np
 import pytest
 
-from kernels.hamming import knn2_hamming, pack_words
+from exanav.kernels.hamming import knn2_hamming, pack_words
 
 
 def _opencv_knn(a, b):
@@ -57,7 +57,7 @@ def test_pack_words_pads_and_validates():
 
 
 def test_index_keeps_the_map_on_the_device(device, rng):
-    from kernels.hamming import HammingIndex
+    from exanav.kernels.hamming import HammingIndex
 
     train = rng.integers(0, 256, (500, 32), dtype=np.uint8)
     index = HammingIndex(train, device=device)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.landmarks.histogram import (
+from exanav.pipeline.landmarks.histogram import (
     BIN_WIDTH_PX,
     MODE_RADIUS_PX,
     N_BINS,
@@ -248,7 +248,7 @@ def test_small_but_positive_widths_and_odd_counts_divisible_by_three():
 
 
 def test_weighted_votes_sum_per_bin_and_matches_refine_the_mode():
-    from pipeline.landmarks.histogram import vote
+    from exanav.pipeline.landmarks.histogram import vote
 
     d = np.array([-4.0, 2.0, 6.0, 25.0, 100.0, 105.0])
     w = np.array([4.0, 1.0, 1.0, 1.0, 1.0, 2.0])

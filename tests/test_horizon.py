@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from kernels.horizon import (
+from exanav.kernels.horizon import (
     HorizonResult,
     detect_horizon,
     detect_horizon_device,
@@ -57,7 +57,7 @@ def test_counts_equal_the_opencv_pipeline(device, photos):
 
 @pytest.mark.parametrize("chunk", [1, 5, 8, 1000])
 def test_counts_do_not_depend_on_the_row_chunk(device, monkeypatch, chunk):
-    import kernels.horizon as horizon_module
+    import exanav.kernels.horizon as horizon_module
 
     img, _ = scene(np.random.default_rng(8), 70, height=90, width=131, trees=2)
     expect = _reference_counts(img, 10)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from kernels.horizon import (
+from exanav.kernels.horizon import (
     HorizonResult,
     detect_horizon,
     detect_horizon_device,

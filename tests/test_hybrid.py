@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from maps.landmarks import Route, Segment
-from maps.topological import Edge, Node, Step, TopologicalMap
-from pipeline.hybrid import (
+from exanav.maps.landmarks import Route, Segment
+from exanav.maps.topological import Edge, Node, Step, TopologicalMap
+from exanav.pipeline.hybrid import (
     Explorer,
     HybridNavigator,
     HybridTeacher,
@@ -17,11 +17,11 @@ from pipeline.hybrid import (
     open_distance,
     path_width,
 )
-from pipeline.navigator import NavigatorOutput
-from pipeline.path_following.acquisition import GroundCamera
-from pipeline.runner import run
-from robot.sim.world import RoutePrimitive
-from robot.types import Command, Pose2D
+from exanav.pipeline.navigator import NavigatorOutput
+from exanav.pipeline.path_following.acquisition import GroundCamera
+from exanav.pipeline.runner import run
+from exanav.robot.sim.world import RoutePrimitive
+from exanav.robot.types import Command, Pose2D
 
 FRAME = np.zeros((240, 320, 3), np.uint8)
 
@@ -449,7 +449,7 @@ def test_the_thesis_rule_ends_edges_by_odometry_alone():
 
 
 def test_open_area_cue_needs_depth_and_keeps_its_estimate_up_close():
-    from pipeline.hybrid import OpenAreaCue
+    from exanav.pipeline.hybrid import OpenAreaCue
 
     camera = GroundCamera()
     bend = _band_mask(2.0)
@@ -482,7 +482,7 @@ def test_explorer_ends_the_edge_where_the_path_is_lost():
 
 
 def test_open_area_estimate_resists_two_misread_frames_before_it_is_kept():
-    from pipeline.hybrid import OpenAreaCue
+    from exanav.pipeline.hybrid import OpenAreaCue
 
     cue = OpenAreaCue(GroundCamera())
     travelled = 0.0

@@ -7,10 +7,10 @@ import os
 
 import pytest
 
-from maps.store import MapStore
-from pipeline.cli import main
-from pipeline.cli.teach_hybrid import _HYBRID_KEYS, HybridKeyboardTeleop, parse_edge_lengths
-from pipeline.hybrid.teach import HybridTeacher
+from exanav.maps.store import MapStore
+from exanav.pipeline.cli import main
+from exanav.pipeline.cli.teach_hybrid import _HYBRID_KEYS, HybridKeyboardTeleop, parse_edge_lengths
+from exanav.pipeline.hybrid.teach import HybridTeacher
 
 pytestmark = pytest.mark.slow
 
@@ -47,9 +47,9 @@ def test_hybrid_teach_then_replay_from_an_offset_start(tmp_path, capsys):
 
 def _hybrid_replay_takes_the_estimator_options(maps_dir, capsys):
     """The heading estimator options reach the open areas' replayers."""
-    from pipeline.cli.common import UsageError
-    from pipeline.hybrid import navigator
-    from pipeline.landmarks.matching import THESIS_VOTES
+    from exanav.pipeline.cli.common import UsageError
+    from exanav.pipeline.hybrid import navigator
+    from exanav.pipeline.landmarks.matching import THESIS_VOTES
 
     seen = []
 
@@ -94,7 +94,7 @@ def test_hybrid_teach_refuses_bad_options(tmp_path, capsys):
 def test_hybrid_keys_switch_primitives():
     class Node:
         def finish(self):
-            from maps.landmarks import Route
+            from exanav.maps.landmarks import Route
 
             return Route([], scheme="star-brief")
 
@@ -196,7 +196,7 @@ def test_explore_add_extends_the_map_with_a_path_leaving_where_its_walk_ends(tmp
 
 
 def test_teaching_an_explored_map_keeps_its_edges_and_teaches_only_the_areas(tmp_path, capsys):
-    from maps.topological import Edge, Node, Step, TopologicalMap
+    from exanav.maps.topological import Edge, Node, Step, TopologicalMap
 
     d = str(tmp_path)
     explored = TopologicalMap("yard", "star-brief", {"plaza": Node("plaza"), "lawn": Node("lawn")},

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from pipeline.experiments.hybrid import run_hybrid
+from exanav.pipeline.experiments.hybrid import run_hybrid
 
 pytestmark = pytest.mark.slow
 

@@ -9,7 +9,7 @@ import tty
 import pytest
 import serial
 
-from robot.link import (
+from exanav.robot.link import (
     FdTransport,
     LossyTransport,
     SerialTransport,
@@ -20,7 +20,7 @@ from robot.link import (
     open_transport,
     parse_host_port,
 )
-from robot.protocol import Decoder, Heartbeat, encode
+from exanav.robot.protocol import Decoder, Heartbeat, encode
 
 
 def read_until(transport, n: int, attempts: int = 200) -> bytes:

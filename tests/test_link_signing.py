@@ -19,13 +19,13 @@ import serial
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.cli import main
-from robot.config import RobotConfig
-from robot.errors import AuthenticationError, NoResponseError, RobotReportedError
-from robot.exabot import ExaBot
-from robot.firmware import FirmwareEmulator, FirmwareServer
-from robot.link import FdTransport, UdpServerTransport, UdpTransport
-from robot.protocol import (
+from exanav.pipeline.cli import main
+from exanav.robot.config import RobotConfig
+from exanav.robot.errors import AuthenticationError, NoResponseError, RobotReportedError
+from exanav.robot.exabot import ExaBot
+from exanav.robot.firmware import FirmwareEmulator, FirmwareServer
+from exanav.robot.link import FdTransport, UdpServerTransport, UdpTransport
+from exanav.robot.protocol import (
     MAX_FRAME_BYTES,
     SIGNED,
     Ack,
@@ -46,7 +46,7 @@ from robot.protocol import (
     decode_frame,
     encode,
 )
-from robot.signing import (
+from exanav.robot.signing import (
     EPOCH_UNIX_S,
     KEY_BYTES,
     REPLAY_WINDOW_S,
@@ -656,8 +656,8 @@ def test_robot_key_signs_the_plants_link(tmp_path, udp_board):
     import cv2
     import numpy as np
 
-    from pipeline.cli.plants import add_plant_arguments, open_plant
-    from robot.types import Command
+    from exanav.pipeline.cli.plants import add_plant_arguments, open_plant
+    from exanav.robot.types import Command
 
     fw, (host, port) = udp_board
     frames = tmp_path / "frames"

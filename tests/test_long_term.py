@@ -9,12 +9,12 @@ import json
 import numpy as np
 import pytest
 
-from pipeline.cli import main
-from pipeline.experiments import landmarks
-from pipeline.experiments import long_term as lt
-from robot.types import Pose2D
+from exanav.pipeline.cli import main
+from exanav.pipeline.experiments import landmarks
+from exanav.pipeline.experiments import long_term as lt
+from exanav.robot.types import Pose2D
 
-pytest.importorskip("robot.sim.simulation")
+pytest.importorskip("exanav.robot.sim.simulation")
 
 CI = ["--set", "appearances=summer-noon,winter-snow", "--set", "route_m=2.5",
       "--set", "odometry_only=false"]
@@ -71,7 +71,7 @@ def test_ci_sized_experiment_runs_and_has_the_interface_keys(ci_run):
 
 
 def test_every_replay_ran_in_the_replay_appearance(ci_run):
-    from robot.sim import Appearance
+    from exanav.robot.sim import Appearance
 
     _, result, sims, replays = ci_run
     assert len(replays) == len(result["pairs"]) == 2

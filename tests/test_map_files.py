@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import maps.atomic as atomic
-from maps.atomic import atomic_write_bytes, remove_stale_temporaries
-from maps.io import MapFormatError
-from maps.landmarks import Route, Segment
-from maps.store import MapStore
-from maps.topological import Node, Step, TopologicalMap
+import exanav.maps.atomic as atomic
+from exanav.maps.atomic import atomic_write_bytes, remove_stale_temporaries
+from exanav.maps.io import MapFormatError
+from exanav.maps.landmarks import Route, Segment
+from exanav.maps.store import MapStore
+from exanav.maps.topological import Node, Step, TopologicalMap
 
 
 def _route(tag: int, n_landmarks: int = 3) -> Route:

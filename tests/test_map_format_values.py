@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from maps.io import (
+from exanav.maps.io import (
     BINARY_SUFFIX,
     FORMAT_VERSION,
     MAX_DESCRIPTOR_SIZE,
@@ -33,7 +33,7 @@ from maps.io import (
     loads_text,
     save_map,
 )
-from maps.landmarks import Route, Segment
+from exanav.maps.landmarks import Route, Segment
 
 FIXTURES = Path(__file__).parent / "fixtures" / "maps"
 TITLE = "exanav landmark map"
@@ -383,25 +383,25 @@ def test_binary_fields_keep_their_values():
 
 WARNING = ("map file {path} is format version 1, whose header has no checksum: it was "
            "read, but damage to it could go unnoticed; save the map again (teach it again, "
-           "or maps.io.save_map(maps.io.load_map(path), path)) to write version 2")
+           "or exanav.maps.io.save_map(exanav.maps.io.load_map(path), path)) to write version 2")
 
 
 @pytest.mark.parametrize("name", ["golden_v1.txt", "golden_v1.lmap"])
 def test_version_1_warning_text(name, caplog):
     path = FIXTURES / name
-    with caplog.at_level(logging.WARNING, logger="maps.io"):
+    with caplog.at_level(logging.WARNING, logger="exanav.maps.io"):
         load_map(path)
     assert [r.getMessage() for r in caplog.records] == [WARNING.format(path=path)]
     assert caplog.records[0].levelno == logging.WARNING
 
 
 def test_checked_version_1_binary_and_version_2_files_do_not_warn(caplog):
-    with caplog.at_level(logging.WARNING, logger="maps.io"):
+    with caplog.at_level(logging.WARNING, logger="exanav.maps.io"):
         loads_binary(binary_file(version=1), "p", checked=True)
         load_map(FIXTURES / "golden_v2.lmap")
         load_map(FIXTURES / "golden_v2.txt")
     assert caplog.records == []
-    with caplog.at_level(logging.WARNING, logger="maps.io"):
+    with caplog.at_level(logging.WARNING, logger="exanav.maps.io"):
         loads_binary(binary_file(version=1), "p")
     assert [r.getMessage() for r in caplog.records] == [WARNING.format(path="p")]
 
@@ -743,7 +743,7 @@ def test_version_1_text_errors_name_the_file_line_and_record():
 def test_strict_head_with_version_1_reads_as_version_1(caplog):
     v1 = (FIXTURES / "golden_v1.txt").read_text(encoding="utf-8")
     assert v1.startswith(f"{TITLE}\nFormat version:\t1\n")
-    with caplog.at_level(logging.WARNING, logger="maps.io"):
+    with caplog.at_level(logging.WARNING, logger="exanav.maps.io"):
         route = loads_text(v1, "v1.txt")
     assert route.equals(load_map(FIXTURES / "golden_v2.txt"))
     assert [r.getMessage() for r in caplog.records] == [WARNING.format(path="v1.txt")]

@@ -15,7 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from maps.io import (
+from exanav.maps.io import (
     FORMAT_VERSION,
     MapFormatError,
     dumps_binary,
@@ -25,7 +25,7 @@ from maps.io import (
     loads_map,
     loads_text,
 )
-from maps.landmarks import Route, Segment
+from exanav.maps.landmarks import Route, Segment
 
 FIXTURES = Path(__file__).parent / "fixtures" / "maps"
 
@@ -68,14 +68,14 @@ def test_golden_files_read_to_their_content_and_are_written_byte_for_byte(name, 
 
 @pytest.mark.parametrize("name", ["golden_v1.txt", "golden_v1.lmap"])
 def test_version_1_files_are_read_with_a_warning(name, caplog):
-    with caplog.at_level(logging.WARNING, logger="maps.io"):
+    with caplog.at_level(logging.WARNING, logger="exanav.maps.io"):
         route = load_map(FIXTURES / name)
     assert route.equals(_expected())
     (record,) = caplog.records
     assert name in record.getMessage() and "format version 1" in record.getMessage()
     assert f"version {FORMAT_VERSION}" in record.getMessage()
     caplog.clear()
-    with caplog.at_level(logging.WARNING, logger="maps.io"):
+    with caplog.at_level(logging.WARNING, logger="exanav.maps.io"):
         loads_binary((FIXTURES / "golden_v1.lmap").read_bytes(), "node", checked=True)
     assert not caplog.records  # a hybrid manifest's CRC already covers node files
 

@@ -2,9 +2,9 @@ import json
 
 import numpy as np
 
-from maps.landmarks import Route, Segment
-from maps.store import MapStore
-from pipeline.cli import main
+from exanav.maps.landmarks import Route, Segment
+from exanav.maps.store import MapStore
+from exanav.pipeline.cli import main
 from tests.test_maps_topological import _map
 
 

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from maps.io import (
+from exanav.maps.io import (
     FORMAT_VERSION,
     MapFormatError,
     dumps_binary,
@@ -15,8 +15,8 @@ from maps.io import (
     loads_text,
     save_map,
 )
-from maps.landmarks import Landmark, Route, Segment
-from maps.store import MapStore, default_maps_dir
+from exanav.maps.landmarks import Landmark, Route, Segment
+from exanav.maps.store import MapStore, default_maps_dir
 
 
 def _route(seed=0, n_segments=3, binary=True, d=32) -> Route:

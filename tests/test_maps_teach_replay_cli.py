@@ -3,10 +3,10 @@ import os
 import numpy as np
 import pytest
 
-from maps.landmarks import Route, Segment
-from maps.store import MapStore
-from pipeline.cli import main
-from pipeline.cli.teach import read_keys
+from exanav.maps.landmarks import Route, Segment
+from exanav.maps.store import MapStore
+from exanav.pipeline.cli import main
+from exanav.pipeline.cli.teach import read_keys
 
 
 def test_teach_needs_a_terminal_or_auto(tmp_path, capsys, monkeypatch):
@@ -47,11 +47,11 @@ def test_keys_are_decoded_from_a_pipe():
 
 
 def test_replay_short_map_in_the_simulator(tmp_path, capsys):
-    pytest.importorskip("robot.sim.simulation")
-    from pipeline.experiments.landmarks import teach_route
-    from pipeline.landmarks.features import create
-    from pipeline.landmarks.teach import Teacher
-    from robot.sim import Simulation
+    pytest.importorskip("exanav.robot.sim.simulation")
+    from exanav.pipeline.experiments.landmarks import teach_route
+    from exanav.pipeline.landmarks.features import create
+    from exanav.pipeline.landmarks.teach import Teacher
+    from exanav.robot.sim import Simulation
 
     sim = Simulation("square", seed=1, device="cpu")
     ext = create("star-brief", 600, threshold=10, upsample=2)
@@ -107,15 +107,15 @@ class FakeTeacher:
         self.v = 0.0
 
     def step(self, frame, odometry):
-        from pipeline.navigator import NavigatorOutput
-        from robot.types import Command
+        from exanav.pipeline.navigator import NavigatorOutput
+        from exanav.robot.types import Command
 
         return NavigatorOutput(Command(self.v, 0.0), "teaching")
 
 
 class StillPlant:
     def __init__(self):
-        from robot.types import Pose2D
+        from exanav.robot.types import Pose2D
 
         self.pose = Pose2D()
         self.commands = []
@@ -136,8 +136,8 @@ class StillPlant:
 
 
 def test_keyboard_teleop_drives_the_teacher_in_the_loop():
-    from pipeline.cli.teach import KeyboardTeleop
-    from pipeline.runner import run
+    from exanav.pipeline.cli.teach import KeyboardTeleop
+    from exanav.pipeline.runner import run
 
     r, w = os.pipe()
     try:
@@ -172,8 +172,8 @@ def test_keyboard_teleop_drives_the_teacher_in_the_loop():
 def test_open_plant_builds_the_simulator_at_an_offset():
     import argparse
 
-    from pipeline.cli.plants import add_plant_arguments, open_plant
-    from robot.sim import pose_right_of
+    from exanav.pipeline.cli.plants import add_plant_arguments, open_plant
+    from exanav.robot.sim import pose_right_of
 
     parser = argparse.ArgumentParser()
     add_plant_arguments(parser)

@@ -10,12 +10,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import maps.topological_io as tio
-from maps.io import MapFormatError, dumps_binary
-from maps.landmarks import Route, Segment
-from maps.store import MapStore
-from maps.topological import EDGE_SOURCES, Edge, Node, Step, TopologicalMap
-from maps.topological_io import (
+import exanav.maps.topological_io as tio
+from exanav.maps.io import MapFormatError, dumps_binary
+from exanav.maps.landmarks import Route, Segment
+from exanav.maps.store import MapStore
+from exanav.maps.topological import EDGE_SOURCES, Edge, Node, Step, TopologicalMap
+from exanav.maps.topological_io import (
     HYBRID_FORMAT_VERSION,
     load_topological,
     load_topological_files,
@@ -195,7 +195,8 @@ def test_validate_names_what_is_wrong(edit, message):
         (lambda: Edge("e", "a", "", 1.0), "edge 'e': target node name '' must be"),
         (lambda: Step("walk", "a"), "step kind='walk' must be 'node'"),
         (lambda: Step("node", "a.lmap"), "node step name 'a.lmap' must be"),
-        (lambda: Node("x", landmarks="map.lmap"), "landmarks=str must be a maps.landmarks.Route"),
+        (lambda: Node("x", landmarks="map.lmap"),
+         "landmarks=str must be a exanav.maps.landmarks.Route"),
         (lambda: Node("x\n"), r"node name 'x\\n' must be"),
     ],
 )

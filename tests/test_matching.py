@@ -2,8 +2,8 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.landmarks import features
-from pipeline.landmarks.matching import knn2, match
+from exanav.pipeline.landmarks import features
+from exanav.pipeline.landmarks.matching import knn2, match
 from tests._landmarks_synth import panorama, view
 
 

@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from robot.config import RobotConfig
-from robot.motor import DCMotor
+from exanav.robot.config import RobotConfig
+from exanav.robot.motor import DCMotor
 
 
 def test_ratings_reproduced():

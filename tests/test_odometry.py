@@ -6,16 +6,16 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robot.config import RobotConfig
-from robot.drive import DriveTrain
-from robot.odometry import (
+from exanav.robot.config import RobotConfig
+from exanav.robot.drive import DriveTrain
+from exanav.robot.odometry import (
     Odometry,
     integrate,
     pulse_rates_to_velocity,
     velocity_to_pulse_rates,
     wrap_angle,
 )
-from robot.types import Pose2D
+from exanav.robot.types import Pose2D
 
 CFG = RobotConfig()
 

@@ -7,15 +7,15 @@ import cv2
 import numpy as np
 import pytest
 
-from kernels.segment_features import FEATURE_NAMES, OnlineBuffers, online_classify
-from pipeline.path_following import PathFollower
-from pipeline.path_following.config import (
+from exanav.kernels.segment_features import FEATURE_NAMES, OnlineBuffers, online_classify
+from exanav.pipeline.path_following import PathFollower
+from exanav.pipeline.path_following.config import (
     ROBUST,
     ClassifyConfig,
     OnlineConfig,
     method_config,
 )
-from pipeline.path_following.segmentation import graph_segment
+from exanav.pipeline.path_following.segmentation import graph_segment
 from tests import path_refs
 from tests.kernel_refs import natural_images
 from tests.scenes import iou, make_scene
@@ -271,7 +271,7 @@ def test_follower_falls_back_to_equation_4_3_without_negatives():
 
 
 def test_and_keeps_only_what_both_classifiers_call_path(monkeypatch):
-    from pipeline.path_following import follower as follower_module
+    from exanav.pipeline.path_following import follower as follower_module
 
     seen = []
     real = follower_module.extract_path_contour

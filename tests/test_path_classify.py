@@ -1,4 +1,4 @@
-"""The path class kernels (kernels.classify) and the follower's device frame, against the
+"""The path class kernels (exanav.kernels.classify) and the follower's device frame, against the
 NumPy references of tests/path_refs.py, on every device of ``--device``."""
 
 from __future__ import annotations
@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 import warp as wp
 
-from kernels import quickshift_device, quickshift_launch, stats
-from kernels.classify import ClassifyBuffers, ShadowParams, merge_models
-from kernels.device import init
-from pipeline.path_following import PathFollower
-from pipeline.path_following import frame as frame_module
-from pipeline.path_following.config import method_config
-from pipeline.path_following.frame import DeviceFrame
-from pipeline.path_following.model import SegmentModels
-from pipeline.path_following.scheduler import Scheduler
+from exanav.kernels import quickshift_device, quickshift_launch, stats
+from exanav.kernels.classify import ClassifyBuffers, ShadowParams, merge_models
+from exanav.kernels.device import init
+from exanav.pipeline.path_following import PathFollower
+from exanav.pipeline.path_following import frame as frame_module
+from exanav.pipeline.path_following.config import method_config
+from exanav.pipeline.path_following.frame import DeviceFrame
+from exanav.pipeline.path_following.model import SegmentModels
+from exanav.pipeline.path_following.scheduler import Scheduler
 from tests.path_refs import (
     ChromaModels,
     blanket_models,
@@ -39,7 +39,7 @@ def _random_models(rng: np.random.Generator, n: int, zero_frac: float = 0.3):
 
 
 def test_merging_kernel_matches_the_numpy_rounds(rng):
-    """The closed-form distance and the rounds of kernels.classify.merge_models."""
+    """The closed-form distance and the rounds of exanav.kernels.classify.merge_models."""
     for _ in range(40):
         n = int(rng.integers(1, 40))
         mean, cov = _random_models(rng, n)

@@ -8,9 +8,9 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.cli import main
-from pipeline.path_following import STAGES
-from robot.config import RobotConfig
+from exanav.pipeline.cli import main
+from exanav.pipeline.path_following import STAGES
+from exanav.robot.config import RobotConfig
 from tests.scenes import iou, make_scene
 
 W, H = 160, 120
@@ -117,7 +117,7 @@ def test_follow_robust_method_with_temporal_smoothing(tmp_path, capsys, device):
 def _bundled(tmp_path, mirrored: bool = False):
     from importlib import resources
 
-    data = (resources.files("pipeline.data") / "demo_gravel_path.png").read_bytes()
+    data = (resources.files("exanav.pipeline.data") / "demo_gravel_path.png").read_bytes()
     rgb = cv2.cvtColor(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR),
                        cv2.COLOR_BGR2RGB)
     d = tmp_path / ("mirrored" if mirrored else "photo")
@@ -206,10 +206,10 @@ def test_follow_robot_drives_the_emulated_exabot_with_any_frame_source(tmp_path,
     import os
     import tty
 
-    from robot.config import RobotConfig
-    from robot.firmware import FirmwareEmulator, FirmwareServer
-    from robot.link import FdTransport
-    from robot.plant import RobotPlant
+    from exanav.robot.config import RobotConfig
+    from exanav.robot.firmware import FirmwareEmulator, FirmwareServer
+    from exanav.robot.link import FdTransport
+    from exanav.robot.plant import RobotPlant
 
     d = tmp_path / "frames"
     d.mkdir()

@@ -6,7 +6,7 @@ import dataclasses
 
 import pytest
 
-from pipeline.path_following.config import (
+from exanav.pipeline.path_following.config import (
     FLAT_KEYS,
     PRESETS,
     ROBUST,
@@ -125,7 +125,7 @@ def test_shadow_matching_is_switched_by_its_tolerance():
 
 
 def test_the_follow_experiment_checks_its_follower_settings_up_front():
-    from pipeline.experiments.follow import FollowSettings
+    from exanav.pipeline.experiments.follow import FollowSettings
 
     with pytest.raises(ValueError, match="'openig_ksize' is not a path-follower setting"):
         FollowSettings(follower={"openig_ksize": 5})

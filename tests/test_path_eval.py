@@ -9,10 +9,10 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.cli import main
-from pipeline.path_following import PathFollower
-from pipeline.path_following.config import ROBUST, method_config
-from pipeline.path_following.evaluate import (
+from exanav.pipeline.cli import main
+from exanav.pipeline.path_following import PathFollower
+from exanav.pipeline.path_following.config import ROBUST, method_config
+from exanav.pipeline.path_following.evaluate import (
     default_candidates,
     evaluate_dataset,
     find_frames,

@@ -6,12 +6,12 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.navigator import Navigator, NavigatorOutput
-from pipeline.path_following import PathFollower, PathResult
-from pipeline.path_following.config import THESIS
-from pipeline.path_following.follower import STAGES, resolve_blur
-from pipeline.path_following.segmentation import graph_segment, resolve_segmenter
-from robot.types import Pose2D
+from exanav.pipeline.navigator import Navigator, NavigatorOutput
+from exanav.pipeline.path_following import PathFollower, PathResult
+from exanav.pipeline.path_following.config import THESIS
+from exanav.pipeline.path_following.follower import STAGES, resolve_blur
+from exanav.pipeline.path_following.segmentation import graph_segment, resolve_segmenter
+from exanav.robot.types import Pose2D
 from tests.scenes import KINDS, iou, make_scene
 
 # The graph segmenter needs the contrib OpenCV (installed by pyproject; the GPU machine's
@@ -203,7 +203,7 @@ def test_low_confidence_when_few_midpoints_or_little_roi_explained(device):
     assert r.status == "low_confidence" and r.info["reason"] == "few middle points"
     assert r.v > 0  # the command is still the control law's
     # Kept models explaining 40 % of the ROI (below min_model_coverage = 0.5).
-    from pipeline.path_following.model import PathModel, SegmentModels
+    from exanav.pipeline.path_following.model import PathModel, SegmentModels
 
     merged = SegmentModels(
         np.array([100.0, 50.0]), np.array([[30.0, 0.3, 0.6], [100.0, 0.6, 0.4]]),

@@ -15,13 +15,13 @@ import math
 import numpy as np
 import pytest
 
-from pipeline.navigator import Navigator
-from pipeline.path_following.acquisition import GroundCamera
-from pipeline.path_following.control import control_law
-from pipeline.path_following.follower import PathResult
-from pipeline.path_following.navigator import PathNavigator, make_path_navigator
-from robot.config import RobotConfig
-from robot.types import Command, Pose2D
+from exanav.pipeline.navigator import Navigator
+from exanav.pipeline.path_following.acquisition import GroundCamera
+from exanav.pipeline.path_following.control import control_law
+from exanav.pipeline.path_following.follower import PathResult
+from exanav.pipeline.path_following.navigator import PathNavigator, make_path_navigator
+from exanav.robot.config import RobotConfig
+from exanav.robot.types import Command, Pose2D
 
 W, H = 320, 240
 FRAME = np.zeros((H, W, 3), np.uint8)
@@ -322,7 +322,7 @@ def test_robot_profile_rejects_bad_gains_and_bands():
 
 
 def test_the_simulated_camera_takes_its_mounting_from_the_robot_profile():
-    from robot.sim import CameraConfig
+    from exanav.robot.sim import CameraConfig
 
     robot, cam = RobotConfig(), CameraConfig()
     assert (cam.height_m, cam.tilt_deg, cam.hfov_deg, cam.forward_m) == (

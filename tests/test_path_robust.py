@@ -1,7 +1,7 @@
 """Tests of the robust preset's additions to the path follower.
 
 Centre-weighted ROI coverage, temporal consistency across the frames
-of a rendered campus sequence (:class:`robot.sim.Simulation`), and the follower against
+of a rendered campus sequence (:class:`exanav.robot.sim.Simulation`), and the follower against
 the simulator's own path mask.
 """
 
@@ -11,10 +11,10 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.path_following import PathFollower
-from pipeline.path_following.config import method_config
-from pipeline.path_following.follower import centre_weighted_roi_count
-from pipeline.path_following.model import PathModel, SegmentModels, build_path_model
+from exanav.pipeline.path_following import PathFollower
+from exanav.pipeline.path_following.config import method_config
+from exanav.pipeline.path_following.follower import centre_weighted_roi_count
+from exanav.pipeline.path_following.model import PathModel, SegmentModels, build_path_model
 from tests.path_refs import blanket_models, classify_segments, match_segments
 from tests.scenes import iou
 
@@ -81,8 +81,8 @@ def campus():
     Returns ``{(W, H): [(rgb, mask), ...]}``: 8 frames 0.3 m apart on the centre line of
     the route's second leg, the robot looking along it.
     """
-    from robot.sim import CameraConfig, Simulation
-    from robot.types import Pose2D
+    from exanav.robot.sim import CameraConfig, Simulation
+    from exanav.robot.types import Pose2D
 
     out = {}
     for size in sorted(set(SIZES.values())):

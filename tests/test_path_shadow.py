@@ -1,4 +1,4 @@
-"""Tests of shadow-tolerant matching (:mod:`pipeline.path_following.shadow`).
+"""Tests of shadow-tolerant matching (:mod:`exanav.pipeline.path_following.shadow`).
 
 Unit tests of the chromaticity match on hand-made colours, and the follower on rendered
 frames of the closed-loop course (``exanav experiment follow``) under its changed
@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.path_following import PathFollower
-from pipeline.path_following.config import method_config
+from exanav.pipeline.path_following import PathFollower
+from exanav.pipeline.path_following.config import method_config
 from tests.path_refs import (
     ChromaModels,
     chromaticity,
@@ -106,9 +106,9 @@ def test_thesis_method_keeps_shadow_matching_off():
 def autumn_frames():
     """Frames on the follow course's centre line at 26 m (ROI in a tree shadow, sunlit
     path ahead) and 29 m (a shadow band across the ROI), low autumn sun, 320x240."""
-    from pipeline.experiments.follow import CHANGED_APPEARANCE, FollowSettings, path_line
-    from robot.sim import Appearance, CameraConfig, Simulation
-    from robot.sim.world import build_world
+    from exanav.pipeline.experiments.follow import CHANGED_APPEARANCE, FollowSettings, path_line
+    from exanav.robot.sim import Appearance, CameraConfig, Simulation
+    from exanav.robot.sim.world import build_world
 
     settings = FollowSettings()
     world = build_world(settings.world, Appearance(**CHANGED_APPEARANCE))

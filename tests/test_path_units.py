@@ -6,15 +6,15 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.path_following.config import THESIS
-from pipeline.path_following.contour import (
+from exanav.pipeline.path_following.config import THESIS
+from exanav.pipeline.path_following.contour import (
     extract_path_contour,
     middle_points,
     middle_points_of_contour,
 )
-from pipeline.path_following.control import control_law
-from pipeline.path_following.model import SegmentModels, build_path_model
-from pipeline.path_following.overlay import BLUE, GREEN, YELLOW, draw_overlay
+from exanav.pipeline.path_following.control import control_law
+from exanav.pipeline.path_following.model import SegmentModels, build_path_model
+from exanav.pipeline.path_following.overlay import BLUE, GREEN, YELLOW, draw_overlay
 from tests.path_refs import (
     classify_segments,
     floor_covariance,
@@ -205,7 +205,7 @@ def _roi_choice_reference(mask, roi):
 
 def test_roi_overlap_choice_matches_the_plain_loop():
     """The one-candidate shortcut (no fill drawn) chooses as drawing every candidate does."""
-    from pipeline.path_following.contour import _largest_contour
+    from exanav.pipeline.path_following.contour import _largest_contour
 
     rng = np.random.default_rng(5)
     kinds = {"one box meets the ROI": 0, "several": 0, "ROI in a hole": 0}
@@ -283,7 +283,7 @@ def test_middle_points_of_the_contour_equal_those_of_its_fill():
 def test_row_scans_agree_with_a_per_row_reference_for_every_mask_type(kind):
     # middle_points and cut_where_widening read 0/1 uint8 regions on a faster path:
     # every mask type must give what a plain per-row loop gives.
-    from pipeline.path_following.contour import cut_where_widening
+    from exanav.pipeline.path_following.contour import cut_where_widening
 
     rng = np.random.default_rng(3)
     for _ in range(20):
@@ -385,7 +385,7 @@ def _random_models(rng, n):
 
 
 def test_roi_spread_is_the_coverage_weighted_mixture_variance():
-    from pipeline.path_following.model import PathModel, roi_spread
+    from exanav.pipeline.path_following.model import PathModel, roi_spread
 
     merged = _models(
         [[350.0, 0.2, 0.4], [10.0, 0.4, 0.8], [100.0, 0.9, 0.9]],
@@ -402,7 +402,7 @@ def test_roi_spread_is_the_coverage_weighted_mixture_variance():
 def test_graph_segmenter_without_contrib_says_what_to_install(monkeypatch):
     import cv2
 
-    from pipeline.path_following.segmentation import graph_segment
+    from exanav.pipeline.path_following.segmentation import graph_segment
 
     monkeypatch.delattr(cv2, "ximgproc")
     image = np.zeros((32, 32, 3), np.uint8)
@@ -411,7 +411,7 @@ def test_graph_segmenter_without_contrib_says_what_to_install(monkeypatch):
 
 
 def test_perspective_cut_removes_what_widens_above_a_neck():
-    from pipeline.path_following.contour import cut_where_widening
+    from exanav.pipeline.path_following.contour import cut_where_widening
 
     region = np.zeros((60, 80), np.uint8)
     for r in range(30, 60):  # a path narrowing upwards, 40 px at the bottom to 12 px

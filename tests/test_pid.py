@@ -19,9 +19,9 @@ import math
 import numpy as np
 import pytest
 
-from robot.config import RobotConfig
-from robot.drive import DriveTrain, Wheel
-from robot.pid import FORMS, PID, ziegler_nichols
+from exanav.robot.config import RobotConfig
+from exanav.robot.drive import DriveTrain, Wheel
+from exanav.robot.pid import FORMS, PID, ziegler_nichols
 
 SETPOINTS = (5, 10, 15, 20, 25, 30)
 

@@ -6,7 +6,7 @@ import io
 
 import pytest
 
-from pipeline.progress import Reporter, current_reporter, format_duration, reporting, task
+from exanav.pipeline.progress import Reporter, current_reporter, format_duration, reporting, task
 from tests.test_runner import FakePlant, Recorder
 
 
@@ -118,8 +118,8 @@ def test_bad_arguments_are_refused() -> None:
 
 
 def test_progress_sink_shows_a_run_with_its_fraction() -> None:
-    from pipeline.runner import run
-    from pipeline.sinks import ProgressSink
+    from exanav.pipeline.runner import run
+    from exanav.pipeline.sinks import ProgressSink
 
     out, steps = io.StringIO(), 10
     sink = ProgressSink(lambda r: f"frame {r.index}", stream=out,
@@ -132,8 +132,8 @@ def test_progress_sink_shows_a_run_with_its_fraction() -> None:
 
 
 def test_json_lines_of_a_run_are_the_same_with_progress(tmp_path) -> None:
-    from pipeline.runner import run
-    from pipeline.sinks import JsonLinesSink, ProgressSink
+    from exanav.pipeline.runner import run
+    from exanav.pipeline.sinks import JsonLinesSink, ProgressSink
 
     def lines(reporter: Reporter | None) -> str:
         path = tmp_path / f"{reporter is None}.jsonl"

@@ -9,8 +9,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.cli import main
-from pipeline.experiments.follow import format_beta_table
+from exanav.pipeline.cli import main
+from exanav.pipeline.experiments.follow import format_beta_table
 
 DEMO_PHOTO = Path(__file__).resolve().parents[1] / "pipeline" / "data" / "demo_gravel_path.png"
 
@@ -146,14 +146,14 @@ def test_experiment_hybrid_mc_counts_the_teach_and_every_replay(capsys) -> None:
 def test_experiment_explore_counts_its_paths(capsys, monkeypatch) -> None:
     import functools
 
-    import pipeline.progress
-    from pipeline.experiments.explore import area_entry_m
-    from pipeline.experiments.follow import path_line
-    from robot.sim.world import build_world
+    import exanav.pipeline.progress
+    from exanav.pipeline.experiments.explore import area_entry_m
+    from exanav.pipeline.experiments.follow import path_line
+    from exanav.robot.sim.world import build_world
 
     # a line every 10 s would leave a run this short without one: write them at once
-    monkeypatch.setattr(pipeline.progress, "Reporter",
-                        functools.partial(pipeline.progress.Reporter, interval_s=1e-3))
+    monkeypatch.setattr(exanav.pipeline.progress, "Reporter",
+                        functools.partial(exanav.pipeline.progress.Reporter, interval_s=1e-3))
 
     world = build_world("plaza")
     s0, s1 = area_entry_m(world, path_line(world, "loop path"))

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robot import protocol as P
-from robot.protocol import (
+from exanav.robot import protocol as P
+from exanav.robot.protocol import (
     MAX_FRAME_BYTES,
     Ack,
     ClearEmergencyStop,

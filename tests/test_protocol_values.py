@@ -17,8 +17,8 @@ import struct
 
 import pytest
 
-from robot import protocol as P
-from robot.protocol import (
+from exanav.robot import protocol as P
+from exanav.robot.protocol import (
     MAX_FRAME_BYTES,
     MAX_PAYLOAD,
     SIGNED,
@@ -46,7 +46,7 @@ from robot.protocol import (
     decode_frame,
     encode,
 )
-from robot.signing import (
+from exanav.robot.signing import (
     EPOCH_UNIX_S,
     KEY_BYTES,
     MAC_BYTES,
@@ -525,7 +525,7 @@ def test_decoder_error_frames_and_callback_failures(caplog):
         raise RuntimeError("observer bug")
 
     d = Decoder(on_error=boom)
-    with caplog.at_level(logging.ERROR, logger="robot.protocol"):
+    with caplog.at_level(logging.ERROR, logger="exanav.robot.protocol"):
         assert d.feed(b"\x00\x05\x01\x00" + encode(Stop())) == [Stop()]
     assert [r.getMessage() for r in caplog.records] == ["Decoder on_error callback failed"]
     (e,) = d.errors
@@ -603,10 +603,11 @@ def test_an_unexpected_exception_is_reported_as_internal():
 
 
 def test_dropped_frames_are_logged_at_debug_level(caplog):
-    with caplog.at_level(logging.DEBUG, logger="robot.protocol"):
+    with caplog.at_level(logging.DEBUG, logger="exanav.robot.protocol"):
         Decoder().feed(b"\x00\x05\x01\x00")
     assert [(r.name, r.levelno, r.getMessage()) for r in caplog.records] == [
-        ("robot.protocol", logging.DEBUG, "dropped frame: cobs: code 5 at 0 overruns 2 bytes")
+        ("exanav.robot.protocol", logging.DEBUG,
+         "dropped frame: cobs: code 5 at 0 overruns 2 bytes")
     ]
 
 
@@ -677,7 +678,7 @@ def test_keys_must_be_32_bytes(key, shown):
         Signing(key, Role.BOARD)
     assert str(info.value) == (
         f"key of {shown} bytes: a link key is exactly 32 bytes (load one with "
-        "robot.signing.load_key; create it with `exanav keygen FILE`)"
+        "exanav.robot.signing.load_key; create it with `exanav keygen FILE`)"
     )
 
 

@@ -1,4 +1,4 @@
-"""Quick shift (kernels.quickshift) against a NumPy oracle, scikit-image and known answers.
+"""Quick shift (exanav.kernels.quickshift) against a NumPy oracle, scikit-image and known answers.
 
 Tolerances:
 - vs the NumPy reference of the same discretisation (tests/quickshift_reference.py):
@@ -26,9 +26,9 @@ import warp as wp
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from kernels import quickshift, quickshift_device
-from kernels._quickshift import build_tables
-from kernels.device import init
+from exanav.kernels import quickshift, quickshift_device
+from exanav.kernels._quickshift import build_tables
+from exanav.kernels.device import init
 from tests.quickshift_reference import partition_agreement, quickshift_reference
 
 
@@ -229,7 +229,7 @@ def test_device_variant_matches_numpy_wrapper(device, natural, rng):
 def test_graph_replay_path(monkeypatch, natural, rng):
     # The CUDA path (eager first frame, capture, replay keyed by input buffer, LRU of
     # graphs) run on Warp's CPU graph capture, so it is exercised without a GPU.
-    import kernels._quickshift as qs
+    import exanav.kernels._quickshift as qs
 
     images = [natural] + [_smooth_random(rng, 64, 64) for _ in range(qs._CACHE_GRAPHS + 1)]
     want = [quickshift(img, device="cpu") for img in images]
@@ -251,7 +251,7 @@ def test_graph_replay_path(monkeypatch, natural, rng):
 
 
 def test_graph_capture_failure_falls_back_to_launches(monkeypatch, rng, caplog):
-    import kernels._quickshift as qs
+    import exanav.kernels._quickshift as qs
 
     img = _smooth_random(rng, 30, 31)  # a shape no other test uses: no cached graph
     want = quickshift(img, device="cpu")
@@ -268,7 +268,7 @@ def test_graph_capture_failure_falls_back_to_launches(monkeypatch, rng, caplog):
 
     monkeypatch.setattr(qs, "_use_graph", lambda device: True)
     monkeypatch.setattr(qs.wp, "ScopedCapture", FailingCapture)
-    with caplog.at_level(logging.WARNING, logger="kernels._quickshift"):
+    with caplog.at_level(logging.WARNING, logger="exanav.kernels._quickshift"):
         for _ in range(3):
             np.testing.assert_array_equal(quickshift(img, device="cpu"), want)
             with wp.ScopedDevice("cpu"):
@@ -292,7 +292,7 @@ def test_cpu_threads_give_identical_labels(monkeypatch, natural, rng):
     img = np.tile(natural, (2, 3, 1))  # 128 x 192
     one = quickshift(img, device="cpu")
     monkeypatch.setenv("EXANAV_CPU_THREADS", "2")
-    from kernels._quickshift import cpu_threads
+    from exanav.kernels._quickshift import cpu_threads
 
     if cpu_threads() < 2:
         pytest.skip("one CPU core: threads are capped at the core count")
@@ -306,7 +306,7 @@ def test_cpu_threads_give_identical_labels(monkeypatch, natural, rng):
 @pytest.mark.parametrize("threads", ["1", "2"])
 def test_gather_density_kernel_matches_reference(monkeypatch, natural, rng, threads):
     # CUDA's gather density kernel, run on the CPU (the CPU normally uses the scatter one)
-    import kernels._quickshift as qs
+    import exanav.kernels._quickshift as qs
 
     monkeypatch.setattr(qs, "_scatter_density", lambda device: False)
     monkeypatch.setenv("EXANAV_CPU_THREADS", threads)
@@ -318,7 +318,7 @@ def test_gather_density_kernel_matches_reference(monkeypatch, natural, rng, thre
 
 
 def test_cpu_threads_env_validated(monkeypatch):
-    from kernels._quickshift import cpu_threads
+    from exanav.kernels._quickshift import cpu_threads
 
     monkeypatch.setenv("EXANAV_CPU_THREADS", "two")
     with pytest.raises(ValueError, match="EXANAV_CPU_THREADS"):

@@ -19,16 +19,16 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from pipeline.navigator import NavigatorOutput
-from pipeline.recording import (
+from exanav.pipeline.navigator import NavigatorOutput
+from exanav.pipeline.recording import (
     McapRecorder,
     RecordingError,
     RecordingPlant,
     Topics,
     read_recording,
 )
-from pipeline.recording.channels import STATUS_SCHEMA
-from pipeline.recording.ros import (
+from exanav.pipeline.recording.channels import STATUS_SCHEMA
+from exanav.pipeline.recording.ros import (
     COMPRESSED_IMAGE,
     DEFINITIONS,
     IMAGE,
@@ -42,8 +42,8 @@ from pipeline.recording.ros import (
     encode_odometry,
     encode_twist,
 )
-from pipeline.runner import StepRecord
-from robot.types import Command, Pose2D
+from exanav.pipeline.runner import StepRecord
+from exanav.robot.types import Command, Pose2D
 
 rosbags_typesys = pytest.importorskip("rosbags.typesys")
 
@@ -238,10 +238,10 @@ def test_recorder_refuses_bad_options_and_existing_files(tmp_path) -> None:
 
 _KILLED_WRITER = """
 import sys
-from pipeline.navigator import NavigatorOutput
-from pipeline.recording import McapRecorder
-from pipeline.runner import StepRecord
-from robot.types import Command, Pose2D
+from exanav.pipeline.navigator import NavigatorOutput
+from exanav.pipeline.recording import McapRecorder
+from exanav.pipeline.runner import StepRecord
+from exanav.robot.types import Command, Pose2D
 import numpy as np
 
 rec = McapRecorder(sys.argv[1], start_ns=0, image_format="png", chunk_size=1 << 20,

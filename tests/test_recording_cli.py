@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.cli import main
-from pipeline.recording import read_recording
+from exanav.pipeline.cli import main
+from exanav.pipeline.recording import read_recording
 
 
 def _commands(path) -> tuple[np.ndarray, list[str]]:
@@ -61,7 +61,7 @@ def test_record_logs_frames_and_odometry_and_only_stops(tmp_path, capsys) -> Non
     assert main(["record", str(out), "--sim", "square", "--duration", "1",
                  "--topic", "odom=/wheel/odom"]) == 0
     assert "recorded 5 frames" in capsys.readouterr().out
-    from pipeline.recording import Topics
+    from exanav.pipeline.recording import Topics
 
     rec = read_recording(out, Topics(odom="/wheel/odom"))
     assert len(rec.frames) == 5 and len(rec.odometry) == 5

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from kernels.render import (
+from exanav.kernels.render import (
     RECT_FIELDS,
     GroundMaps,
     Illumination,

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from kernels.render import (
+from exanav.kernels.render import (
     MAX_OUTSIDE_M,
     RECT_FIELDS,
     PinholeModel,
@@ -16,9 +16,9 @@ from kernels.render import (
     SceneArrays,
     ground_bounds,
 )
-from pipeline.cli import main
-from robot.sim import Simulation
-from robot.types import Pose2D
+from exanav.pipeline.cli import main
+from exanav.robot.sim import Simulation
+from exanav.robot.types import Pose2D
 from tests.test_render import HFOV, H, W, _camera_matrices, _scene, _white_rect
 
 BAD = [math.nan, math.inf, -math.inf]

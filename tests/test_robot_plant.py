@@ -16,19 +16,19 @@ import numpy as np
 import pytest
 import serial
 
-from maps.landmarks import Route, Segment
-from maps.store import MapStore
-from pipeline.cli import main
-from pipeline.navigator import NavigatorOutput
-from pipeline.runner import StepRecord, run
-from robot.camera import CameraSource, ImageFolderSource, VideoSource, open_frames
-from robot.config import RobotConfig
-from robot.exabot import ExaBot
-from robot.firmware import FirmwareEmulator, FirmwareServer, SensorReadings
-from robot.link import FdTransport
-from robot.odometry import velocity_to_pulse_rates
-from robot.plant import RobotPlant
-from robot.types import Command
+from exanav.maps.landmarks import Route, Segment
+from exanav.maps.store import MapStore
+from exanav.pipeline.cli import main
+from exanav.pipeline.navigator import NavigatorOutput
+from exanav.pipeline.runner import StepRecord, run
+from exanav.robot.camera import CameraSource, ImageFolderSource, VideoSource, open_frames
+from exanav.robot.config import RobotConfig
+from exanav.robot.exabot import ExaBot
+from exanav.robot.firmware import FirmwareEmulator, FirmwareServer, SensorReadings
+from exanav.robot.link import FdTransport
+from exanav.robot.odometry import velocity_to_pulse_rates
+from exanav.robot.plant import RobotPlant
+from exanav.robot.types import Command
 
 CFG = RobotConfig()
 SIZE = (32, 24)  # video frame (width, height)
@@ -149,7 +149,7 @@ def test_a_silent_link_ends_the_run_stale(rig) -> None:
 
 
 def test_the_plant_keeps_the_boards_last_telemetry_for_the_view(rig) -> None:
-    from pipeline.view import status_fields
+    from exanav.pipeline.view import status_fields
 
     assert rig.plant.last_telemetry is None  # nothing asked yet
     probe = WheelProbe(rig.fw, {3: lambda: rig.fw.set_sensors(SensorReadings(

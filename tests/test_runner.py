@@ -10,10 +10,10 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.navigator import NavigatorOutput
-from pipeline.runner import RouteOdometryNavigator, RunLog, run
-from robot.sim import CameraConfig, OdometryErrorModel, Simulation
-from robot.types import Command, Pose2D
+from exanav.pipeline.navigator import NavigatorOutput
+from exanav.pipeline.runner import RouteOdometryNavigator, RunLog, run
+from exanav.robot.sim import CameraConfig, OdometryErrorModel, Simulation
+from exanav.robot.types import Command, Pose2D
 
 
 class FakePlant:
@@ -188,7 +188,7 @@ class GappyPlant(FakePlant):
 
     @property
     def odometry_pose(self):
-        from robot.errors import NoResponseError
+        from exanav.robot.errors import NoResponseError
 
         if self.cycle in self.link_error:
             raise NoResponseError("TelemetryRequest seq=1: no reply")
@@ -309,7 +309,7 @@ def test_run_refuses_bad_sinks_and_timeouts() -> None:
 
 
 def test_json_lines_sink_writes_json_safe_steps(tmp_path) -> None:
-    from pipeline.sinks import JsonLinesSink, OverlaySink, ProgressSink
+    from exanav.pipeline.sinks import JsonLinesSink, OverlaySink, ProgressSink
 
     class Info(Driver):
         def step(self, frame, odometry):

@@ -7,7 +7,7 @@ import json
 import cv2
 import pytest
 
-from pipeline.cli import main
+from exanav.pipeline.cli import main
 
 
 def test_sim_view_writes_png(tmp_path, capsys) -> None:

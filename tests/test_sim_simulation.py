@@ -9,12 +9,12 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.runner import RouteOdometryNavigator, run
-from robot.config import RobotConfig
-from robot.odometry import velocity_to_pulse_rates
-from robot.sim import Appearance, CameraConfig, Simulation
-from robot.sim.odometry_error import OdometryErrorModel, OdometryErrorProcess
-from robot.types import Command, Pose2D
+from exanav.pipeline.runner import RouteOdometryNavigator, run
+from exanav.robot.config import RobotConfig
+from exanav.robot.odometry import velocity_to_pulse_rates
+from exanav.robot.sim import Appearance, CameraConfig, Simulation
+from exanav.robot.sim.odometry_error import OdometryErrorModel, OdometryErrorProcess
+from exanav.robot.types import Command, Pose2D
 
 SMALL = CameraConfig(width=96, height=72)
 
@@ -192,8 +192,8 @@ def test_robot_config_sets_camera_height() -> None:
 
 
 def test_firmware_emulator_drives_the_simulated_robot() -> None:
-    from robot.firmware import FirmwareEmulator
-    from robot.protocol import SetWheelSpeeds, encode
+    from exanav.robot.firmware import FirmwareEmulator
+    from exanav.robot.protocol import SetWheelSpeeds, encode
 
     sim = Simulation("square", seed=0, device="cpu", camera=SMALL,
                      odometry_error=OdometryErrorModel.perfect())

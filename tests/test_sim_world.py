@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from robot.sim.textures import Atlas, make_tileable, periodic_noise
-from robot.sim.world import (
+from exanav.robot.sim.textures import Atlas, make_tileable, periodic_noise
+from exanav.robot.sim.world import (
     Appearance,
     available_worlds,
     build_world,

@@ -2,7 +2,12 @@ import numpy as np
 import pytest
 import warp as wp
 
-from kernels.stats import SegmentStats, segment_stats, segment_stats_device, segment_stats_launch
+from exanav.kernels.stats import (
+    SegmentStats,
+    segment_stats,
+    segment_stats_device,
+    segment_stats_launch,
+)
 from tests.kernel_refs import TOL, hsv_reference, natural_images, wrap_deg
 
 
@@ -129,7 +134,7 @@ def test_device_variant_and_out_of_range_labels_ignored(device, rng):
 
 @pytest.mark.parametrize("chunk", [1, 3, 8, 1000])
 def test_results_do_not_depend_on_the_row_chunk(device, rng, monkeypatch, chunk):
-    import kernels.stats as stats_module
+    import exanav.kernels.stats as stats_module
 
     rgb = rng.integers(0, 256, (23, 41, 3), dtype=np.uint8)
     labels = (_grid_labels((23, 41), 5) + rng.integers(0, 2, (23, 41))).astype(np.int32)

@@ -3,13 +3,13 @@ import math
 import numpy as np
 import pytest
 
-from maps.landmarks import Segment
-from pipeline.landmarks import features
-from pipeline.landmarks.histogram import vote
-from pipeline.landmarks.replay import ReplayConfig, Replayer, correct_heading, predict
-from pipeline.landmarks.teach import SegmentTracker, Teacher
-from pipeline.navigator import Navigator
-from robot.types import Pose2D
+from exanav.maps.landmarks import Segment
+from exanav.pipeline.landmarks import features
+from exanav.pipeline.landmarks.histogram import vote
+from exanav.pipeline.landmarks.replay import ReplayConfig, Replayer, correct_heading, predict
+from exanav.pipeline.landmarks.teach import SegmentTracker, Teacher
+from exanav.pipeline.navigator import Navigator
+from exanav.robot.types import Pose2D
 from tests._landmarks_synth import panorama, view
 
 FOCAL_PX = 160.0 / math.tan(math.radians(30.0))  # 320 px wide, 60 deg field of view
@@ -254,7 +254,7 @@ def test_replay_never_steers_on_noise_and_stops_after_timeout(scene):
 
 def test_replay_turns_by_alpha_first():
     seg = Segment.empty(math.pi / 2, 1.0, 32)
-    from maps.landmarks import Route
+    from exanav.maps.landmarks import Route
 
     rep = Replayer(Route([seg], scheme="orb"), features.create("orb", 50), clock=lambda: 0.0)
     frame = np.zeros((240, 320, 3), np.uint8)
@@ -267,7 +267,7 @@ def test_replay_turns_by_alpha_first():
 
 
 def test_overlay_draws_figure_5_2(scene):
-    from pipeline.landmarks.overlay import draw_overlay
+    from exanav.pipeline.landmarks.overlay import draw_overlay
 
     route, _ = _teach_straight(scene, 0.3)
     ext = features.create("orb", 300)
@@ -285,7 +285,7 @@ def test_overlay_draws_figure_5_2(scene):
 
 
 def test_loops_start_with_the_closing_turn():
-    from maps.landmarks import Route
+    from exanav.maps.landmarks import Route
 
     segs = [Segment.empty(a, 0.2, 32) for a in (0.0, math.pi / 2, math.pi / 2, math.pi / 2)]
     rep = Replayer(
@@ -317,8 +317,8 @@ def test_loops_start_with_the_closing_turn():
 
 # ------------------------------------------------- a short experiment in the simulator
 def test_short_simulated_teach_and_replay_beats_odometry_only():
-    pytest.importorskip("robot.sim.simulation")
-    from pipeline.experiments.landmarks import Scenario, run_scenario
+    pytest.importorskip("exanav.robot.sim.simulation")
+    from exanav.pipeline.experiments.landmarks import Scenario, run_scenario
 
     scenario = Scenario(
         "square",
@@ -335,8 +335,8 @@ def test_short_simulated_teach_and_replay_beats_odometry_only():
 
 
 def test_visual_distance_inverts_the_row_interpolation():
-    from pipeline.landmarks.features import Features
-    from pipeline.landmarks.replay import estimate_distance
+    from exanav.pipeline.landmarks.features import Features
+    from exanav.pipeline.landmarks.replay import estimate_distance
 
     n = 8
     rng = np.random.default_rng(3)
@@ -360,9 +360,9 @@ def test_visual_distance_inverts_the_row_interpolation():
 
 
 def test_simulated_teaching_is_deterministic():
-    pytest.importorskip("robot.sim.simulation")
-    from pipeline.experiments.landmarks import default_extractor, teach_route
-    from robot.sim import Simulation
+    pytest.importorskip("exanav.robot.sim.simulation")
+    from exanav.pipeline.experiments.landmarks import default_extractor, teach_route
+    from exanav.robot.sim import Simulation
 
     routes = []
     for _ in range(2):
@@ -374,11 +374,11 @@ def test_simulated_teaching_is_deterministic():
 
 
 def test_scripted_operator_teaches_turn_move_in_the_loop():
-    pytest.importorskip("robot.sim.simulation")
-    from pipeline.experiments.landmarks import default_extractor
-    from pipeline.landmarks.operator import ScriptedOperator
-    from pipeline.runner import run
-    from robot.sim import Simulation
+    pytest.importorskip("exanav.robot.sim.simulation")
+    from exanav.pipeline.experiments.landmarks import default_extractor
+    from exanav.pipeline.landmarks.operator import ScriptedOperator
+    from exanav.pipeline.runner import run
+    from exanav.robot.sim import Simulation
 
     sim = Simulation("square", seed=5, device="cpu")
     ends: list = []
@@ -401,8 +401,8 @@ def test_scripted_operator_teaches_turn_move_in_the_loop():
 # ------------------------------------------------------- the shared heading estimator
 def test_replayer_votes_come_from_the_shared_estimator(scene, monkeypatch):
     """The replayer's correspondences are heading_votes' (no ratio test of its own)."""
-    from pipeline.landmarks import replay as replay_module
-    from pipeline.landmarks.matching import PRODUCT_VOTES, THESIS_VOTES, heading_votes, knn2
+    from exanav.pipeline.landmarks import replay as replay_module
+    from exanav.pipeline.landmarks.matching import PRODUCT_VOTES, THESIS_VOTES, heading_votes, knn2
 
     route, _ = _teach_straight(scene, 0.4)
     seg = route.segments[0]
@@ -446,8 +446,8 @@ def test_replayer_votes_come_from_the_shared_estimator(scene, monkeypatch):
 def test_replay_cli_estimator_options_build_the_eval_features_estimators():
     import argparse
 
-    from pipeline.cli.replay import replay_votes
-    from pipeline.landmarks.matching import PRODUCT_VOTES, THESIS_VOTES
+    from exanav.pipeline.cli.replay import replay_votes
+    from exanav.pipeline.landmarks.matching import PRODUCT_VOTES, THESIS_VOTES
 
     def ns(**kw):
         base = {"protocol": "grief", "voting": "weighted", "knn": 4, "match_weight": 4.0}
@@ -460,7 +460,7 @@ def test_replay_cli_estimator_options_build_the_eval_features_estimators():
 
 def test_product_votes_lock_on_the_route_and_not_on_unrelated_views(scene):
     """Candidates' floor: without min_confidence, unrelated views would lock (peak > second + 2)."""
-    from pipeline.landmarks.matching import THESIS_VOTES
+    from exanav.pipeline.landmarks.matching import THESIS_VOTES
 
     route, _ = _teach_straight(scene, 0.4)
     seg, cfg = route.segments[0], ReplayConfig()

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from pipeline.landmarks.uncertainty import estimate_h_o, iterate, limits, monte_carlo
+from exanav.pipeline.landmarks.uncertainty import estimate_h_o, iterate, limits, monte_carlo
 
 
 def test_limits_equation_5_3_and_figure_5_3_values():

@@ -16,11 +16,11 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.navigator import NavigatorOutput
-from pipeline.runner import StepRecord, run
-from pipeline.view import LiveView, RateLimiter, TeleopChannel, ViewConfig, status_fields
-from pipeline.view.status import NA
-from robot.types import Command, Pose2D
+from exanav.pipeline.navigator import NavigatorOutput
+from exanav.pipeline.runner import StepRecord, run
+from exanav.pipeline.view import LiveView, RateLimiter, TeleopChannel, ViewConfig, status_fields
+from exanav.pipeline.view.status import NA
+from exanav.robot.types import Command, Pose2D
 
 ACTIONS = ("forward", "left", "right", "stop", "quit")
 
@@ -400,7 +400,7 @@ class DrivenTeacher:
 
 
 def test_page_commands_reach_the_plant_through_the_keyboard_teleop(clock: FakeClock) -> None:
-    from pipeline.cli.teach import TEACH_ACTIONS, KeyboardTeleop
+    from exanav.pipeline.cli.teach import TEACH_ACTIONS, KeyboardTeleop
 
     v = LiveView(port=0, teleop=TEACH_ACTIONS, clock=clock)
     plant, teacher = RecordingPlant(), DrivenTeacher()
@@ -425,7 +425,7 @@ def test_page_commands_reach_the_plant_through_the_keyboard_teleop(clock: FakeCl
 
 # the command line ---------------------------------------------------------------------
 def test_cli_view_host_without_view_is_a_one_line_error(capsys, tmp_path) -> None:
-    from pipeline.cli import main
+    from exanav.pipeline.cli import main
 
     rc = main(["teach", "--sim", "plaza", "--auto", "--map", "m", "--maps-dir",
                str(tmp_path), "--view-host", "0.0.0.0"])
@@ -435,7 +435,7 @@ def test_cli_view_host_without_view_is_a_one_line_error(capsys, tmp_path) -> Non
 
 
 def test_cli_view_on_a_taken_port_is_a_one_line_error(capsys) -> None:
-    from pipeline.cli import main
+    from exanav.pipeline.cli import main
 
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
@@ -449,7 +449,7 @@ def test_cli_view_on_a_taken_port_is_a_one_line_error(capsys) -> None:
 
 
 def test_cli_follow_view_needs_a_closed_loop(capsys, tmp_path) -> None:
-    from pipeline.cli import main
+    from exanav.pipeline.cli import main
 
     rc = main(["follow", "--images", str(tmp_path), "--view"])
     err = capsys.readouterr().err
@@ -457,7 +457,7 @@ def test_cli_follow_view_needs_a_closed_loop(capsys, tmp_path) -> None:
 
 
 def test_hybrid_teleop_takes_the_page_actions_too() -> None:
-    from pipeline.cli.teach_hybrid import HYBRID_ACTIONS, HybridKeyboardTeleop
+    from exanav.pipeline.cli.teach_hybrid import HYBRID_ACTIONS, HybridKeyboardTeleop
 
     class HybridTeacher:
         def __init__(self) -> None:
@@ -495,7 +495,7 @@ def test_cli_teach_is_driven_from_the_view_without_a_terminal(tmp_path) -> None:
     import time
 
     proc = subprocess.Popen(
-        [sys.executable, "-m", "pipeline", "teach", "--sim", "plaza", "--map", "web",
+        [sys.executable, "-m", "exanav.pipeline", "teach", "--sim", "plaza", "--map", "web",
          "--maps-dir", str(tmp_path), "--view", "0", "--scheme", "orb", "--period", "0.1"],
         stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -546,7 +546,7 @@ def test_runs_of_one_command_share_a_view(clock: FakeClock) -> None:
 
 
 def test_request_logs_leave_the_token_out(view: LiveView, caplog: pytest.LogCaptureFixture) -> None:
-    with caplog.at_level("DEBUG", logger="pipeline.view.server"):
+    with caplog.at_level("DEBUG", logger="exanav.pipeline.view.server"):
         assert request(view, "GET", "/status.json")[0] == 200
         assert request(view, "GET", "/nowhere")[0] == 404
     assert "/status.json" in caplog.text and "/nowhere" in caplog.text

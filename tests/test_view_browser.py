@@ -1,8 +1,8 @@
 """The live view in a real headless browser: Debian's chromium driven by selenium.
 
 A keyboard teach runs in the simulator in a thread, as ``exanav teach --sim plaza
---view 0`` runs it (the chapter-5 :class:`~pipeline.landmarks.teach.Teacher`, the
-:class:`~pipeline.cli.teach.KeyboardTeleop` with the view as its action source, paced
+--view 0`` runs it (the chapter-5 :class:`~exanav.pipeline.landmarks.teach.Teacher`, the
+:class:`~exanav.pipeline.cli.teach.KeyboardTeleop` with the view as its action source, paced
 to real time); the browser opens the printed URL and the test checks that the page
 loads, the image updates, the status shows, ArrowUp reaches the plant as a forward
 command, releasing it stops, a page that goes away stops a held motion, and ``q``
@@ -18,9 +18,9 @@ from typing import Any
 
 import pytest
 
-from pipeline.landmarks.teach import TeachConfig
-from pipeline.runner import run
-from robot.types import Command
+from exanav.pipeline.landmarks.teach import TeachConfig
+from exanav.pipeline.runner import run
+from exanav.robot.types import Command
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 CHROMEDRIVER = shutil.which("chromedriver")
@@ -80,11 +80,11 @@ def browser():
 @pytest.fixture
 def teach_run():
     """A simulated keyboard teach with the live view, running in a thread."""
-    from pipeline.cli.teach import TEACH_ACTIONS, KeyboardTeleop
-    from pipeline.landmarks.features import create
-    from pipeline.landmarks.teach import Teacher
-    from pipeline.view import LiveView
-    from robot.sim import Simulation
+    from exanav.pipeline.cli.teach import TEACH_ACTIONS, KeyboardTeleop
+    from exanav.pipeline.landmarks.features import create
+    from exanav.pipeline.landmarks.teach import Teacher
+    from exanav.pipeline.view import LiveView
+    from exanav.robot.sim import Simulation
 
     plant = CommandLog(Simulation.at_offset("plaza", 0.0, seed=0, device="cpu"))
     teacher = Teacher(create("orb", 300), TeachConfig(), name="browser")

@@ -19,7 +19,7 @@ import pkgutil
 import sys
 from importlib import metadata
 
-from pipeline.cli.common import ArgumentParser, UsageError
+from exanav.pipeline.cli.common import ArgumentParser, UsageError
 
 __all__ = ["build_parser", "main", "version"]
 
@@ -76,7 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _link_message(exc: Exception, args: argparse.Namespace) -> str:
     """One line for an error of the robot link, naming the URL and what to check."""
-    from robot.errors import NoResponseError, RobotReportedError
+    from exanav.robot.errors import NoResponseError, RobotReportedError
 
     url = getattr(args, "robot", None) or "the given URL"
     if isinstance(exc, RobotReportedError):
@@ -94,8 +94,8 @@ def _one_line(exc: BaseException) -> str:
 
 def _run(args: argparse.Namespace) -> int:
     """Run the parsed command; map every error to one line and an exit status."""
-    from pipeline.progress import Reporter, reporting
-    from robot.errors import ExaBotError
+    from exanav.pipeline.progress import Reporter, reporting
+    from exanav.robot.errors import ExaBotError
 
     where = f"exanav {args.command}"
     reporter = Reporter(sys.stderr, mode="off" if args.quiet else "auto")
@@ -109,7 +109,7 @@ def _run(args: argparse.Namespace) -> int:
         print(f"{where}: error: {_link_message(exc, args)}", file=sys.stderr)
         return 2
     except (UsageError, ValueError, ImportError, OSError) as exc:
-        # ValueError covers every layer's input errors (maps.io.MapFormatError, the
+        # ValueError covers every layer's input errors (exanav.maps.io.MapFormatError, the
         # experiments' ConfigError, the library's argument checks)
         print(f"{where}: error: {_one_line(exc)}", file=sys.stderr)
         return 2

@@ -12,7 +12,7 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
-from pipeline.cli.common import UsageError
+from exanav.pipeline.cli.common import UsageError
 
 __all__ = ["MAX_IMAGE_PIXELS", "MAX_IMAGE_SIDE", "MIN_IMAGE_SIDE", "check_image_file",
            "image_size"]

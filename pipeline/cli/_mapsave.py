@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pipeline.cli.common import UsageError
+from exanav.pipeline.cli.common import UsageError
 
 __all__ = [
     "FALLBACK_DIR_NAME",
@@ -117,7 +117,7 @@ def check_target(store: Any, name: str, *, overwrite: bool, completing: bool = F
 
     Parameters
     ----------
-    store : maps.store.MapStore
+    store : exanav.maps.store.MapStore
     name : str
         The ``--map`` name.
     overwrite : bool
@@ -171,7 +171,7 @@ def save_map(store: Any, name: str, save: Callable[[Any, str], Path], *, what: s
 
     Parameters
     ----------
-    store : maps.store.MapStore
+    store : exanav.maps.store.MapStore
     name : str
     save : callable
         ``save(store, name) -> Path`` writes the map (``MapStore.save`` or

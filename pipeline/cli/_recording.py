@@ -1,8 +1,8 @@
 """Command-line options for recordings: ``--record FILE``, ``--from-recording``, ``--topic``.
 
-:mod:`pipeline.cli.plants` adds these to every mode that drives a plant, and builds the
+:mod:`exanav.pipeline.cli.plants` adds these to every mode that drives a plant, and builds the
 recorder sink (:func:`recorder_sinks`) and the player (:func:`open_recording_plant`)
-from them; ``exanav record`` (:mod:`pipeline.cli.record`) uses the same pieces. The
+from them; ``exanav record`` (:mod:`exanav.pipeline.cli.record`) uses the same pieces. The
 formats are described in docs/RECORDING.md.
 """
 
@@ -58,8 +58,8 @@ def add_from_recording_argument(group: Any) -> None:
 
 
 def topics(args: argparse.Namespace) -> Any:
-    """Return the :class:`~pipeline.recording.Topics` of ``--topic`` (checked)."""
-    from pipeline.recording import Topics
+    """Return the :class:`~exanav.pipeline.recording.Topics` of ``--topic`` (checked)."""
+    from exanav.pipeline.recording import Topics
 
     return Topics().with_overrides(list(getattr(args, "topic", None) or []))
 
@@ -69,7 +69,7 @@ def recorder_sinks(args: argparse.Namespace) -> list:
     path = getattr(args, "record", None)
     if path is None:
         return []
-    from pipeline.recording import McapRecorder
+    from exanav.pipeline.recording import McapRecorder
 
     if path.suffix.lower() != ".mcap":
         raise ValueError(f"--record {path}: the file name must end in .mcap (e.g. run.mcap)")
@@ -78,8 +78,8 @@ def recorder_sinks(args: argparse.Namespace) -> list:
 
 
 def open_recording_plant(args: argparse.Namespace) -> Any:
-    """Return the :class:`~pipeline.recording.RecordingPlant` of ``--from-recording``."""
-    from pipeline.recording import RecordingPlant
+    """Return the :class:`~exanav.pipeline.recording.RecordingPlant` of ``--from-recording``."""
+    from exanav.pipeline.recording import RecordingPlant
 
     if getattr(args, "robot", None) is not None:
         raise ValueError("--from-recording plays a recording open loop and drives no robot; "
@@ -94,7 +94,7 @@ def until_recording_ends(
 
     For any other plant ``stop_when`` is returned as it is.
     """
-    from pipeline.recording import RecordingPlant
+    from exanav.pipeline.recording import RecordingPlant
 
     if not isinstance(plant, RecordingPlant):
         return stop_when

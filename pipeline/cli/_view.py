@@ -1,10 +1,10 @@
 """Command-line options of the live web view: ``--view [PORT]`` and ``--view-host HOST``.
 
-:mod:`pipeline.cli.plants` adds them to every mode that drives a plant, and ``exanav
-follow`` to its closed loop; :func:`open_view` makes the :class:`pipeline.view.LiveView`
+:mod:`exanav.pipeline.cli.plants` adds them to every mode that drives a plant, and ``exanav
+follow`` to its closed loop; :func:`open_view` makes the :class:`exanav.pipeline.view.LiveView`
 sink they ask for and prints its address, token included, on the terminal. In ``exanav
 teach`` the page's teleop reaches the teacher through the same action queue as the
-terminal keys (:class:`pipeline.cli.teach.KeyboardTeleop`'s ``extra`` source).
+terminal keys (:class:`exanav.pipeline.cli.teach.KeyboardTeleop`'s ``extra`` source).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import sys
 from collections.abc import Callable, Iterable
 from typing import Any
 
-from pipeline.cli.common import UsageError, name_text, port
+from exanav.pipeline.cli.common import UsageError, name_text, port
 
 __all__ = [
     "LOOPBACK",
@@ -31,7 +31,7 @@ LOOPBACK = "127.0.0.1"
 
 def add_view_arguments(parser: argparse.ArgumentParser) -> None:
     """Add ``--view [PORT]`` and ``--view-host HOST``."""
-    from pipeline.view import DEFAULT_PORT
+    from exanav.pipeline.view import DEFAULT_PORT
 
     parser.add_argument(
         "--view", nargs="?", type=port, const=DEFAULT_PORT, default=None, metavar="PORT",
@@ -53,7 +53,7 @@ def open_view(
     plant: Any = None,
     teleop: Iterable[str] = (),
 ) -> Any:
-    """Return the :class:`~pipeline.view.LiveView` of ``--view``, or None without it.
+    """Return the :class:`~exanav.pipeline.view.LiveView` of ``--view``, or None without it.
 
     The view listens before this returns, and its URL is printed on stderr. Pass it
     among the run's sinks (the run closes it).
@@ -83,7 +83,7 @@ def open_view(
             raise UsageError(f"--view-host {host} sets where the --view page listens; "
                              "add --view [PORT]")
         return None
-    from pipeline.view import LiveView
+    from exanav.pipeline.view import LiveView
 
     host = host or LOOPBACK
     try:
@@ -110,7 +110,7 @@ def teleop_inputs(
 ) -> tuple[Any, int | None]:
     """Return the inputs of a keyboard teach: the ``--view`` sink and the terminal.
 
-    Returns ``(view, fd)``: the :class:`~pipeline.view.LiveView` taking ``actions`` from
+    Returns ``(view, fd)``: the :class:`~exanav.pipeline.view.LiveView` taking ``actions`` from
     its page (None without ``--view``) and stdin's descriptor (None when stdin is not a
     terminal: the page alone drives).
     """
@@ -122,11 +122,11 @@ def teleop_inputs(
 def path_overlay(navigator: Any) -> Callable[[Any], Any]:
     """Return ``draw(record)``: the path follower's figure 4.5 of the step, for the view.
 
-    ``navigator`` is a :class:`~pipeline.path_following.navigator.PathNavigator`; a step
+    ``navigator`` is a :class:`~exanav.pipeline.path_following.navigator.PathNavigator`; a step
     on which its follower did not run (a scan, a stale cycle) shows the frame under the
     status banner instead.
     """
-    from pipeline.view import banner_overlay
+    from exanav.pipeline.view import banner_overlay
 
     def draw(record: Any) -> Any:
         result = navigator.last_result

@@ -221,7 +221,7 @@ def add_device_argument(parser: argparse.ArgumentParser) -> None:
 
 
 #: ``--method`` choices and their help: the presets of
-#: :data:`pipeline.path_following.config.METHODS` (a test keeps the two equal; importing the
+#: :data:`exanav.pipeline.path_following.config.METHODS` (a test keeps the two equal; importing the
 #: follower here would load Warp for every ``--help``).
 METHOD_HELP = {
     "thesis": "thesis: chapter 4 as written",
@@ -265,12 +265,12 @@ def print_json(obj: Any, stream: TextIO | None = None) -> None:
 def progress(
     items: Iterable[T], total: int | None = None, label: str = "", stream: TextIO | None = None
 ) -> Iterator[T]:
-    """Yield ``items`` while showing how many are done (:mod:`pipeline.progress`).
+    """Yield ``items`` while showing how many are done (:mod:`exanav.pipeline.progress`).
 
     A bar with ETA on a terminal, a plain line every 10 % or 10 s otherwise; on the
     command line's reporter (stderr; ``-q``: nothing) unless ``stream`` is given.
     """
-    from pipeline.progress import Reporter, task
+    from exanav.pipeline.progress import Reporter, task
 
     unit = "items" if total else ""
     work = (Reporter(stream).open(label, total or None, unit) if stream is not None

@@ -21,9 +21,9 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from pipeline.cli._imagefiles import check_image_file
-from pipeline.cli._view import add_view_arguments, open_view
-from pipeline.cli.common import (
+from exanav.pipeline.cli._imagefiles import check_image_file
+from exanav.pipeline.cli._view import add_view_arguments, open_view
+from exanav.pipeline.cli.common import (
     add_device_argument,
     add_seed_argument,
     input_file,
@@ -33,8 +33,8 @@ from pipeline.cli.common import (
 )
 
 if TYPE_CHECKING:
-    from pipeline.demo.session import DemoSettings
-    from pipeline.view import LiveView
+    from exanav.pipeline.demo.session import DemoSettings
+    from exanav.pipeline.view import LiveView
 
 __all__ = ["register"]
 
@@ -71,7 +71,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _load_image(path: Path | None) -> tuple[np.ndarray, str]:
     if path is None:
-        ref = resources.files("pipeline.data") / "demo_gravel_path.png"
+        ref = resources.files("exanav.pipeline.data") / "demo_gravel_path.png"
         data = np.frombuffer(ref.read_bytes(), np.uint8)
         name = "bundled demo_gravel_path.png"
     else:
@@ -99,8 +99,8 @@ def _command(args: argparse.Namespace, device: str) -> str:
 
 
 def _main(args: argparse.Namespace) -> int:
-    import kernels
-    from pipeline.demo.session import DemoSettings, check_route
+    from exanav import kernels
+    from exanav.pipeline.demo.session import DemoSettings, check_route
 
     settings = DemoSettings(world=args.world, route=args.route, loops=args.loops,
                             seed=args.seed, edge_end=args.edge_end)
@@ -121,15 +121,15 @@ def _run(args: argparse.Namespace, settings: DemoSettings, image: np.ndarray, im
     """Teach, replay, time the kernels and write the report; return the exit status."""
     import warp as wp
 
-    from pipeline.demo.kernel_table import kernel_table, time_kernels
-    from pipeline.demo.report import (
+    from exanav.pipeline.demo.kernel_table import kernel_table, time_kernels
+    from exanav.pipeline.demo.report import (
         device_description,
         report_markdown,
         save_map,
         write_pictures,
         write_report,
     )
-    from pipeline.demo.session import replay_phase, teach_phase
+    from exanav.pipeline.demo.session import replay_phase, teach_phase
 
     words = device_description(device)
     t0 = time.perf_counter()

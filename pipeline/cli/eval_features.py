@@ -8,7 +8,7 @@
 [--json] [--report DIR]``
 
 The defaults score the replayer's heading estimator
-(:data:`pipeline.landmarks.matching.PRODUCT_VOTES`: GRIEF's mutual matches weighted 4
+(:data:`exanav.pipeline.landmarks.matching.PRODUCT_VOTES`: GRIEF's mutual matches weighted 4
 plus every feature's 4 nearest descriptors both ways); ``--protocol thesis --voting
 matches`` is the thesis's rule. Several values of ``--knn`` / ``--match-weight`` form a
 grid (``--cv``: the grid that chose the defaults): the candidate is chosen
@@ -26,7 +26,7 @@ import os
 from collections.abc import Sequence
 from typing import Any
 
-from pipeline.cli.common import (
+from exanav.pipeline.cli.common import (
     add_device_argument,
     add_seed_argument,
     float_in,
@@ -106,7 +106,7 @@ def run_eval(
     report : path or None
         Write CSV, PNG and ``summary.md`` there.
     protocol : {"grief", "thesis"}
-        Matching preset (see :data:`pipeline.evaluation.study.PROTOCOLS`); ``"grief"``
+        Matching preset (see :data:`exanav.pipeline.evaluation.study.PROTOCOLS`); ``"grief"``
         (mutual matches, rows within 100 px) is the replayer's.
     margin : int or None
         ``e`` of histogram voting; None: no failure outcome (GRIEF).
@@ -120,7 +120,7 @@ def run_eval(
     grey : {"decoder", "bgr2gray"}
         Grey from the image decoder, or OpenCV's BGR->grey of the colour image.
     voting : {"weighted", "matches", "knn"}
-        Histogram votes (:mod:`pipeline.evaluation.voting`): the protocol's matches
+        Histogram votes (:mod:`exanav.pipeline.evaluation.voting`): the protocol's matches
         weighted ``match_weight`` plus every feature's ``knn`` nearest descriptors both
         ways (``"weighted"``, the replayer's), the matches only (thesis, GRIEF), or the
         candidates only.
@@ -137,17 +137,17 @@ def run_eval(
 
     Returns
     -------
-    result : pipeline.evaluation.study.StudyResult
+    result : exanav.pipeline.evaluation.study.StudyResult
     json : dict
         ``{"dataset", "config", "results": [...], "wall_s"}`` plus ``"report"`` (the
         written files) when ``report`` is given. Each result has ``features``, ``method``,
         ``n_features``, ``pairs``, ``correct``, ``incorrect``, ``failure`` (fractions at
         35 px), ``error_rate_20px``, ``error_rate_35px``, ``extract_ms`` and more; with
         a grid also ``estimator`` (the candidate chosen on all places) and ``lopo``
-        (:meth:`pipeline.evaluation.study.StudyResult.summary`).
+        (:meth:`exanav.pipeline.evaluation.study.StudyResult.summary`).
     """
-    from pipeline.evaluation.datasets import load_dataset
-    from pipeline.evaluation.study import PROTOCOLS, StudyConfig, run_study
+    from exanav.pipeline.evaluation.datasets import load_dataset
+    from exanav.pipeline.evaluation.study import PROTOCOLS, StudyConfig, run_study
 
     if method not in _METHODS:
         raise ValueError(f"method={method!r} is unknown; use histogram, epipolar or both")
@@ -195,7 +195,7 @@ def run_eval(
     out = result.to_json()
     out["config"]["protocol"] = protocol
     if report is not None:
-        from pipeline.evaluation.report import write_report
+        from exanav.pipeline.evaluation.report import write_report
 
         paths = write_report(result, report)
         out["report"] = {k: str(v) for k, v in paths.items()}
@@ -204,7 +204,7 @@ def run_eval(
 
 def _check_images(data: Any) -> None:
     """Refuse, before the study allocates anything, images outside the size limits."""
-    from pipeline.cli._imagefiles import check_image_file
+    from exanav.pipeline.cli._imagefiles import check_image_file
 
     for place in data.images:
         for ref in place:
@@ -400,7 +400,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from pipeline.evaluation.voting import CV_KNN, CV_MATCH_WEIGHTS
+    from exanav.pipeline.evaluation.voting import CV_KNN, CV_MATCH_WEIGHTS
 
     result, out = run_eval(
         args.dataset,
@@ -431,7 +431,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(out)
         return 0
-    from pipeline.evaluation.report import SURF_NOTE, format_summary_table
+    from exanav.pipeline.evaluation.report import SURF_NOTE, format_summary_table
 
     print(format_summary_table(result))
     print(SURF_NOTE)

@@ -25,7 +25,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from pipeline.cli.common import (
+from exanav.pipeline.cli.common import (
     add_device_argument,
     add_follower_arguments,
     input_dir,
@@ -86,7 +86,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _check_images(dataset: Path) -> None:
     """Refuse, before the follower allocates anything, images outside the size limits."""
-    from pipeline.cli._imagefiles import check_image_file
+    from exanav.pipeline.cli._imagefiles import check_image_file
 
     for sub in ("images", "masks", "unlabelled"):
         folder = dataset / sub
@@ -97,9 +97,9 @@ def _check_images(dataset: Path) -> None:
 
 
 def _main(args: argparse.Namespace) -> int:
-    from pipeline.path_following import PathFollower
-    from pipeline.path_following.config import method_config
-    from pipeline.path_following.evaluate import evaluate_dataset
+    from exanav.pipeline.path_following import PathFollower
+    from exanav.pipeline.path_following.config import method_config
+    from exanav.pipeline.path_following.evaluate import evaluate_dataset
 
     if not args.dataset.is_dir():
         raise FileNotFoundError(f"DATASET {args.dataset}: no such folder")
@@ -125,7 +125,7 @@ def _parse_candidate(text: str, method: str):
     """Parse ``--candidate NAME=JSON`` (one-line ValueError naming the option)."""
     import json
 
-    from pipeline.path_following.evaluate import Candidate
+    from exanav.pipeline.path_following.evaluate import Candidate
 
     where = f"--candidate {text!r}"
     name, sep, body = text.partition("=")
@@ -139,7 +139,7 @@ def _parse_candidate(text: str, method: str):
 
 
 def _main_cv(args: argparse.Namespace) -> int:
-    from pipeline.path_following.evaluate import (
+    from exanav.pipeline.path_following.evaluate import (
         cross_validate_paths,
         default_candidates,
         read_candidates,

@@ -5,14 +5,19 @@ from __future__ import annotations
 import argparse
 import json
 
-from pipeline.cli.common import UsageError, add_device_argument, add_seed_argument, print_json
+from exanav.pipeline.cli.common import (
+    UsageError,
+    add_device_argument,
+    add_seed_argument,
+    print_json,
+)
 
 __all__ = ["register"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``experiment`` subcommand."""
-    from pipeline.experiments import registry
+    from exanav.pipeline.experiments import registry
 
     experiments = registry()
     names = ", ".join(sorted(experiments)) or "(none yet)"
@@ -39,7 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from pipeline.experiments.params import parse_options
+    from exanav.pipeline.experiments.params import parse_options
 
     experiments = args._experiments
     exp = experiments.get(args.name)

@@ -2,7 +2,7 @@
 
 The path follower drives the naturally delimited path ahead by itself and stops where
 it opens into an open area (the path region, seen on the ground, gets wider than 1.6
-times the path's own width: :mod:`pipeline.hybrid.explore`). The edge and its odometric
+times the path's own width: :mod:`exanav.pipeline.hybrid.explore`). The edge and its odometric
 length are written as a topological map whose open areas are not taught yet; teach them
 with ``exanav teach --hybrid --map NAME`` (the edges' lengths are kept, so the operator
 teaches only the open areas).
@@ -27,9 +27,9 @@ import math
 import sys
 from typing import Any
 
-from pipeline.cli._mapsave import add_overwrite_argument, check_target, save_map
-from pipeline.cli._view import add_view_arguments, path_overlay, view_sinks
-from pipeline.cli.common import (
+from exanav.pipeline.cli._mapsave import add_overwrite_argument, check_target, save_map
+from exanav.pipeline.cli._view import add_view_arguments, path_overlay, view_sinks
+from exanav.pipeline.cli.common import (
     METHOD_HELP,
     UsageError,
     add_device_argument,
@@ -37,8 +37,8 @@ from pipeline.cli.common import (
     positive_float,
     print_json,
 )
-from pipeline.cli.maps import add_maps_dir_argument
-from pipeline.cli.plants import add_plant_arguments, open_plant, rate_hz, run_and_close
+from exanav.pipeline.cli.maps import add_maps_dir_argument
+from exanav.pipeline.cli.plants import add_plant_arguments, open_plant, rate_hz, run_and_close
 
 __all__ = ["register"]
 
@@ -88,7 +88,7 @@ def _start(args: argparse.Namespace) -> dict:
     if not args.sim:
         raise UsageError("--pose puts the simulated robot down; use it with --sim WORLD")
     x, y, theta = args.pose
-    from robot.types import Pose2D
+    from exanav.robot.types import Pose2D
 
     return {"start": Pose2D(x, y, math.radians(theta))}
 
@@ -120,12 +120,12 @@ def _base_map(store: Any, args: argparse.Namespace) -> Any:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from maps.names import check_name
-    from maps.store import MapStore
-    from pipeline.cli._recording import recorder_sinks
-    from pipeline.hybrid.explore import Explorer
-    from pipeline.path_following.navigator import make_path_navigator
-    from pipeline.sinks import ProgressSink
+    from exanav.maps.names import check_name
+    from exanav.maps.store import MapStore
+    from exanav.pipeline.cli._recording import recorder_sinks
+    from exanav.pipeline.hybrid.explore import Explorer
+    from exanav.pipeline.path_following.navigator import make_path_navigator
+    from exanav.pipeline.sinks import ProgressSink
 
     store = MapStore(args.maps_dir)
     base = _base_map(store, args)

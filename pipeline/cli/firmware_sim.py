@@ -1,7 +1,7 @@
 """``exanav firmware-sim [--pty | --udp HOST:PORT | --socket PORT]``: an emulated ExaBot board.
 
-Runs :class:`robot.firmware.FirmwareEmulator` in real time behind a transport so the
-driver (``robot.exabot.ExaBot.open(url)``) or any implementation of ``robot/PROTOCOL.md``
+Runs :class:`exanav.robot.firmware.FirmwareEmulator` in real time behind a transport so the
+driver (``exanav.robot.exabot.ExaBot.open(url)``) or any implementation of ``robot/PROTOCOL.md``
 can be tried without the robot. The first stdout line is where to connect: the pty path
 with ``--pty`` (the default), ``udp://HOST:PORT`` with ``--udp``, ``socket://HOST:PORT``
 with ``--socket``. When it ends (``--duration`` or Ctrl-C) it prints one JSON line with
@@ -22,7 +22,7 @@ import time
 import tty
 from pathlib import Path
 
-from pipeline.cli.common import (
+from exanav.pipeline.cli.common import (
     UsageError,
     float_in,
     int_in,
@@ -83,9 +83,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from robot.firmware import FirmwareEmulator, FirmwareServer, SensorReadings
-    from robot.link import FdTransport, TcpServerTransport, UdpServerTransport, parse_host_port
-    from robot.signing import load_key
+    from exanav.robot.firmware import FirmwareEmulator, FirmwareServer, SensorReadings
+    from exanav.robot.link import (
+        FdTransport,
+        TcpServerTransport,
+        UdpServerTransport,
+        parse_host_port,
+    )
+    from exanav.robot.signing import load_key
 
     if args.udp is not None and args.key is None and not args.insecure:
         raise UsageError(

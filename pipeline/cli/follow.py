@@ -1,7 +1,7 @@
 """``exanav follow``: follow a path (thesis chapter 4) in frames, the simulator or on a robot.
 
 Every mode runs the path-following navigator
-(:class:`~pipeline.path_following.navigator.PathNavigator`, ``acquire="auto"``): the
+(:class:`~exanav.pipeline.path_following.navigator.PathNavigator`, ``acquire="auto"``): the
 segmentation follower, the control law of 4.8 on the look-ahead band with the robot
 profile's gains, and the acquisition scan when no path band is in view. For every
 frame it prints the command (v, w), the navigator's status (ok, acquiring, no_path,
@@ -15,7 +15,7 @@ read or processed is reported on stderr and skipped; the run goes on. Exit statu
 when every frame was processed, 1 when some were skipped, 2 when nothing could be read.
 
 ``--sim WORLD`` (campus, corridor, plaza, square) drives the simulated ExaBot in closed loop
-through :func:`pipeline.runner.run` at ``--rate`` Hz for ``--max-time`` seconds of
+through :func:`exanav.pipeline.runner.run` at ``--rate`` Hz for ``--max-time`` seconds of
 simulated time from the world's start pose; with ``--robot URL`` any frame source drives
 a real ExaBot the same way, in real time. ``--out DIR`` writes the run's
 ``trajectory.csv``, ``trajectory.png`` and ``summary.json``. Exit status 0, or 1 when the
@@ -40,15 +40,15 @@ from typing import TYPE_CHECKING, Any
 import cv2
 import numpy as np
 
-from maps.atomic import atomic_write_bytes
-from pipeline.cli._imagefiles import check_image_file
-from pipeline.cli._recording import (
+from exanav.maps.atomic import atomic_write_bytes
+from exanav.pipeline.cli._imagefiles import check_image_file
+from exanav.pipeline.cli._recording import (
     add_from_recording_argument,
     add_record_arguments,
     add_topic_argument,
 )
-from pipeline.cli._view import add_view_arguments, path_overlay, view_sinks
-from pipeline.cli.common import (
+from exanav.pipeline.cli._view import add_view_arguments, path_overlay, view_sinks
+from exanav.pipeline.cli.common import (
     add_device_argument,
     add_follower_arguments,
     add_seed_argument,
@@ -63,12 +63,12 @@ from pipeline.cli.common import (
     print_json,
     progress,
 )
-from pipeline.cli.plants import ROBOT_URL_HELP, add_robot_key_arguments
+from exanav.pipeline.cli.plants import ROBOT_URL_HELP, add_robot_key_arguments
 
 if TYPE_CHECKING:
-    from pipeline.navigator import NavigatorOutput
-    from pipeline.path_following import PathNavigator
-    from pipeline.runner import StepRecord
+    from exanav.pipeline.navigator import NavigatorOutput
+    from exanav.pipeline.path_following import PathNavigator
+    from exanav.pipeline.runner import StepRecord
 
 __all__ = ["IMAGE_SUFFIXES", "iter_frames", "register"]
 
@@ -224,7 +224,7 @@ def _write_png(folder: Path, stem: str, image: np.ndarray) -> None:
 
 def _record(name: str | int, out: NavigatorOutput) -> dict[str, Any]:
     """Return a frame's JSON record: the navigator's command and status, the follower's rest."""
-    from pipeline.path_following import STAGES
+    from exanav.pipeline.path_following import STAGES
 
     return {
         "frame": name,
@@ -309,7 +309,7 @@ def _check_args(args: argparse.Namespace) -> None:
 
 
 def _main(args: argparse.Namespace) -> int:
-    from pipeline.path_following import make_path_navigator
+    from exanav.pipeline.path_following import make_path_navigator
 
     _check_args(args)
     navigator = make_path_navigator(
@@ -323,9 +323,9 @@ def _main(args: argparse.Namespace) -> int:
 
 def _closed_loop(args: argparse.Namespace, navigator: PathNavigator) -> int:
     """Drive the simulator or a robot through the runner, the navigator in the loop."""
-    from pipeline.cli._recording import recorder_sinks, until_recording_ends
-    from pipeline.cli.plants import open_plant
-    from pipeline.runner import run
+    from exanav.pipeline.cli._recording import recorder_sinks, until_recording_ends
+    from exanav.pipeline.cli.plants import open_plant
+    from exanav.pipeline.runner import run
 
     plant = open_plant(args)
     sinks = [_Frames(navigator, args), *recorder_sinks(args),
@@ -362,7 +362,7 @@ def _closed_loop(args: argparse.Namespace, navigator: PathNavigator) -> int:
 
 def _frames(args: argparse.Namespace, navigator: PathNavigator) -> int:
     """Process frames without a robot (no odometry), one navigator step each."""
-    from pipeline.path_following import STAGES
+    from exanav.pipeline.path_following import STAGES
 
     frames, total = iter_frames(args)
     n_ok = n_bad = 0

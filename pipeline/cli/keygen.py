@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pipeline.cli.common import print_json
+from exanav.pipeline.cli.common import print_json
 
 __all__ = ["register"]
 
@@ -34,7 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from robot.signing import new_key, write_key
+    from exanav.robot.signing import new_key, write_key
 
     path = write_key(args.file, new_key(), overwrite=args.force)
     print_json({"key_file": str(path), "bytes": 32})

@@ -11,10 +11,10 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
-from pipeline.cli.common import maps_dir, print_json
+from exanav.pipeline.cli.common import maps_dir, print_json
 
 if TYPE_CHECKING:
-    from maps.store import HybridMapInfo, MapInfo
+    from exanav.maps.store import HybridMapInfo, MapInfo
 
 __all__ = ["add_maps_dir_argument", "register"]
 
@@ -50,7 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from maps.store import HybridMapInfo, MapStore
+    from exanav.maps.store import HybridMapInfo, MapStore
 
     store = MapStore(args.maps_dir)
     if getattr(args, "maps_action", None) == "show":

@@ -1,12 +1,12 @@
 """Plants from command-line arguments: ``--sim WORLD`` or a frame source with ``--robot URL``.
 
 Modes that drive a robot (``exanav teach``, ``exanav replay``) add these options with
-:func:`add_plant_arguments` and get a :class:`pipeline.runner.Plant` from
-:func:`open_plant`: the simulator (:class:`robot.sim.Simulation`) or a real robot
-(:class:`robot.plant.RobotPlant`: ``--camera INDEX``, ``--video FILE`` or ``--images
+:func:`add_plant_arguments` and get a :class:`exanav.pipeline.runner.Plant` from
+:func:`open_plant`: the simulator (:class:`exanav.robot.sim.Simulation`) or a real robot
+(:class:`exanav.robot.plant.RobotPlant`: ``--camera INDEX``, ``--video FILE`` or ``--images
 DIR`` for the frames, ``--robot URL`` for the ExaBot link), or a recording played open
-loop (``--from-recording FILE``: :class:`pipeline.recording.RecordingPlant`). ``--record
-FILE.mcap`` adds the MCAP recorder to a run's sinks (:mod:`pipeline.cli._recording`).
+loop (``--from-recording FILE``: :class:`exanav.pipeline.recording.RecordingPlant`). ``--record
+FILE.mcap`` adds the MCAP recorder to a run's sinks (:mod:`exanav.pipeline.cli._recording`).
 """
 
 from __future__ import annotations
@@ -16,21 +16,21 @@ import math
 from pathlib import Path
 from typing import Any
 
-from pipeline.cli._recording import (
+from exanav.pipeline.cli._recording import (
     add_from_recording_argument,
     add_record_arguments,
     add_topic_argument,
     open_recording_plant,
     until_recording_ends,
 )
-from pipeline.cli.common import (
+from exanav.pipeline.cli.common import (
     UsageError,
     add_seed_argument,
     float_in,
     name_text,
     nonnegative_int,
 )
-from pipeline.runner import Plant
+from exanav.pipeline.runner import Plant
 
 __all__ = [
     "ROBOT_URL_HELP",
@@ -75,7 +75,8 @@ def add_plant_arguments(parser: argparse.ArgumentParser, *, record: bool = True)
     add_topic_argument(parser)
 
 
-#: The link URLs :meth:`robot.exabot.ExaBot.open` takes (:func:`robot.link.open_transport`).
+#: The link URLs :meth:`exanav.robot.exabot.ExaBot.open` takes
+#(:func:`exanav.robot.link.open_transport`).
 ROBOT_URL_HELP = (
     "a serial device (/dev/ttyUSB0, /dev/ttyACM0, COM3, the pty firmware-sim --pty prints), "
     "udp://HOST:PORT (signed: needs --robot-key FILE, or --robot-insecure), "
@@ -114,21 +115,21 @@ def open_plant(args: argparse.Namespace, **sim_options: Any) -> Plant:
         From a parser with :func:`add_plant_arguments` (and ``--device``).
     **sim_options
         ``--sim`` only: ``start_right_m`` (start this far right of the world's start
-        [m]), ``start`` (a :class:`robot.types.Pose2D` instead of the world's start) and
-        ``appearance`` (keyword arguments of :class:`robot.sim.Appearance`).
+        [m]), ``start`` (a :class:`exanav.robot.types.Pose2D` instead of the world's start) and
+        ``appearance`` (keyword arguments of :class:`exanav.robot.sim.Appearance`).
 
     Returns
     -------
     Plant
-        A :class:`robot.sim.Simulation`, a :class:`robot.plant.RobotPlant` (close
-        it when done) or a :class:`pipeline.recording.RecordingPlant`.
+        A :class:`exanav.robot.sim.Simulation`, a :class:`exanav.robot.plant.RobotPlant` (close
+        it when done) or a :class:`exanav.pipeline.recording.RecordingPlant`.
     """
     if getattr(args, "from_recording", None) is not None:
         return open_recording_plant(args)
     if args.sim and getattr(args, "robot", None):
         raise UsageError("--robot drives a real robot and --sim a simulated one; give one")
     if args.sim:
-        from robot.sim import Appearance, Simulation
+        from exanav.robot.sim import Appearance, Simulation
 
         unknown = set(sim_options) - {"start_right_m", "appearance", "start"}
         if unknown:
@@ -147,10 +148,10 @@ def open_plant(args: argparse.Namespace, **sim_options: Any) -> Plant:
                 if getattr(args, name, None) is not None)
     if args.robot is None:
         raise ValueError(f"{flag} needs --robot URL (e.g. --robot /dev/ttyUSB0) to drive the robot")
-    from robot.camera import open_frames
-    from robot.exabot import check_link_security
-    from robot.plant import RobotPlant
-    from robot.signing import load_key
+    from exanav.robot.camera import open_frames
+    from exanav.robot.exabot import check_link_security
+    from exanav.robot.plant import RobotPlant
+    from exanav.robot.signing import load_key
 
     key_file = getattr(args, "robot_key", None)
     insecure = getattr(args, "robot_insecure", False)
@@ -167,7 +168,7 @@ def run_and_close(navigator: Any, plant: Plant, **run_options: Any) -> tuple[Any
     real robot's devices are released however the run ends; a recording's run ends
     when it has been played.
     """
-    from pipeline.runner import run
+    from exanav.pipeline.runner import run
 
     run_options["stop_when"] = until_recording_ends(plant, run_options.get("stop_when"))
     try:

@@ -16,10 +16,10 @@ import math
 import sys
 from pathlib import Path
 
-from pipeline.cli._recording import recorder_sinks, until_recording_ends
-from pipeline.cli.plants import add_plant_arguments, open_plant, rate_hz
-from pipeline.navigator import NavigatorOutput
-from robot.types import Command, Pose2D
+from exanav.pipeline.cli._recording import recorder_sinks, until_recording_ends
+from exanav.pipeline.cli.plants import add_plant_arguments, open_plant, rate_hz
+from exanav.pipeline.navigator import NavigatorOutput
+from exanav.robot.types import Command, Pose2D
 
 __all__ = ["HoldStill", "register"]
 
@@ -56,7 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from pipeline.sinks import ProgressSink
+    from exanav.pipeline.sinks import ProgressSink
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ValueError(f"--duration {args.duration} must be a positive number of seconds")
@@ -70,7 +70,7 @@ def _run(args: argparse.Namespace) -> int:
     hz = rate_hz(args)
     plant = open_plant(args)
     try:
-        from pipeline.runner import run
+        from exanav.pipeline.runner import run
 
         sinks = recorder_sinks(args)
         recorder = sinks[0]

@@ -2,13 +2,13 @@
 
 The map's kind decides the navigator: a landmark map is replayed by Algorithm 5, a hybrid
 map (``exanav teach --hybrid``) by the hybrid navigator of chapter 7
-(:mod:`pipeline.cli.replay_hybrid`).
+(:mod:`exanav.pipeline.cli.replay_hybrid`).
 
 Plants as in ``exanav teach``: ``--sim WORLD``, or ``--camera INDEX`` / ``--video FILE``
 / ``--images DIR`` with ``--robot URL``. A status line shows the segment, distance,
 matches, histogram mode and lock; ``--overlay DIR`` writes the figure 5.2 view of every
 ``--overlay-every`` th frame as PNG. The replayer runs in the one loop,
-:func:`pipeline.runner.run`.
+:func:`exanav.pipeline.runner.run`.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ import math
 import sys
 from typing import Any
 
-from pipeline.cli._view import view_sinks
-from pipeline.cli.common import (
+from exanav.pipeline.cli._view import view_sinks
+from exanav.pipeline.cli.common import (
     METHOD_HELP,
     UsageError,
     finite_float,
@@ -29,8 +29,8 @@ from pipeline.cli.common import (
     positive_int,
     print_json,
 )
-from pipeline.cli.plants import rate_hz, run_and_close
-from pipeline.cli.teach import (
+from exanav.pipeline.cli.plants import rate_hz, run_and_close
+from exanav.pipeline.cli.teach import (
     add_source_arguments,
     build_plant,
     build_sinks,
@@ -119,8 +119,8 @@ def replay_votes(args: argparse.Namespace) -> dict[str, Any]:
     With the matches alone voting (the thesis's rule) the thesis's lock test applies
     unchanged (``min_confidence = 0``).
     """
-    from pipeline.landmarks.matching import vote_config
-    from pipeline.landmarks.replay import ReplayConfig
+    from exanav.pipeline.landmarks.matching import vote_config
+    from exanav.pipeline.landmarks.replay import ReplayConfig
 
     votes = vote_config(args.protocol, args.voting, args.knn, args.match_weight)
     floor = 0.0 if args.voting == "matches" else ReplayConfig().min_confidence
@@ -139,14 +139,14 @@ def _replay_status(record: Any) -> str:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from maps.store import MapStore
-    from pipeline.landmarks.overlay import draw_overlay
-    from pipeline.landmarks.replay import ReplayConfig, Replayer
-    from pipeline.sinks import OverlaySink
+    from exanav.maps.store import MapStore
+    from exanav.pipeline.landmarks.overlay import draw_overlay
+    from exanav.pipeline.landmarks.replay import ReplayConfig, Replayer
+    from exanav.pipeline.sinks import OverlaySink
 
     store = MapStore(args.maps_dir)
     if store.kind(args.map) == "hybrid":
-        from pipeline.cli.replay_hybrid import run_hybrid_replay
+        from exanav.pipeline.cli.replay_hybrid import run_hybrid_replay
 
         return run_hybrid_replay(args)
     route = store.load(args.map)

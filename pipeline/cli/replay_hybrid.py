@@ -1,9 +1,9 @@
 """``exanav replay --map NAME`` on a hybrid map: the route replayed primitive by primitive.
 
-:func:`pipeline.cli.replay` detects the map's kind and hands hybrid maps here: landmark
+:func:`exanav.pipeline.cli.replay` detects the map's kind and hands hybrid maps here: landmark
 replay (Algorithm 5 with the visual distance correction) across the open areas, path
 following along the paths for their recorded odometric lengths
-(:class:`~pipeline.hybrid.navigator.HybridNavigator`). Hand-overs show in the status line,
+(:class:`~exanav.pipeline.hybrid.navigator.HybridNavigator`). Hand-overs show in the status line,
 the ``--jsonl`` lines (``info.handover``) and the ``--overlay`` images; a primitive that
 fails stops the robot and the message names it.
 """
@@ -32,17 +32,17 @@ def _status(record: Any) -> str:
 
 def run_hybrid_replay(args: argparse.Namespace) -> int:
     """Replay the hybrid map ``args.map``; return the exit status."""
-    from maps.store import MapStore
-    from pipeline.cli._view import view_sinks
-    from pipeline.cli.common import UsageError, print_json
-    from pipeline.cli.plants import rate_hz, run_and_close
-    from pipeline.cli.replay import replay_votes
-    from pipeline.cli.teach import build_plant, build_sinks, make_extractor
-    from pipeline.hybrid.navigator import make_hybrid_navigator
-    from pipeline.hybrid.overlay import draw_hybrid_overlay
-    from pipeline.landmarks.replay import ReplayConfig
-    from pipeline.path_following.navigator import make_path_navigator
-    from pipeline.sinks import OverlaySink
+    from exanav.maps.store import MapStore
+    from exanav.pipeline.cli._view import view_sinks
+    from exanav.pipeline.cli.common import UsageError, print_json
+    from exanav.pipeline.cli.plants import rate_hz, run_and_close
+    from exanav.pipeline.cli.replay import replay_votes
+    from exanav.pipeline.cli.teach import build_plant, build_sinks, make_extractor
+    from exanav.pipeline.hybrid.navigator import make_hybrid_navigator
+    from exanav.pipeline.hybrid.overlay import draw_hybrid_overlay
+    from exanav.pipeline.landmarks.replay import ReplayConfig
+    from exanav.pipeline.path_following.navigator import make_path_navigator
+    from exanav.pipeline.sinks import OverlaySink
 
     if args.no_correction:
         raise UsageError("--no-correction replays a landmark map by odometry alone; a hybrid "

@@ -4,7 +4,7 @@ Renders one camera frame of a simulated world, for humans and for bug reports. W
 ``--pose`` the frame is taken from the world's documented start pose.
 
 ``exanav sim drive WORLD [--route NAME] --out DIR [--seed N]`` drives a taught route on
-odometry alone (dead reckoning, the drift baseline) through :func:`pipeline.runner.run`
+odometry alone (dead reckoning, the drift baseline) through :func:`exanav.pipeline.runner.run`
 and writes ``trajectory.csv``, ``summary.json`` and ``trajectory.png`` into DIR.
 """
 
@@ -15,8 +15,8 @@ import math
 
 import cv2
 
-from maps.atomic import atomic_write_bytes
-from pipeline.cli.common import (
+from exanav.maps.atomic import atomic_write_bytes
+from exanav.pipeline.cli.common import (
     add_device_argument,
     add_seed_argument,
     finite_float,
@@ -84,8 +84,8 @@ def _no_action(parser: argparse.ArgumentParser) -> int:
 
 
 def _view(args: argparse.Namespace) -> int:
-    from robot.sim import CameraConfig, Simulation
-    from robot.types import Pose2D
+    from exanav.robot.sim import CameraConfig, Simulation
+    from exanav.robot.types import Pose2D
 
     sim = Simulation(args.world, seed=args.seed, device=args.device,
                      camera=CameraConfig().with_size(args.size))
@@ -113,8 +113,8 @@ def _view(args: argparse.Namespace) -> int:
 
 
 def _drive(args: argparse.Namespace) -> int:
-    from pipeline.runner import RouteOdometryNavigator, run
-    from robot.sim import Simulation
+    from exanav.pipeline.runner import RouteOdometryNavigator, run
+    from exanav.robot.sim import Simulation
 
     sim = Simulation(args.world, seed=args.seed, device=args.device)
     name = args.route or next(iter(sim.world.routes))

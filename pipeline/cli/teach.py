@@ -5,7 +5,7 @@ Plants: ``--sim WORLD`` (the simulator) or ``--camera INDEX`` / ``--video FILE``
 terminal: up arrow forward, left/right arrows turn, space (or down) stop and close the
 segment, ``q`` save and quit; a status line shows the segment, distance and landmark
 counts. With ``--sim WORLD --auto`` a scripted operator drives the world's route instead
-(no terminal needed). Both run in the one loop, :func:`pipeline.runner.run`.
+(no terminal needed). Both run in the one loop, :func:`exanav.pipeline.runner.run`.
 
 Saving: before the robot moves, the maps directory must be writable with room to spare,
 and a map of the same name is replaced only with ``--overwrite`` (the old one is then
@@ -27,9 +27,9 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from pipeline.cli._mapsave import add_overwrite_argument, check_target, save_map
-from pipeline.cli._view import add_view_arguments, teleop_inputs, view_sinks
-from pipeline.cli.common import (
+from exanav.pipeline.cli._mapsave import add_overwrite_argument, check_target, save_map
+from exanav.pipeline.cli._view import add_view_arguments, teleop_inputs, view_sinks
+from exanav.pipeline.cli.common import (
     METHOD_HELP,
     UsageError,
     add_device_argument,
@@ -37,8 +37,8 @@ from pipeline.cli.common import (
     output_file,
     print_json,
 )
-from pipeline.cli.maps import add_maps_dir_argument
-from pipeline.cli.plants import add_plant_arguments, open_plant, rate_hz
+from exanav.pipeline.cli.maps import add_maps_dir_argument
+from exanav.pipeline.cli.plants import add_plant_arguments, open_plant, rate_hz
 
 __all__ = [
     "TEACH_ACTIONS",
@@ -103,7 +103,7 @@ def add_hybrid_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def build_plant(args: argparse.Namespace, **sim_options: Any):
-    """Return the plant the arguments name (:func:`pipeline.cli.plants.open_plant`)."""
+    """Return the plant the arguments name (:func:`exanav.pipeline.cli.plants.open_plant`)."""
     return open_plant(args, **sim_options)
 
 
@@ -119,11 +119,11 @@ def build_sinks(args: argparse.Namespace, status: Callable | None = None, *,
     """Return the sinks the arguments ask for: the status line, and ``--jsonl FILE``.
 
     ``status`` formats the status line and ``fraction(record)`` gives the share of the
-    run done, for a bar with ETA (:class:`pipeline.sinks.ProgressSink`: on stderr, a
+    run done, for a bar with ETA (:class:`exanav.pipeline.sinks.ProgressSink`: on stderr, a
     line rewritten on a terminal, a plain line every 10 s otherwise).
     """
-    from pipeline.cli._recording import recorder_sinks
-    from pipeline.sinks import JsonLinesSink, ProgressSink
+    from exanav.pipeline.cli._recording import recorder_sinks
+    from exanav.pipeline.sinks import JsonLinesSink, ProgressSink
 
     label = f"exanav {getattr(args, 'command', None) or 'run'}"
     sinks: list = [ProgressSink(status, fraction=fraction, label=label)]
@@ -135,7 +135,7 @@ def build_sinks(args: argparse.Namespace, status: Callable | None = None, *,
 
 def make_extractor(args: argparse.Namespace):
     """Return the feature extractor the arguments ask for."""
-    from pipeline.landmarks.features import create
+    from exanav.pipeline.landmarks.features import create
 
     upsample = args.upsample if args.upsample is not None else (2 if args.sim else 1)
     threshold = 10 if args.scheme == "star-brief" and args.sim else None
@@ -225,7 +225,7 @@ class KeyboardTeleop:
     """Keyboard teleop as the loop's ``before_step``: keys become the teacher's commands.
 
     Each cycle reads the keys typed since the last one (:func:`read_keys`) and calls
-    the :class:`~pipeline.landmarks.teach.Teacher`'s operator methods; ``q`` stops
+    the :class:`~exanav.pipeline.landmarks.teach.Teacher`'s operator methods; ``q`` stops
     (the open segment closes at this frame) and asks the run to end
     (:meth:`stop_when`). With ``pace_s`` it also holds each cycle to that many real
     seconds (a person drives the simulator, which would otherwise run flat out).
@@ -245,7 +245,7 @@ class KeyboardTeleop:
     extra : callable, optional
         ``extra() -> list of action names``, another operator with the same actions,
         applied after the keys each cycle: the live view's page
-        (:meth:`pipeline.view.LiveView.take_actions`).
+        (:meth:`exanav.pipeline.view.LiveView.take_actions`).
     """
 
     def __init__(
@@ -318,8 +318,8 @@ def apply_drive_key(teacher: Any, action: str) -> bool:
 def run_teleop(navigator: Any, plant: Any, hz: float, teleop: KeyboardTeleop, sinks: list,
                meta: dict) -> Any:
     """Run ``navigator`` in the loop with ``teleop`` (stdin in cbreak mode when it reads it)."""
-    from pipeline.cli._recording import until_recording_ends
-    from pipeline.runner import run
+    from exanav.pipeline.cli._recording import until_recording_ends
+    from exanav.pipeline.runner import run
 
     with raw_terminal() if teleop.fd is not None else contextlib.nullcontext():
         return run(navigator, plant, rate_hz=hz, max_time_s=math.inf, before_step=teleop,
@@ -357,14 +357,14 @@ def _teach_status(record: Any) -> str:
 
 def _run(args: argparse.Namespace) -> int:
     if args.hybrid:
-        from pipeline.cli.teach_hybrid import run_hybrid_teach
+        from exanav.pipeline.cli.teach_hybrid import run_hybrid_teach
 
         return run_hybrid_teach(args)
     if args.edge_length or args.nodes:
         raise UsageError("--edge-length and --nodes describe a hybrid route; add --hybrid")
-    from maps.store import MapStore
-    from pipeline.landmarks.teach import TeachConfig, Teacher
-    from pipeline.runner import run
+    from exanav.maps.store import MapStore
+    from exanav.pipeline.landmarks.teach import TeachConfig, Teacher
+    from exanav.pipeline.runner import run
 
     store = MapStore(args.maps_dir)
     store.check_name(args.map)
@@ -381,7 +381,7 @@ def _run(args: argparse.Namespace) -> int:
     teacher = Teacher(make_extractor(args), TeachConfig(), name=args.map, device=None)
     try:
         if args.auto:
-            from pipeline.landmarks.operator import ScriptedOperator
+            from exanav.pipeline.landmarks.operator import ScriptedOperator
 
             route_obj = (
                 plant.route(args.route) if args.route else next(iter(plant.world.routes.values()))

@@ -11,7 +11,7 @@ next one. A path's length known in advance is given as ``--edge-length NAME=METR
 is not driven.
 
 With ``--sim WORLD --auto`` a scripted operator plays the world route's ``primitives``
-(:class:`~pipeline.hybrid.teach.ScriptedHybridOperator`): ``--edge-length`` names the
+(:class:`~exanav.pipeline.hybrid.teach.ScriptedHybridOperator`): ``--edge-length`` names the
 route's edges it types in instead of driving, carrying the robot to their ends.
 
 A map made by ``exanav explore`` whose open areas are not taught yet is completed: its
@@ -30,10 +30,10 @@ import sys
 from collections.abc import Callable, Iterator
 from typing import Any
 
-from pipeline.cli._mapsave import check_target, save_map
-from pipeline.cli._view import teleop_inputs, view_sinks
-from pipeline.cli.common import UsageError
-from pipeline.cli.teach import KeyboardTeleop, apply_drive_key
+from exanav.pipeline.cli._mapsave import check_target, save_map
+from exanav.pipeline.cli._view import teleop_inputs, view_sinks
+from exanav.pipeline.cli.common import UsageError
+from exanav.pipeline.cli.teach import KeyboardTeleop, apply_drive_key
 
 __all__ = ["HYBRID_ACTIONS", "HybridKeyboardTeleop", "parse_edge_lengths", "run_hybrid_teach"]
 
@@ -100,7 +100,7 @@ class HybridKeyboardTeleop(KeyboardTeleop):
         Real seconds per cycle (the simulator driven by a person).
     extra : callable, optional
         Another source of the same actions (the live view's page), as in
-        :class:`~pipeline.cli.teach.KeyboardTeleop`.
+        :class:`~exanav.pipeline.cli.teach.KeyboardTeleop`.
 
     Notes
     -----
@@ -192,9 +192,9 @@ def _explored(store: Any, name: str) -> Any:
 
 def run_hybrid_teach(args: argparse.Namespace) -> int:
     """Run ``exanav teach --hybrid`` (see the module notes); return the exit status."""
-    from maps.store import MapStore
-    from pipeline.cli.plants import rate_hz
-    from pipeline.cli.teach import (
+    from exanav.maps.store import MapStore
+    from exanav.pipeline.cli.plants import rate_hz
+    from exanav.pipeline.cli.teach import (
         build_plant,
         build_sinks,
         close_plant,
@@ -202,11 +202,11 @@ def run_hybrid_teach(args: argparse.Namespace) -> int:
         report_interrupted,
         run_teleop,
     )
-    from pipeline.hybrid.teach import HybridTeacher, ScriptedHybridOperator, edge_end_pose
-    from pipeline.landmarks.operator import ScriptedOperator
-    from pipeline.landmarks.teach import TeachConfig, Teacher
-    from pipeline.path_following.navigator import make_path_navigator
-    from pipeline.runner import run
+    from exanav.pipeline.hybrid.teach import HybridTeacher, ScriptedHybridOperator, edge_end_pose
+    from exanav.pipeline.landmarks.operator import ScriptedOperator
+    from exanav.pipeline.landmarks.teach import TeachConfig, Teacher
+    from exanav.pipeline.path_following.navigator import make_path_navigator
+    from exanav.pipeline.runner import run
 
     store = MapStore(args.maps_dir)
     store.check_name(args.map)
@@ -278,7 +278,7 @@ def run_hybrid_teach(args: argparse.Namespace) -> int:
                      what="hybrid map")
     info = store.hybrid_info(args.map).as_dict()
     if args.json:
-        from pipeline.cli.common import print_json
+        from exanav.pipeline.cli.common import print_json
 
         print_json({**info, "backup": saved.backup})
     else:

@@ -16,7 +16,7 @@ import time
 import cv2
 import numpy as np
 
-from pipeline.annotate import draw_label, label_scale, text_size
+from exanav.pipeline.annotate import draw_label, label_scale, text_size
 
 __all__ = ["kernel_table", "time_kernels"]
 
@@ -46,20 +46,20 @@ def time_kernels(
     image : ndarray of shape (H, W, 3), uint8
         RGB input.
     device : str or None
-        Warp device (see :func:`kernels.device.resolve_device`).
+        Warp device (see :func:`exanav.kernels.device.resolve_device`).
     repeat : int
         Timed repetitions per stage (after one warm-up run).
     """
     import warp as wp
 
-    import kernels
-    from kernels import quickshift
-    from kernels.color import rgb_to_hsv
-    from kernels.filters import median_blur
-    from kernels.horizon import detect_horizon
-    from kernels.stats import segment_stats
-    from pipeline.path_following import PathFollower
-    from pipeline.path_following.config import method_config
+    from exanav import kernels
+    from exanav.kernels import quickshift
+    from exanav.kernels.color import rgb_to_hsv
+    from exanav.kernels.filters import median_blur
+    from exanav.kernels.horizon import detect_horizon
+    from exanav.kernels.stats import segment_stats
+    from exanav.pipeline.path_following import PathFollower
+    from exanav.pipeline.path_following.config import method_config
 
     if repeat < 1:
         raise ValueError(f"--repeat={repeat} must be >= 1")

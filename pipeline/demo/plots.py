@@ -207,7 +207,7 @@ def trajectory_plot(lines: Sequence[PlotLine], markers: Sequence[Marker] = (), *
         Drawn in order (the first at the bottom) and listed in the legend in that order.
     markers : sequence of Marker
         Drawn on top of the lines.
-    ground : robot.sim.world ground map, optional
+    ground : exanav.robot.sim.world ground map, optional
         Anything with ``color`` (an (H, W, 3) uint8 image whose row r is at
         ``origin_xy[1] + r res_m``), ``origin_xy`` and ``res_m``; painted washed out under
         the plot.

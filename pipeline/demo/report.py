@@ -1,7 +1,7 @@
 """The demo's report folder: ``report.md``, the pictures and the hybrid map.
 
-Every file is written atomically (:mod:`maps.atomic`, :class:`maps.store.MapStore`), so a
-crash leaves each file whole or absent; the map is saved as soon as it is taught.
+Every file is written atomically (:mod:`exanav.maps.atomic`, :class:`exanav.maps.store.MapStore`),
+so a crash leaves each file whole or absent; the map is saved as soon as it is taught.
 """
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from maps.atomic import atomic_write_bytes, atomic_write_text
-from maps.store import HybridMapInfo, MapStore
-from pipeline.demo.plots import Marker, PlotLine, image_strip, trajectory_plot
-from pipeline.demo.session import Replayed, Taught
+from exanav.maps.atomic import atomic_write_bytes, atomic_write_text
+from exanav.maps.store import HybridMapInfo, MapStore
+from exanav.pipeline.demo.plots import Marker, PlotLine, image_strip, trajectory_plot
+from exanav.pipeline.demo.session import Replayed, Taught
 
 __all__ = [
     "FILES",
@@ -81,7 +81,7 @@ def draw_trajectories(taught: Taught, replayed: Replayed) -> np.ndarray:
     and the replay's odometry (where the robot believed it was) a dashed line on top, so
     that each stays visible where they coincide.
     """
-    from robot.sim.world import build_world
+    from exanav.robot.sim.world import build_world
 
     def xy(poses: list) -> np.ndarray:
         return np.array([[p.x, p.y] for p in poses], np.float64).reshape(-1, 2)
@@ -174,7 +174,7 @@ def report_markdown(taught: Taught, replayed: Replayed, info: HybridMapInfo, *,
     device : str
         The device, as :func:`device_description` words it.
     kernels_md : str
-        The kernel timing tables (:func:`pipeline.demo.kernel_table.kernel_table`).
+        The kernel timing tables (:func:`exanav.pipeline.demo.kernel_table.kernel_table`).
     command : str
         The command line that made the report.
     """

@@ -1,6 +1,6 @@
 """The demo's two runs in the simulator: a scripted hybrid teach, then a replay for loops.
 
-The teach and the replay are the hybrid experiment's own (:mod:`pipeline.experiments.hybrid`:
+The teach and the replay are the hybrid experiment's own (:mod:`exanav.pipeline.experiments.hybrid`:
 :func:`teach_hybrid`, :func:`replay_hybrid`); this module starts them at the route's first
 waypoint, keeps what the report shows (both trajectories, the odometric pose of the replay,
 per-stage timings by primitive, a few overlays) and measures the final error of each loop.
@@ -16,8 +16,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from maps.topological import TopologicalMap
-from pipeline.experiments.hybrid import (
+from exanav.maps.topological import TopologicalMap
+from exanav.pipeline.experiments.hybrid import (
     HybridSettings,
     loop_ends,
     replay_hybrid,
@@ -25,12 +25,12 @@ from pipeline.experiments.hybrid import (
     rest,
     teach_hybrid,
 )
-from pipeline.experiments.landmarks import default_extractor, make_sim
-from robot.sim.offset import pose_right_of
-from robot.types import Pose2D
+from exanav.pipeline.experiments.landmarks import default_extractor, make_sim
+from exanav.robot.sim.offset import pose_right_of
+from exanav.robot.types import Pose2D
 
 if TYPE_CHECKING:
-    from pipeline.view import LiveView
+    from exanav.pipeline.view import LiveView
 
 __all__ = [
     "DemoSettings",
@@ -61,7 +61,7 @@ class DemoSettings:
     start_right_m : float
         The replay starts this far right of the taught start [m].
     edge_end : {"open-area", "odometry"}
-        How the replay ends an edge (:class:`pipeline.hybrid.navigator.HybridNavigator`).
+        How the replay ends an edge (:class:`exanav.pipeline.hybrid.navigator.HybridNavigator`).
     map_name : str
         Name of the hybrid map written (``NAME.hmap`` and ``NAME.nodes/``).
     """
@@ -83,7 +83,7 @@ class DemoSettings:
 
 def check_route(settings: DemoSettings) -> Any:
     """Return the settings' route; ValueError naming the option and the fix if it cannot run."""
-    from robot.sim import load_world
+    from exanav.robot.sim import load_world
 
     spec = load_world(settings.world)
     hybrid = sorted(n for n, r in spec.routes.items() if r.primitives)
@@ -145,7 +145,7 @@ class _Recorder:
             self._keep_overlays(kind, record, info)
 
     def _keep_overlays(self, kind: str | None, record: Any, info: dict[str, Any]) -> None:
-        from pipeline.hybrid.overlay import draw_hybrid_overlay
+        from exanav.pipeline.hybrid.overlay import draw_hybrid_overlay
 
         out = record.output
         if kind == "edge":
@@ -212,7 +212,7 @@ def teach_phase(settings: DemoSettings, *, device: str | None,
     settings : DemoSettings
     device : str or None
         Warp device of the renderer, the path follower and the landmark matching.
-    view : pipeline.view.LiveView, optional
+    view : exanav.pipeline.view.LiveView, optional
         Shows the teach (the frame under its status banner); it keeps serving after
         the phase (the caller closes it).
     """
@@ -235,7 +235,7 @@ def replay_phase(taught: Taught, *, device: str | None,
     """Replay the taught map for the settings' loops from the offset start.
 
     ``progress`` is called with a line as each loop ends. ``view``, a
-    :class:`pipeline.view.LiveView`, shows the replay's hybrid overlay; it keeps
+    :class:`exanav.pipeline.view.LiveView`, shows the replay's hybrid overlay; it keeps
     serving after the phase (the caller closes it).
     """
     t0 = time.perf_counter()
@@ -248,7 +248,7 @@ def replay_phase(taught: Taught, *, device: str | None,
     recorder = _Recorder(nav, progress)
     sinks: list[Any] = [recorder]
     if view is not None:
-        from pipeline.hybrid.overlay import draw_hybrid_overlay
+        from exanav.pipeline.hybrid.overlay import draw_hybrid_overlay
 
         sinks.append(view.run_sink(lambda r: draw_hybrid_overlay(r.frame, nav, r.output)))
     log, trace = replay_hybrid(sim, taught.tmap, hybrid, device=device, extractor=extractor,

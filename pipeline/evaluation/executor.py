@@ -68,7 +68,7 @@ def run_tasks(
         ``LocalCluster``) or an existing ``Client``; None runs locally.
     progress : callable or None
         ``progress(iterable, total)`` wrapping the stream of completions, e.g.
-        :func:`pipeline.cli.common.progress`; called with results as they complete.
+        :func:`exanav.pipeline.cli.common.progress`; called with results as they complete.
 
     Returns
     -------

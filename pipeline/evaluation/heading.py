@@ -140,7 +140,7 @@ def histogram_voting(
     weights : ndarray of shape (M,) or None
         Each correspondence's vote (None: 1 each, the thesis); bins sum the weights, so
         ``h_max``, ``h_sec`` and ``e`` are in units of one unit vote
-        (:class:`pipeline.landmarks.matching.VoteConfig`).
+        (:class:`exanav.pipeline.landmarks.matching.VoteConfig`).
 
     Returns
     -------

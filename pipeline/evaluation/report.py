@@ -5,7 +5,7 @@
   features (Figure 6.20), as PNG plots drawn with OpenCV/NumPy and as CSV;
 - ``summary.md`` gathering all of it.
 
-Every file is written atomically (:mod:`maps.atomic`).
+Every file is written atomically (:mod:`exanav.maps.atomic`).
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from maps.atomic import atomic_write_bytes, atomic_write_text
-from pipeline.evaluation.heading import Outcome
-from pipeline.evaluation.study import StudyResult
+from exanav.maps.atomic import atomic_write_bytes, atomic_write_text
+from exanav.pipeline.evaluation.heading import Outcome
+from exanav.pipeline.evaluation.study import StudyResult
 
 __all__ = [
     "format_location_table",

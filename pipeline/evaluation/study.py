@@ -1,11 +1,11 @@
 """The chapter 6 study: heading success per feature scheme, feature count and method.
 
 For every scheme and feature count, every image of a place is described once, every
-ordered pair of images of that place is matched once (:func:`pipeline.landmarks.matching.match`),
-and each heading method judges the pair against the ground truth. The unit of parallel
-work is one (scheme, count, place): :func:`evaluate_place` is self-contained and
-deterministic, so :func:`run_study` gives the same outcomes on one worker, N local
-processes or a Dask cluster (only the measured extraction times differ).
+ordered pair of images of that place is matched once
+(:func:`exanav.pipeline.landmarks.matching.match`), and each heading method judges the pair against
+the ground truth. The unit of parallel work is one (scheme, count, place): :func:`evaluate_place` is
+self-contained and deterministic, so :func:`run_study` gives the same outcomes on one worker, N
+local processes or a Dask cluster (only the measured extraction times differ).
 
 References
 ----------
@@ -26,10 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.evaluation.cross_validation import CVResult, leave_one_group_out
-from pipeline.evaluation.datasets import Dataset, ImageRef, read_image
-from pipeline.evaluation.executor import ProgressFn, run_tasks
-from pipeline.evaluation.heading import (
+from exanav.pipeline.evaluation.cross_validation import CVResult, leave_one_group_out
+from exanav.pipeline.evaluation.datasets import Dataset, ImageRef, read_image
+from exanav.pipeline.evaluation.executor import ProgressFn, run_tasks
+from exanav.pipeline.evaluation.heading import (
     HeadingEstimate,
     Outcome,
     camera_matrix,
@@ -37,9 +37,9 @@ from pipeline.evaluation.heading import (
     histogram_voting,
     judge,
 )
-from pipeline.evaluation.voting import DEFAULT_KNN, DEFAULT_MATCH_WEIGHT, VOTINGS
-from pipeline.landmarks.matching import PROTOCOLS as VOTE_PROTOCOLS
-from pipeline.landmarks.matching import VoteConfig, nearest_neighbours, select_votes
+from exanav.pipeline.evaluation.voting import DEFAULT_KNN, DEFAULT_MATCH_WEIGHT, VOTINGS
+from exanav.pipeline.landmarks.matching import PROTOCOLS as VOTE_PROTOCOLS
+from exanav.pipeline.landmarks.matching import VoteConfig, nearest_neighbours, select_votes
 
 __all__ = [
     "GREY_MODES",
@@ -85,7 +85,7 @@ class StudyConfig:
     Attributes
     ----------
     features : tuple of str
-        Schemes of :func:`pipeline.landmarks.features.create`.
+        Schemes of :func:`exanav.pipeline.landmarks.features.create`.
     counts : tuple of int
         Feature counts (keypoints kept per image, strongest first).
     methods : tuple of str
@@ -117,7 +117,7 @@ class StudyConfig:
         GRIEF evaluation does, so that the feature counts can be reached.
     star : tuple of int
         STAR's ``(max_size, line_threshold_projected, line_threshold_binarized,
-        suppress_nonmax_size)`` (see :class:`pipeline.landmarks.features.StarParams`);
+        suppress_nonmax_size)`` (see :class:`exanav.pipeline.landmarks.features.StarParams`);
         the default ``(45, 10, 8, 5)`` is OpenCV's and GRIEF's.
     pairs : str
         ``"ordered"`` (every ordered pair) or ``"unordered"`` (a < b only, as GRIEF).
@@ -168,7 +168,7 @@ class StudyConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        from pipeline.landmarks.features import SCHEMES
+        from exanav.pipeline.landmarks.features import SCHEMES
 
         if self.voting not in VOTINGS:
             raise ValueError(f"voting={self.voting!r} is unknown; use {' or '.join(VOTINGS)}")
@@ -228,7 +228,7 @@ class StudyConfig:
 
         ``"matches"``: the protocol's matches, unit votes (``knn = 0``); ``"knn"``: only
         the candidates (``match_weight = 0``); ``"weighted"``: both. The default
-        StudyConfig gives :data:`pipeline.landmarks.matching.PRODUCT_VOTES`, the
+        StudyConfig gives :data:`exanav.pipeline.landmarks.matching.PRODUCT_VOTES`, the
         replayer's estimator.
         """
         k = self.knn if knn is None else knn
@@ -258,8 +258,8 @@ class StudyConfig:
         return out
 
     def star_params(self) -> Any:
-        """Return :attr:`star` as a :class:`pipeline.landmarks.features.StarParams`."""
-        from pipeline.landmarks.features import StarParams
+        """Return :attr:`star` as a :class:`exanav.pipeline.landmarks.features.StarParams`."""
+        from exanav.pipeline.landmarks.features import StarParams
 
         return StarParams(*(int(v) for v in self.star))
 
@@ -348,7 +348,7 @@ def _correspondences(
     fa: Any, fb: Any, config: StudyConfig, binary: bool
 ) -> tuple[np.ndarray, np.ndarray]:
     """Tentative correspondences ``(xy_a, xy_b)``, each (M, 2), between two feature sets."""
-    from pipeline.landmarks.matching import match
+    from exanav.pipeline.landmarks.matching import match
 
     if len(fa) < 2 or len(fb) < 2:
         return np.zeros((0, 2)), np.zeros((0, 2))
@@ -409,8 +409,8 @@ def evaluate_place(task: _PlaceTask, clock: Callable[[], float] = time.thread_ti
     """
     import cv2
 
-    from kernels.device import init
-    from pipeline.landmarks.features import create, to_grey
+    from exanav.kernels.device import init
+    from exanav.pipeline.landmarks.features import create, to_grey
 
     init()
     cfg = task.config
@@ -521,7 +521,7 @@ class StudyResult:
         Each pair scores 1 when correct at ``tolerance_px`` and 0 otherwise (incorrect
         or failure), so a score is 1 - error rate; the candidates are tried in grid
         order (an exact tie goes to the earlier one) by
-        :func:`pipeline.evaluation.cross_validation.leave_one_group_out`, every place
+        :func:`exanav.pipeline.evaluation.cross_validation.leave_one_group_out`, every place
         left out in turn. Epipolar records have no grid.
         """
         if not self.config.grid or method != "histogram":
@@ -696,14 +696,14 @@ def run_study(
     Parameters
     ----------
     dataset : Dataset
-        From :func:`pipeline.evaluation.datasets.load_dataset`.
+        From :func:`exanav.pipeline.evaluation.datasets.load_dataset`.
     config : StudyConfig
     workers : int
         Local processes (1: in this process).
     scheduler : str or dask.distributed.Client or None
         Run the tasks on this Dask cluster instead.
     progress : callable or None
-        See :func:`pipeline.evaluation.executor.run_tasks`.
+        See :func:`exanav.pipeline.evaluation.executor.run_tasks`.
     places : sequence of int or None
         Evaluate only these places (None: all).
 

@@ -1,10 +1,10 @@
 """Which correspondences vote in the study's histogram voting (``--voting``).
 
-Histogram voting (thesis 6.10.3, :func:`pipeline.evaluation.heading.histogram_voting`)
+Histogram voting (thesis 6.10.3, :func:`exanav.pipeline.evaluation.heading.histogram_voting`)
 counts the horizontal displacements of tentative correspondences. The votes themselves
 are built by the one function the replayer uses too,
-:func:`pipeline.landmarks.matching.heading_votes` (configured by a
-:class:`~pipeline.landmarks.matching.VoteConfig`); ``--voting`` picks the family:
+:func:`exanav.pipeline.landmarks.matching.heading_votes` (configured by a
+:class:`~exanav.pipeline.landmarks.matching.VoteConfig`); ``--voting`` picks the family:
 
 - ``"matches"``: the protocol's matches, one unit vote each (the thesis: one-way ratio
   test 0.8; GRIEF: mutual nearest neighbours). A feature whose true partner is not its
@@ -23,7 +23,7 @@ are built by the one function the replayer uses too,
 
 from __future__ import annotations
 
-from pipeline.landmarks.matching import PRODUCT_VOTES, VOTINGS
+from exanav.pipeline.landmarks.matching import PRODUCT_VOTES, VOTINGS
 
 __all__ = ["CV_KNN", "CV_MATCH_WEIGHTS", "DEFAULT_KNN", "DEFAULT_MATCH_WEIGHT", "VOTINGS"]
 

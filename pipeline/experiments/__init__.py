@@ -13,7 +13,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from pipeline.experiments.params import Parameter
+from exanav.pipeline.experiments.params import Parameter
 
 __all__ = ["Experiment", "registry"]
 
@@ -35,7 +35,7 @@ class Experiment:
         Turns that dict into human-readable text; None prints indented JSON.
     parameters : tuple of Parameter
         The options ``run`` takes from ``--set KEY=VALUE``, with their types
-        (:mod:`pipeline.experiments.params`); the CLI refuses any other key and any value
+        (:mod:`exanav.pipeline.experiments.params`); the CLI refuses any other key and any value
         of the wrong type before the experiment starts.
     """
 

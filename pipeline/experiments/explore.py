@@ -1,7 +1,7 @@
 """Exploration measured (thesis chapter 8, future work): explored edge lengths vs the world's.
 
 For each path of a set of worlds, the robot is put down on the path's centre line just
-outside the open area it leaves, facing along it, and :class:`~pipeline.hybrid.Explorer`
+outside the open area it leaves, facing along it, and :class:`~exanav.pipeline.hybrid.Explorer`
 follows the path by itself until it sees the path open into the next open area. The
 explored length (odometric, plus the distance to where the area begins) is compared with
 the world's: the centre line's arc length from the start to where it enters an area
@@ -22,9 +22,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from pipeline.experiments import Experiment
-from pipeline.experiments.follow import path_line
-from pipeline.experiments.params import Parameter, parser_for
+from exanav.pipeline.experiments import Experiment
+from exanav.pipeline.experiments.follow import path_line
+from exanav.pipeline.experiments.params import Parameter, parser_for
 
 __all__ = ["CASES", "ExploreCase", "area_entry_m", "run_explore"]
 
@@ -79,7 +79,7 @@ def run_explore(seed: int = 0, device: str | None = None, **options: Any) -> dic
     Options: ``start_margin_m`` (start this far past the area's edge, default 0.5),
     ``rate_hz`` (5), ``cases`` (comma-separated ``world:path`` names).
     """
-    from pipeline.progress import task
+    from exanav.pipeline.progress import task
 
     margin = float(options.pop("start_margin_m", 0.5))
     rate = float(options.pop("rate_hz", 5.0))
@@ -110,12 +110,12 @@ def run_explore(seed: int = 0, device: str | None = None, **options: Any) -> dic
 def _explore_case(case: Any, k: int, *, seed: int, margin: float, rate: float,
                   device: str | None) -> dict[str, Any]:
     """Explore one case's path from ``margin`` past the area's edge; return its entry."""
-    from pipeline.hybrid.explore import Explorer
-    from pipeline.path_following.navigator import make_path_navigator
-    from pipeline.runner import run
-    from pipeline.sinks import ProgressSink
-    from robot.sim import Simulation
-    from robot.sim.world import build_world
+    from exanav.pipeline.hybrid.explore import Explorer
+    from exanav.pipeline.path_following.navigator import make_path_navigator
+    from exanav.pipeline.runner import run
+    from exanav.pipeline.sinks import ProgressSink
+    from exanav.robot.sim import Simulation
+    from exanav.robot.sim.world import build_world
 
     world = build_world(case.world)
     line = path_line(world, case.path)

@@ -5,10 +5,10 @@ The ``plaza`` world's ``spur`` route (6 m of asphalt path followed by segmentati
 simulator. It is the shortest route that runs both of the hybrid method's primitives,
 so every camera fault meets both a path follower and a landmark replayer's hand-over,
 and the whole experiment runs in a few minutes on a CPU. Each replay drives the
-simulator as a real robot (:class:`robot.faults.LinkedSimulation`): the wheels belong to
+simulator as a real robot (:class:`exanav.robot.faults.LinkedSimulation`): the wheels belong to
 the firmware emulator, behind a signed serial link on a pty, driven by the ExaBot driver
-inside :class:`robot.plant.RobotPlant`. One fault per replay, injected where it happens on
-a robot (:mod:`robot.faults`): in the camera, in the link, in the wheels, or by a person
+inside :class:`exanav.robot.plant.RobotPlant`. One fault per replay, injected where it happens on
+a robot (:mod:`exanav.robot.faults`): in the camera, in the link, in the wheels, or by a person
 carrying the robot.
 
 For every fault the experiment measures, from the simulator's ground truth:
@@ -41,9 +41,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from pipeline.experiments import Experiment
-from pipeline.experiments.params import parameters_of
-from robot.types import Command, Pose2D
+from exanav.pipeline.experiments import Experiment
+from exanav.pipeline.experiments.params import parameters_of
+from exanav.robot.types import Command, Pose2D
 
 __all__ = ["EXPERIMENTS", "FAULTS", "FaultSettings", "FaultTrace", "replay_with_fault",
            "run_faults", "unsafe_drive_s"]
@@ -212,7 +212,7 @@ class _Injection:
 
 def _injection(fault: str, s: FaultSettings) -> _Injection:
     """Build the injectors of ``fault`` from the settings."""
-    from robot.faults import Window
+    from exanav.robot.faults import Window
 
     t0 = s.onset_s
 
@@ -268,12 +268,12 @@ def replay_with_fault(fault: str, tmap: Any, teach_end: Pose2D, settings: FaultS
     The replay starts at the world's start pose, seeded ``1000 * seed + 2`` as the hybrid
     experiment's replay; the board, the link and the injectors are seeded from ``seed``.
     """
-    from pipeline.experiments.hybrid import HybridSettings
-    from pipeline.experiments.landmarks import default_extractor, make_sim, replay_config
-    from pipeline.hybrid.navigator import make_hybrid_navigator
-    from pipeline.path_following.navigator import make_path_navigator
-    from pipeline.runner import run
-    from robot.faults import FaultyFrames, FaultyPlant, FaultyTransport, LinkedSimulation
+    from exanav.pipeline.experiments.hybrid import HybridSettings
+    from exanav.pipeline.experiments.landmarks import default_extractor, make_sim, replay_config
+    from exanav.pipeline.hybrid.navigator import make_hybrid_navigator
+    from exanav.pipeline.path_following.navigator import make_path_navigator
+    from exanav.pipeline.runner import run
+    from exanav.robot.faults import FaultyFrames, FaultyPlant, FaultyTransport, LinkedSimulation
 
     extractor = extractor or default_extractor()
     inj = _injection(fault, settings)
@@ -383,8 +383,8 @@ def run_faults(seed: int = 0, device: str | None = None, **options: Any) -> dict
     dict
         See the module notes.
     """
-    from pipeline.experiments.hybrid import HybridSettings, teach_hybrid
-    from pipeline.experiments.landmarks import default_extractor, make_sim
+    from exanav.pipeline.experiments.hybrid import HybridSettings, teach_hybrid
+    from exanav.pipeline.experiments.landmarks import default_extractor, make_sim
 
     settings = _options(dict(options))
     extractor = default_extractor()

@@ -1,7 +1,7 @@
 """Closed-loop path following in the simulator (thesis 4.9.2, figure 4.6).
 
 The path-following navigator of chapter 4
-(:class:`~pipeline.path_following.navigator.PathNavigator`, the product that
+(:class:`~exanav.pipeline.path_following.navigator.PathNavigator`, the product that
 ``exanav follow`` runs) alone drives the simulated ExaBot along a path of the ``campus``
 world from a set of starts: on the centre line, 0.5 m left and right of it, at the
 path's edge pointing 30 and 45 degrees away from it, and on the centre line under a
@@ -11,7 +11,7 @@ band ahead, turn back to the best view), then the navigator follows; the scan's 
 counts in the run. This module only sets up the worlds and starts, seeds the runs and
 measures them. Frames are 320x240 at 4 Hz of simulated time; each command reaches the
 wheels after the navigator's step time measured on the chosen device (the latency),
-applied in simulated time by :func:`pipeline.runner.run` (``latency_s``): the previous
+applied in simulated time by :func:`exanav.pipeline.runner.run` (``latency_s``): the previous
 command keeps driving the robot while the frame is being processed.
 
 ``exanav experiment follow [--seed N] [--device D] [--json]`` prints::
@@ -33,7 +33,7 @@ Measures (all from the simulator's ground truth, sampled every 50 ms of simulate
   traversable map, edges included as rendered), after the first ``settle_m``.
 
 The control gains and the look-ahead band come from the robot profile
-(:class:`robot.config.RobotConfig`); the navigator scales the gains with the frame size
+(:class:`exanav.robot.config.RobotConfig`); the navigator scales the gains with the frame size
 (the law sums pixel offsets over rows), so a 160x120 run drives like a 320x240 one.
 """
 
@@ -50,15 +50,15 @@ from typing import Any
 
 import numpy as np
 
-from maps.atomic import atomic_write_text
-from pipeline.experiments import Experiment
-from pipeline.experiments.params import Parameter, parameters_of, parser_for
-from pipeline.path_following.acquisition import OPTIONS as ACQUISITION_OPTIONS
-from pipeline.path_following.config import METHODS, PathFollowerConfig, method_config
-from pipeline.path_following.follower import PathFollower
-from pipeline.path_following.navigator import REFERENCE_SIZE, PathNavigator
-from robot.config import RobotConfig
-from robot.types import Command, Pose2D
+from exanav.maps.atomic import atomic_write_text
+from exanav.pipeline.experiments import Experiment
+from exanav.pipeline.experiments.params import Parameter, parameters_of, parser_for
+from exanav.pipeline.path_following.acquisition import OPTIONS as ACQUISITION_OPTIONS
+from exanav.pipeline.path_following.config import METHODS, PathFollowerConfig, method_config
+from exanav.pipeline.path_following.follower import PathFollower
+from exanav.pipeline.path_following.navigator import REFERENCE_SIZE, PathNavigator
+from exanav.robot.config import RobotConfig
+from exanav.robot.types import Command, Pose2D
 
 __all__ = [
     "EXPERIMENTS",
@@ -179,7 +179,7 @@ class Start:
     heading_deg : float
         Heading relative to the path's direction [deg], > 0 turned left (CCW).
     appearance : dict
-        Keyword arguments of :class:`robot.sim.Appearance` (empty: the world's default).
+        Keyword arguments of :class:`exanav.robot.sim.Appearance` (empty: the world's default).
     """
 
     name: str
@@ -198,7 +198,7 @@ def standard_starts(half_width_m: float, margin_m: float = 0.1) -> tuple[Start, 
     From there the camera does not see the path ahead: its bottom row meets the ground
     0.64 m ahead of the robot's centre, 0.22 m (30 degrees) or 0.36 m (45 degrees)
     beyond the edge, and its ROI shows the verge. Every run therefore starts with the
-    acquisition scan (:class:`~pipeline.path_following.navigator.PathNavigator`,
+    acquisition scan (:class:`~exanav.pipeline.path_following.navigator.PathNavigator`,
     docs/FOLLOW.md).
 
     Raises
@@ -229,10 +229,11 @@ def standard_starts(half_width_m: float, margin_m: float = 0.1) -> tuple[Start, 
 class FollowSettings:
     """Course, rates and robot of the closed-loop experiment.
 
-    The navigator is the product's (:class:`~pipeline.path_following.navigator.PathNavigator`):
-    its look-ahead band, gains and camera mounting come from the robot profile
-    (:class:`robot.config.RobotConfig`, ``robot``); ``alpha``, ``beta``, ``max_v`` and
-    ``max_w`` override the profile's for a run (the speed sweep of ``follow-beta``).
+    The navigator is the product's
+    (:class:`~exanav.pipeline.path_following.navigator.PathNavigator`): its look-ahead band, gains
+    and camera mounting come from the robot profile (:class:`exanav.robot.config.RobotConfig`,
+    ``robot``); ``alpha``, ``beta``, ``max_v`` and ``max_w`` override the profile's for a run (the
+    speed sweep of ``follow-beta``).
 
     Attributes
     ----------
@@ -276,17 +277,17 @@ class FollowSettings:
     acquisition : dict
         Options of the scan and its score (``scan_deg``, ``turn_rate_rad_s``,
         ``window_deg``, ``tolerance_deg``, :func:`band_score`'s ``max_range_m``...:
-        :data:`pipeline.path_following.acquisition.OPTIONS`).
+        :data:`exanav.pipeline.path_following.acquisition.OPTIONS`).
     method : str
-        The follower's named configuration (:func:`~pipeline.path_following.config.method_config`):
-        ``"thesis"`` (chapter 4 as written) or ``"robust"`` (with the changes measured on
-        real photos, docs/PATHS.md).
+        The follower's named configuration
+        (:func:`~exanav.pipeline.path_following.config.method_config`): ``"thesis"`` (chapter 4 as
+        written) or ``"robust"`` (with the changes measured on real photos, docs/PATHS.md).
     follower : dict
         Settings on top of ``method``, by name: ``"stage.field"`` keys
         (``"segment.algorithm"``) or the flat names of
-        :data:`pipeline.path_following.config.FLAT_KEYS` (``segmenter``, ``opening_ksize``).
+        :data:`exanav.pipeline.path_following.config.FLAT_KEYS` (``segmenter``, ``opening_ksize``).
     robot : dict
-        :class:`robot.config.RobotConfig` fields of the simulated robot and of the
+        :class:`exanav.robot.config.RobotConfig` fields of the simulated robot and of the
         navigator's profile (default: the ExaBot; ``{"no_load_rpm": 400}`` is the faster
         motor of figure 3.10; ``{"lookahead_far_m": 2.0}`` moves the look-ahead band).
     """
@@ -363,7 +364,7 @@ class FollowSettings:
 
     def camera_config(self) -> Any:
         """Return the simulated camera: ``size``, mounted as the robot profile says."""
-        from robot.sim import CameraConfig
+        from exanav.robot.sim import CameraConfig
 
         cfg = self.robot_config()
         return CameraConfig(width=self.size[0], height=self.size[1],
@@ -421,14 +422,14 @@ class _Sample:
 class SampledPlant:
     """The simulator as the runner's plant, its true pose sampled for the measures.
 
-    :func:`pipeline.runner.run` applies the latency (``latency_s``: the previous command
+    :func:`exanav.pipeline.runner.run` applies the latency (``latency_s``: the previous command
     drives for the latency's remainder of each period, the new one for the rest); this
     plant drives each piece in steps of at most ``sample_dt_s`` and records the true
     pose after each, projected on the centre line.
 
     Parameters
     ----------
-    sim : robot.sim.Simulation
+    sim : exanav.robot.sim.Simulation
     line : CentreLine
         Centre line the samples are projected on.
     sample_dt_s : float
@@ -568,9 +569,9 @@ class RunOutcome:
     record : dict
         The run's JSON record (``start``, ``completed``, ``distance_m``,
         ``lateral_rms_m``, ``lateral_max_m``, ``time_off_path_s``).
-    log : pipeline.runner.RunLog
+    log : exanav.pipeline.runner.RunLog
         Per-frame log (true and odometric poses, commands, statuses).
-    world : robot.sim.World
+    world : exanav.robot.sim.World
         The baked world it ran in.
     line : CentreLine
         The path's true centre line.
@@ -615,7 +616,7 @@ def run_start(
         Reused across runs (its ``reset`` is called first: a new run); its
         ``frame_delay`` must be the latency's whole frames at ``settings.rate_hz``.
         Built from ``settings`` when None (:meth:`FollowSettings.make_navigator`).
-    world : robot.sim.World, optional
+    world : exanav.robot.sim.World, optional
         A baked world whose spec to use (default: ``settings.world``); it is rendered
         with the start's appearance (the world's default when the start gives none).
 
@@ -623,10 +624,10 @@ def run_start(
     -------
     RunOutcome
     """
-    from pipeline.runner import run
-    from pipeline.sinks import ProgressSink
-    from robot.sim import Appearance, Simulation
-    from robot.sim.world import build_world
+    from exanav.pipeline.runner import run
+    from exanav.pipeline.sinks import ProgressSink
+    from exanav.robot.sim import Appearance, Simulation
+    from exanav.robot.sim.world import build_world
 
     if not (math.isfinite(latency_s) and latency_s >= 0):
         raise ValueError(f"latency_s={latency_s} must be >= 0 seconds")
@@ -694,7 +695,7 @@ def latency_frames(latency_s: float, rate_hz: float) -> int:
     The navigator's ``frame_delay`` (its scan views are that many frames older than
     their odometry).
     """
-    from pipeline.runner import _split_latency
+    from exanav.pipeline.runner import _split_latency
 
     frames, _ = _split_latency(latency_s, None, 1.0 / rate_hz)
     return frames
@@ -708,8 +709,8 @@ def course_frames(settings: FollowSettings, device: str | None, n: int = 10) -> 
     list of ndarray of shape (H, W, 3), uint8
         At :attr:`FollowSettings.size`, the world's default appearance.
     """
-    from robot.sim import Simulation
-    from robot.sim.world import build_world
+    from exanav.robot.sim import Simulation
+    from exanav.robot.sim.world import build_world
 
     world = build_world(settings.world)
     line = path_line(world, settings.path)
@@ -779,9 +780,9 @@ def _run_all(
     stop_on_failure: bool = False,
     label: str = "experiment follow",
 ) -> tuple[list[dict[str, Any]], float, str, list[float]]:
-    from kernels.device import resolve_device
-    from pipeline.progress import task
-    from robot.sim.world import build_world
+    from exanav.kernels.device import resolve_device
+    from exanav.pipeline.progress import task
+    from exanav.robot.sim.world import build_world
 
     device = resolve_device(device)
     follower = follower or settings.make_follower(device)
@@ -895,9 +896,9 @@ def run_beta_sweep(seed: int = 0, device: str | None = None, **options: Any) -> 
         "max_v", "sweep": [{"beta", "all_completed", "mean_speed_m_s", "runs": [...]},
         ...], "max_beta": b or None}``.
     """
-    from kernels.device import resolve_device
-    from pipeline.progress import task
-    from robot.config import RobotConfig
+    from exanav.kernels.device import resolve_device
+    from exanav.pipeline.progress import task
+    from exanav.robot.config import RobotConfig
 
     opts = dict(options)
     # rate_hz="device": frames back to back, as fast as the perception's latency allows

@@ -26,7 +26,7 @@ Measures, from the simulator's ground truth:
   the bend, the plaza's segments), for the Monte Carlo of 7.3 over seeds
   (``bench/hybrid_report.py`` draws figure 7.1 from them).
 
-``--set explore=true`` measures the edge by exploring (:mod:`pipeline.hybrid.explore`)
+``--set explore=true`` measures the edge by exploring (:mod:`exanav.pipeline.hybrid.explore`)
 instead of teaching it; the operator then teaches only the plaza.
 """
 
@@ -41,21 +41,21 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from maps.io import dumps_binary
-from maps.landmarks import Route
-from maps.topological import TopologicalMap
-from pipeline.experiments import Experiment
-from pipeline.experiments.landmarks import default_extractor, make_sim, replay_config
-from pipeline.experiments.params import parameters_of
-from pipeline.landmarks.features import FeatureExtractor
-from pipeline.landmarks.replay import Replayer
-from pipeline.landmarks.teach import TeachConfig, Teacher
-from robot.sim.offset import pose_right_of
-from robot.types import Command, Pose2D
+from exanav.maps.io import dumps_binary
+from exanav.maps.landmarks import Route
+from exanav.maps.topological import TopologicalMap
+from exanav.pipeline.experiments import Experiment
+from exanav.pipeline.experiments.landmarks import default_extractor, make_sim, replay_config
+from exanav.pipeline.experiments.params import parameters_of
+from exanav.pipeline.landmarks.features import FeatureExtractor
+from exanav.pipeline.landmarks.replay import Replayer
+from exanav.pipeline.landmarks.teach import TeachConfig, Teacher
+from exanav.robot.sim.offset import pose_right_of
+from exanav.robot.types import Command, Pose2D
 
 if TYPE_CHECKING:
-    from pipeline.hybrid.navigator import HybridNavigator
-    from pipeline.runner import Sink
+    from exanav.pipeline.hybrid.navigator import HybridNavigator
+    from exanav.pipeline.runner import Sink
 
 __all__ = ["EXPERIMENTS", "HybridSettings", "loop_ends", "replay_hybrid", "replay_navigator",
            "replay_progress", "rest", "run_hybrid", "teach_hybrid", "teach_progress"]
@@ -93,7 +93,7 @@ class HybridSettings:
     explore : bool
         Measure the edges by exploring instead of teaching them.
     edge_end : {"open-area", "odometry"}
-        How the replay ends an edge (:class:`~pipeline.hybrid.navigator.HybridNavigator`):
+        How the replay ends an edge (:class:`~exanav.pipeline.hybrid.navigator.HybridNavigator`):
         at the open area when it is in sight near the recorded length, or by odometry
         alone (the thesis).
     max_time_s : float
@@ -140,7 +140,7 @@ class HybridSettings:
 
 # ------------------------------------------------------------------------- building blocks
 def _path_navigator(method: str, device: str | None, latency_frames: int):
-    from pipeline.path_following.navigator import make_path_navigator
+    from exanav.pipeline.path_following.navigator import make_path_navigator
 
     return make_path_navigator(method, device=device, acquire="auto",
                                frame_delay=latency_frames)
@@ -186,7 +186,7 @@ def teach_progress(primitives: int, label: str = "teach") -> Sink:
     The share done is the steps already taught (the teacher's ``steps`` counts the one
     being taught too); the note names the step being taught.
     """
-    from pipeline.sinks import ProgressSink
+    from exanav.pipeline.sinks import ProgressSink
 
     total = max(int(primitives), 1)
 
@@ -208,7 +208,7 @@ def replay_progress(tmap: TopologicalMap, loops: int, label: str = "replay") -> 
     The share done is the route steps finished over all loops, read from the
     navigator's ``loop`` and ``step`` in each cycle's status.
     """
-    from pipeline.sinks import ProgressSink
+    from exanav.pipeline.sinks import ProgressSink
 
     n = max(len(tmap.route), 1)
     loops = max(int(loops), 1)
@@ -235,9 +235,9 @@ def teach_hybrid(sim: Any, settings: HybridSettings, name: str, *, device: str |
 
     ``sinks`` see every frame of the teach (the demo keeps the taught trajectory).
     """
-    from pipeline.hybrid.teach import HybridTeacher, ScriptedHybridOperator, edge_end_pose
-    from pipeline.landmarks.operator import ScriptedOperator
-    from pipeline.runner import run
+    from exanav.pipeline.hybrid.teach import HybridTeacher, ScriptedHybridOperator, edge_end_pose
+    from exanav.pipeline.landmarks.operator import ScriptedOperator
+    from exanav.pipeline.runner import run
 
     route = sim.route(settings.route)
     period = 1.0 / settings.rate_hz
@@ -264,11 +264,11 @@ def teach_hybrid(sim: Any, settings: HybridSettings, name: str, *, device: str |
 
 def explore_edges(sim: Any, settings: HybridSettings, *, device: str | None) -> dict[str, float]:
     """Explore every edge of the route by path following; return the measured lengths."""
-    from pipeline.hybrid.explore import Explorer
-    from pipeline.hybrid.teach import edge_end_pose
-    from pipeline.progress import task
-    from pipeline.runner import run
-    from pipeline.sinks import ProgressSink
+    from exanav.pipeline.hybrid.explore import Explorer
+    from exanav.pipeline.hybrid.teach import edge_end_pose
+    from exanav.pipeline.progress import task
+    from exanav.pipeline.runner import run
+    from exanav.pipeline.sinks import ProgressSink
 
     lengths = {}
     edges = [p for p in sim.route(settings.route).primitives if p.kind == "edge"]
@@ -291,7 +291,7 @@ def explore_edges(sim: Any, settings: HybridSettings, *, device: str | None) -> 
 def replay_navigator(sim: Any, tmap: TopologicalMap, settings: HybridSettings, *,
                      device: str | None, extractor: FeatureExtractor) -> HybridNavigator:
     """Return the hybrid navigator that replays ``tmap`` in ``sim`` for ``settings.loops``."""
-    from pipeline.hybrid.navigator import make_hybrid_navigator
+    from exanav.pipeline.hybrid.navigator import make_hybrid_navigator
 
     period = 1.0 / settings.rate_hz
     return make_hybrid_navigator(
@@ -311,7 +311,7 @@ def replay_hybrid(sim: Any, tmap: TopologicalMap, settings: HybridSettings, *,
     ``navigator`` is one from :func:`replay_navigator` when a sink draws from it (the
     demo's overlays); by default it is built here. ``sinks`` see every frame too.
     """
-    from pipeline.runner import run
+    from exanav.pipeline.runner import run
 
     nav = navigator or replay_navigator(sim, tmap, settings, device=device,
                                         extractor=extractor)
@@ -325,8 +325,8 @@ def replay_hybrid(sim: Any, tmap: TopologicalMap, settings: HybridSettings, *,
 def replay_landmarks(sim: Any, route: Route, settings: HybridSettings, loops: int, *,
                      device: str | None, extractor: FeatureExtractor) -> tuple[Any, _Trace]:
     """Replay a landmark-only route (chapter 5) for ``loops`` loops."""
-    from pipeline.runner import run
-    from pipeline.sinks import ProgressSink
+    from exanav.pipeline.runner import run
+    from exanav.pipeline.sinks import ProgressSink
 
     rep = Replayer(route, extractor, replay_config(settings.speed_m_s), device=device,
                    clock=lambda: sim.time_s, loops=loops)
@@ -434,7 +434,7 @@ def run_hybrid(seed: int = 0, device: str | None = None, **options: Any) -> dict
     dict
         See the module notes.
     """
-    from pipeline.progress import task
+    from exanav.pipeline.progress import task
 
     settings = _options(dict(options))
     phases = 2 + int(settings.explore) + 2 * int(settings.landmark_only)
@@ -443,7 +443,7 @@ def run_hybrid(seed: int = 0, device: str | None = None, **options: Any) -> dict
 
 
 def _run_hybrid(settings: HybridSettings, seed: int, device: str | None) -> dict[str, Any]:
-    from maps.store import MapStore
+    from exanav.maps.store import MapStore
 
     extractor = default_extractor()
     teach_sim = make_sim(settings.world, 1000 * seed + 1, device)
@@ -505,7 +505,7 @@ def _landmark_only(settings: HybridSettings, seed: int, device: str | None,
                    extractor: FeatureExtractor, start: Pose2D, world_route: Any
                    ) -> dict[str, Any]:
     """Teach the same route with landmarks alone and replay one loop of it."""
-    from pipeline.experiments.landmarks import teach_route
+    from exanav.pipeline.experiments.landmarks import teach_route
 
     sim = make_sim(settings.world, 1000 * seed + 3, device)
     teacher = Teacher(extractor, TeachConfig(forward_speed_m_s=settings.speed_m_s),

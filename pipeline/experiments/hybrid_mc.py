@@ -30,10 +30,10 @@ from typing import Any
 import cv2
 import numpy as np
 
-from maps.atomic import atomic_write_bytes, atomic_write_text
-from maps.topological import Step, TopologicalMap
-from pipeline.experiments import Experiment
-from pipeline.experiments.hybrid import (
+from exanav.maps.atomic import atomic_write_bytes, atomic_write_text
+from exanav.maps.topological import Step, TopologicalMap
+from exanav.pipeline.experiments import Experiment
+from exanav.pipeline.experiments.hybrid import (
     HybridSettings,
     _side_points,
     replay_hybrid,
@@ -41,9 +41,9 @@ from pipeline.experiments.hybrid import (
     teach_hybrid,
     teach_progress,
 )
-from pipeline.experiments.landmarks import default_extractor, make_sim
-from pipeline.experiments.params import parameters_of
-from robot.types import Pose2D
+from exanav.pipeline.experiments.landmarks import default_extractor, make_sim
+from exanav.pipeline.experiments.params import parameters_of
+from exanav.robot.types import Pose2D
 
 __all__ = ["EXPERIMENTS", "MonteCarloSettings", "run_hybrid_mc", "spread"]
 
@@ -123,7 +123,7 @@ def _options(options: dict[str, Any]) -> tuple[MonteCarloSettings, HybridSetting
 
 def run_hybrid_mc(seed: int = 0, device: str | None = None, **options: Any) -> dict[str, Any]:
     """Teach once, replay ``runs`` times per start order from random starts; see the notes."""
-    from pipeline.progress import task
+    from exanav.pipeline.progress import task
 
     mc, settings = _options(dict(options))
     # one unit for the teach and one per replay, each unit a run's own progress
@@ -133,7 +133,7 @@ def run_hybrid_mc(seed: int = 0, device: str | None = None, **options: Any) -> d
 
 def _run_hybrid_mc(mc: MonteCarloSettings, settings: HybridSettings, seed: int,
                    device: str | None) -> dict[str, Any]:
-    from pipeline.hybrid.teach import edge_end_pose
+    from exanav.pipeline.hybrid.teach import edge_end_pose
 
     extractor = default_extractor()
     teach_sim = make_sim(settings.world, 1000 * seed + 1, device)

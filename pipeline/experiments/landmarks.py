@@ -27,19 +27,19 @@ from typing import Any
 
 import numpy as np
 
-from maps.landmarks import Route
-from pipeline.experiments import Experiment
-from pipeline.experiments.params import Parameter, parser_for
-from pipeline.landmarks.features import FeatureExtractor, create
-from pipeline.landmarks.operator import ScriptedOperator
-from pipeline.landmarks.replay import ReplayConfig, Replayer
-from pipeline.landmarks.teach import TeachConfig, Teacher
-from pipeline.landmarks.uncertainty import limits
-from pipeline.progress import task
-from pipeline.runner import StepRecord, run
-from pipeline.sinks import ProgressSink
-from robot.sim.offset import pose_right_of
-from robot.types import Command, Pose2D
+from exanav.maps.landmarks import Route
+from exanav.pipeline.experiments import Experiment
+from exanav.pipeline.experiments.params import Parameter, parser_for
+from exanav.pipeline.landmarks.features import FeatureExtractor, create
+from exanav.pipeline.landmarks.operator import ScriptedOperator
+from exanav.pipeline.landmarks.replay import ReplayConfig, Replayer
+from exanav.pipeline.landmarks.teach import TeachConfig, Teacher
+from exanav.pipeline.landmarks.uncertainty import limits
+from exanav.pipeline.progress import task
+from exanav.pipeline.runner import StepRecord, run
+from exanav.pipeline.sinks import ProgressSink
+from exanav.robot.sim.offset import pose_right_of
+from exanav.robot.types import Command, Pose2D
 
 __all__ = [
     "EXPERIMENTS",
@@ -79,7 +79,7 @@ class Scenario:
     loops : int
         Loops of the route per replay (closed routes).
     teach_appearance, replay_appearance : dict
-        Keyword arguments of :class:`robot.sim.Appearance` for the two phases.
+        Keyword arguments of :class:`exanav.robot.sim.Appearance` for the two phases.
     waypoints : ndarray or None
         Override the route's waypoints (short test routes).
     """
@@ -106,11 +106,11 @@ def teach_route(
 ) -> Route:
     """Drive ``sim`` along ``waypoints`` turn-move while ``teacher`` records.
 
-    The scripted operator (:class:`~pipeline.landmarks.operator.ScriptedOperator`)
+    The scripted operator (:class:`~exanav.pipeline.landmarks.operator.ScriptedOperator`)
     sees the true pose (a person watching the robot): it turns on the spot towards the
     next waypoint, then drives forward, steering gently towards it, until the
     waypoint is reached along the leg; then it stops (closing the segment). It runs in
-    :func:`pipeline.runner.run` at ``1 / dt`` Hz. The true pose at the end of each leg
+    :func:`exanav.pipeline.runner.run` at ``1 / dt`` Hz. The true pose at the end of each leg
     is appended to ``segment_ends`` if given.
     """
     if not (math.isfinite(dt) and dt > 0):
@@ -180,10 +180,10 @@ def replay_route(
 ) -> ReplayTrace:
     """Replay ``route`` in ``sim`` with a :class:`Replayer` until it is done or stops.
 
-    The replayer runs in :func:`pipeline.runner.run` at ``1 / dt`` Hz for at most
+    The replayer runs in :func:`exanav.pipeline.runner.run` at ``1 / dt`` Hz for at most
     ``max_steps`` frames; then the robot comes to rest (five stopped periods) and its
     final true pose ends both ``loop_ends`` and ``segment_ends``. ``sinks`` also see
-    every step (:mod:`pipeline.sinks`).
+    every step (:mod:`exanav.pipeline.sinks`).
     """
     if not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt={dt!r} must be a positive control period in seconds")
@@ -235,7 +235,7 @@ def _segment_errors(
 def make_sim(world: str, seed: int, device: str | None, appearance: dict | None = None,
              start: Pose2D | None = None):
     """Return a seeded simulation of ``world`` under ``appearance``, from ``start``."""
-    from robot.sim import Appearance, Simulation
+    from exanav.robot.sim import Appearance, Simulation
 
     return Simulation(
         world, seed=seed, device=device, appearance=Appearance(**(appearance or {})), start=start
@@ -266,7 +266,7 @@ def run_scenario(
     """Teach, replay (once per start offset) and replay odometry-only; return the JSON.
 
     The replays in ``loops`` use Algorithm 5 plus the visual distance correction
-    (:func:`pipeline.landmarks.replay.estimate_distance`); ``algorithm5_only`` repeats
+    (:func:`exanav.pipeline.landmarks.replay.estimate_distance`); ``algorithm5_only`` repeats
     them with the odometric distance counter of the thesis, and the odometry-only replay
     turns the heading correction off as well.
     """
@@ -442,9 +442,10 @@ def stability_from_segments(errors: np.ndarray, *, seed: int = 0) -> dict[str, A
     ``a_i = |along_i|`` and ``b_i = |lateral_i|``, equation 5.1 gives ``h`` (lateral
     reduction: ``b_{i+1} = h a_i``) and ``o`` (odometric growth: ``a_{i+1} = b_i + o``).
     A seeded Monte Carlo of many robots with these ``h`` and ``o`` then shows the
-    uncertainty converging to equation 5.3 (:func:`~pipeline.landmarks.uncertainty.monte_carlo`).
+    uncertainty converging to equation 5.3
+    (:func:`~exanav.pipeline.landmarks.uncertainty.monte_carlo`).
     """
-    from pipeline.landmarks.uncertainty import estimate_h_o, monte_carlo
+    from exanav.pipeline.landmarks.uncertainty import estimate_h_o, monte_carlo
 
     a, b = np.abs(errors[:, 0]), np.abs(errors[:, 1])
     h, o = estimate_h_o(a, b)

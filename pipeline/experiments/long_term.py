@@ -7,11 +7,11 @@ same question in closed loop: the 54 m campus route of the ``outdoor`` experimen
 (:data:`APPEARANCES`: season, sun, exposure, colour temperature, pedestrians) and each
 map is replayed under every *other* appearance, so 4 appearances give 12 ordered
 (teach, replay) pairs. Teach and replay use the product's defaults, read at run time
-from :mod:`pipeline.experiments.landmarks`: the feature scheme of
-:func:`~pipeline.experiments.landmarks.default_extractor` and the replayer setting of
-:func:`~pipeline.experiments.landmarks.replay_config`, driven by the same
-:func:`~pipeline.experiments.landmarks.teach_route` and
-:func:`~pipeline.experiments.landmarks.replay_route` as ``exanav experiment outdoor``.
+from :mod:`exanav.pipeline.experiments.landmarks`: the feature scheme of
+:func:`~exanav.pipeline.experiments.landmarks.default_extractor` and the replayer setting of
+:func:`~exanav.pipeline.experiments.landmarks.replay_config`, driven by the same
+:func:`~exanav.pipeline.experiments.landmarks.teach_route` and
+:func:`~exanav.pipeline.experiments.landmarks.replay_route` as ``exanav experiment outdoor``.
 
 Per pair it reports:
 
@@ -52,8 +52,8 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.experiments import Experiment
-from pipeline.experiments.landmarks import (
+from exanav.pipeline.experiments import Experiment
+from exanav.pipeline.experiments.landmarks import (
     OUTDOOR,
     TEACH_SPEED_M_S,
     default_extractor,
@@ -62,10 +62,10 @@ from pipeline.experiments.landmarks import (
     replay_route,
     teach_route,
 )
-from pipeline.experiments.params import parameters_of
-from pipeline.landmarks.teach import TeachConfig, Teacher
-from pipeline.progress import task
-from robot.types import Pose2D
+from exanav.pipeline.experiments.params import parameters_of
+from exanav.pipeline.landmarks.teach import TeachConfig, Teacher
+from exanav.pipeline.progress import task
+from exanav.robot.types import Pose2D
 
 __all__ = [
     "APPEARANCES",
@@ -80,7 +80,7 @@ __all__ = [
 #: The thesis's same-day outdoor final error, as a share of the route (0.57 m of 54 m) [%].
 GOAL_FINAL_ERROR_PCT = 1.05
 
-#: Named appearances (keyword arguments of :class:`robot.sim.Appearance`). They differ in
+#: Named appearances (keyword arguments of :class:`exanav.robot.sim.Appearance`). They differ in
 #: what chapter 6 varies: season (foliage colour and density, grass, snow on the ground),
 #: the sun (shadow direction, length and strength), exposure and white balance, and people.
 APPEARANCES: dict[str, dict[str, Any]] = {
@@ -207,7 +207,7 @@ class _MatchSink:
     """
 
     def __init__(self, waypoints: np.ndarray) -> None:
-        from robot.sim.world import Route as Polyline
+        from exanav.robot.sim.world import Route as Polyline
 
         self.polyline = Polyline("replay", np.asarray(waypoints, np.float64))
         self.segments: dict[int, list[tuple[float, float, float, bool]]] = {}

@@ -6,10 +6,10 @@ areas (nodes), path following along the paths (edges) for their odometric length
 :class:`Explorer` measures a path by following it to where it opens into an open area.
 """
 
-from pipeline.hybrid.explore import Explorer
-from pipeline.hybrid.navigator import HybridNavigator, make_hybrid_navigator
-from pipeline.hybrid.open_area import OpenAreaCue, open_distance, path_width
-from pipeline.hybrid.teach import HybridTeacher, ScriptedHybridOperator
+from exanav.pipeline.hybrid.explore import Explorer
+from exanav.pipeline.hybrid.navigator import HybridNavigator, make_hybrid_navigator
+from exanav.pipeline.hybrid.open_area import OpenAreaCue, open_distance, path_width
+from exanav.pipeline.hybrid.teach import HybridTeacher, ScriptedHybridOperator
 
 __all__ = [
     "Explorer",

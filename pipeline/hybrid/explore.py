@@ -4,7 +4,7 @@ Path following replaces the operator on the naturally delimited paths: the robot
 the path by itself, measures its odometric length, and stops where the path opens into an
 open area; the operator then teaches only the open areas (``exanav teach --hybrid``).
 
-The cue is :class:`~pipeline.hybrid.open_area.OpenAreaCue`: the path follower's region,
+The cue is :class:`~exanav.pipeline.hybrid.open_area.OpenAreaCue`: the path follower's region,
 seen on the ground, widens past ``widen_ratio`` times the path's own width over metres of
 depth. The edge's length is the odometric distance travelled plus the distance ahead to
 where the area begins; the robot follows on to that point and stops. A path can also just
@@ -28,11 +28,11 @@ from typing import Any
 
 import numpy as np
 
-from maps.topological import Edge, Node, Step, TopologicalMap
-from pipeline.hybrid.navigator import FINAL_FAILURES
-from pipeline.hybrid.open_area import OpenAreaCue
-from pipeline.navigator import NavigatorOutput
-from robot.types import Command, Pose2D
+from exanav.maps.topological import Edge, Node, Step, TopologicalMap
+from exanav.pipeline.hybrid.navigator import FINAL_FAILURES
+from exanav.pipeline.hybrid.open_area import OpenAreaCue
+from exanav.pipeline.navigator import NavigatorOutput
+from exanav.robot.types import Command, Pose2D
 
 __all__ = ["Explorer"]
 
@@ -52,7 +52,7 @@ class Explorer:
     edge : str
         The edge's name.
     widen_ratio, default_width_m, confirm_frames, max_range_m
-        Of the :class:`~pipeline.hybrid.open_area.OpenAreaCue`.
+        Of the :class:`~exanav.pipeline.hybrid.open_area.OpenAreaCue`.
     min_edge_m : float
         Losing the path before this much following is not an end [m] (the start).
     turn_back_deg, turn_back_m : float

@@ -1,6 +1,6 @@
 """The hybrid navigator of thesis chapter 7: a topological route replayed primitive by primitive.
 
-The route is a walk through a :class:`~maps.topological.TopologicalMap`. At a node (an open
+The route is a walk through a :class:`~exanav.maps.topological.TopologicalMap`. At a node (an open
 area) the landmark replayer of chapter 5 (Algorithm 5) crosses it with the node's segment
 map and hands over when it reports ``done``; on an edge (a naturally delimited path) the
 path-following navigator of chapter 4 drives until the odometric distance travelled since
@@ -8,7 +8,7 @@ the hand-over equals the edge's recorded length (7.2: "the robot will follow the
 path until the estimated traveled distance is the same as the one recorded").
 
 By default (``edge_end="open-area"``) an edge that ends where its path opens into an open
-area ends there: the :class:`~pipeline.hybrid.open_area.OpenAreaCue` reads the area ahead
+area ends there: the :class:`~exanav.pipeline.hybrid.open_area.OpenAreaCue` reads the area ahead
 from the follower's region, and when it places the area within ``window`` of the recorded
 length, the edge ends at the area instead. Odometry is off by about 1 % of the distance
 (more in the simulator's rougher draws): over a 65 m edge that is most of a metre, more
@@ -42,11 +42,11 @@ from typing import Any
 
 import numpy as np
 
-from maps.landmarks import Route
-from maps.topological import Step, TopologicalMap
-from pipeline.hybrid.open_area import OpenAreaCue
-from pipeline.navigator import Navigator, NavigatorOutput
-from robot.types import Command, Pose2D
+from exanav.maps.landmarks import Route
+from exanav.maps.topological import Step, TopologicalMap
+from exanav.pipeline.hybrid.open_area import OpenAreaCue
+from exanav.pipeline.navigator import Navigator, NavigatorOutput
+from exanav.robot.types import Command, Pose2D
 
 __all__ = ["FINAL_FAILURES", "HybridNavigator", "Primitive", "make_hybrid_navigator"]
 
@@ -95,10 +95,10 @@ class HybridNavigator:
     make_replayer : callable
         ``make_replayer(route) -> Navigator``: a landmark replayer for one node's segment
         map, built afresh at every crossing (e.g. a
-        :class:`~pipeline.landmarks.replay.Replayer` with ``loops=1``).
+        :class:`~exanav.pipeline.landmarks.replay.Replayer` with ``loops=1``).
     path_navigator : Navigator
         The path follower used on every edge (e.g.
-        :class:`~pipeline.path_following.navigator.PathNavigator`); its ``reset()`` is
+        :class:`~exanav.pipeline.path_following.navigator.PathNavigator`); its ``reset()`` is
         called at each edge's start.
     loops : int
         Traverse the route this many times (> 1 needs a closed route).
@@ -365,15 +365,16 @@ def make_hybrid_navigator(
     extractor : FeatureExtractor
         The scheme the nodes were taught with.
     replay_config : ReplayConfig
-        Of every node's :class:`~pipeline.landmarks.replay.Replayer`.
+        Of every node's :class:`~exanav.pipeline.landmarks.replay.Replayer`.
     path_navigator : Navigator
-        The edges' path follower (:func:`~pipeline.path_following.navigator.make_path_navigator`).
+        The edges' path follower
+        (:func:`~exanav.pipeline.path_following.navigator.make_path_navigator`).
     loops, clock, edge_end
         As :class:`HybridNavigator`.
     device : str, optional
         The replayers' matching device.
     """
-    from pipeline.landmarks.replay import Replayer
+    from exanav.pipeline.landmarks.replay import Replayer
 
     if extractor.scheme != tmap.scheme:
         raise ValueError(f"map {tmap.name!r} was taught with --scheme {tmap.scheme}; replay "

@@ -24,7 +24,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from pipeline.path_following.acquisition import GroundCamera
+from exanav.pipeline.path_following.acquisition import GroundCamera
 
 __all__ = ["OpenAreaCue", "open_distance", "path_width"]
 

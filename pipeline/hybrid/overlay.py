@@ -49,7 +49,7 @@ def draw_hybrid_overlay(frame: np.ndarray, navigator: Any, output: Any) -> np.nd
     ndarray of shape (H', W, 3), uint8 RGB
         The primitive's figure with the banner on top.
     """
-    from pipeline.landmarks.overlay import draw_overlay
+    from exanav.pipeline.landmarks.overlay import draw_overlay
 
     info = output.info
     kind = info.get("primitive")

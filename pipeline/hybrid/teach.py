@@ -1,12 +1,12 @@
 """Teaching a hybrid route (thesis 7.2): the operator switches movement primitives.
 
 The operator starts either primitive. Landmark mapping of an open area is chapter 5's
-teach, driven turn-move by the operator (:class:`~pipeline.landmarks.teach.Teacher`).
+teach, driven turn-move by the operator (:class:`~exanav.pipeline.landmarks.teach.Teacher`).
 Path following runs by itself (the chapter-4 navigator) until the operator ends it; the
 odometric distance travelled is recorded as the edge's length. An edge whose length is
 known in advance is typed in without driving it (7.2: "there is no need to traverse this
 path during the learning phase"). The result is a
-:class:`~maps.topological.TopologicalMap` whose route is the walk taught.
+:class:`~exanav.maps.topological.TopologicalMap` whose route is the walk taught.
 
 :class:`HybridTeacher` is a navigator (the loop drives it like any mode);
 :class:`ScriptedHybridOperator` plays the operator in the simulator from a world route's
@@ -22,10 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from maps.topological import Edge, Node, Step, TopologicalMap
-from pipeline.hybrid.navigator import FINAL_FAILURES
-from pipeline.navigator import Navigator, NavigatorOutput
-from robot.types import Command, Pose2D
+from exanav.maps.topological import Edge, Node, Step, TopologicalMap
+from exanav.pipeline.hybrid.navigator import FINAL_FAILURES
+from exanav.pipeline.navigator import Navigator, NavigatorOutput
+from exanav.robot.types import Command, Pose2D
 
 __all__ = ["HybridTeacher", "ScriptedHybridOperator", "edge_end_pose"]
 
@@ -213,9 +213,9 @@ def edge_end_pose(world: Any, primitive: Any) -> Pose2D:
 
     Parameters
     ----------
-    world : robot.sim.World
+    world : exanav.robot.sim.World
         The world whose path surface ``primitive.path`` is.
-    primitive : robot.sim.world.RoutePrimitive
+    primitive : exanav.robot.sim.world.RoutePrimitive
         An edge primitive.
     """
     surface = next((s for s in world.spec.surfaces if s.name == primitive.path), None)
@@ -241,12 +241,12 @@ class ScriptedHybridOperator:
     Parameters
     ----------
     teacher : HybridTeacher
-    primitives : sequence of robot.sim.world.RoutePrimitive
+    primitives : sequence of exanav.robot.sim.world.RoutePrimitive
     true_pose : callable
         The robot's true pose now.
     make_node_operator : callable
         ``make_node_operator(teacher, waypoints) -> Navigator`` (the chapter-5 scripted
-        operator driving a :class:`~pipeline.landmarks.teach.Teacher`), ``done`` at the end.
+        operator driving a :class:`~exanav.pipeline.landmarks.teach.Teacher`), ``done`` at the end.
     typed_lengths : dict of str to float
         Edge name -> length [m] typed in instead of driving.
     carry : callable, optional

@@ -6,7 +6,7 @@ correspondence when the closest is clearly closer than the second:
 ``d1 < ratio * d2`` with ``ratio = 0.8``.
 
 Binary matching runs either in OpenCV (``cv2.BFMatcher``, the CPU default) or in the Warp
-popcount kernel of :mod:`kernels.hamming` (pass a ``device``), with identical results,
+popcount kernel of :mod:`exanav.kernels.hamming` (pass a ``device``), with identical results,
 ties included.
 """
 
@@ -123,7 +123,7 @@ def knn2(
     if n == 0 or b.shape[0] == 0:
         return idx1, dist1, idx2, dist2
     if binary and device is not None:
-        from kernels.hamming import knn2_hamming
+        from exanav.kernels.hamming import knn2_hamming
 
         r = knn2_hamming(a, b, device=device)
         has1, has2 = r.idx1 >= 0, r.idx2 >= 0
@@ -161,7 +161,7 @@ def match(
         Hamming distance (True) or L2 (False, SIFT).
     device : str, optional
         None uses OpenCV's ``BFMatcher``; a Warp device runs the popcount kernel
-        (:func:`kernels.hamming.knn2_hamming`) for binary descriptors.
+        (:func:`exanav.kernels.hamming.knn2_hamming`) for binary descriptors.
 
     Returns
     -------

@@ -1,9 +1,9 @@
 """A scripted operator who teaches a route turn-move in the simulator (thesis 5.3.3).
 
-:class:`ScriptedOperator` is a :class:`~pipeline.navigator.Navigator`: each step it
+:class:`ScriptedOperator` is a :class:`~exanav.pipeline.navigator.Navigator`: each step it
 watches the robot (the true pose: a person looking at it), gives the
-:class:`~pipeline.landmarks.teach.Teacher` its operator commands and returns the
-teacher's output, so :func:`pipeline.runner.run` drives the teaching like any other
+:class:`~exanav.pipeline.landmarks.teach.Teacher` its operator commands and returns the
+teacher's output, so :func:`exanav.pipeline.runner.run` drives the teaching like any other
 mode (``exanav teach --sim WORLD --auto`` and the chapter-5 experiments).
 """
 
@@ -15,10 +15,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from maps.landmarks import Route
-from pipeline.landmarks.teach import Teacher
-from pipeline.navigator import NavigatorOutput
-from robot.types import Command, Pose2D
+from exanav.maps.landmarks import Route
+from exanav.pipeline.landmarks.teach import Teacher
+from exanav.pipeline.navigator import NavigatorOutput
+from exanav.robot.types import Command, Pose2D
 
 __all__ = ["ScriptedOperator"]
 

@@ -12,10 +12,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from pipeline.annotate import draw_label, label_scale
-from pipeline.landmarks.features import Features
-from pipeline.landmarks.histogram import MODE_RADIUS_PX
-from pipeline.landmarks.replay import FrameCorrection
+from exanav.pipeline.annotate import draw_label, label_scale
+from exanav.pipeline.landmarks.features import Features
+from exanav.pipeline.landmarks.histogram import MODE_RADIUS_PX
+from exanav.pipeline.landmarks.replay import FrameCorrection
 
 __all__ = ["draw_overlay"]
 

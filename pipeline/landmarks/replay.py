@@ -4,9 +4,9 @@ At each segment start the robot turns by the segment's ``alpha`` using odometry 
 resets its distance counter ``d``. Then, per frame: the landmarks with ``f <= d <= g``
 are selected (strongest ``k`` first), their expected image positions are interpolated
 linearly between ``u`` and ``v``, they are paired with the current features by the
-heading estimator (:func:`pipeline.landmarks.matching.heading_votes`, the same votes as
+heading estimator (:func:`exanav.pipeline.landmarks.matching.heading_votes`, the same votes as
 ``exanav eval-features`` scores; the thesis's one-way ratio test is
-:data:`~pipeline.landmarks.matching.THESIS_VOTES`), and the horizontal differences
+:data:`~exanav.pipeline.landmarks.matching.THESIS_VOTES`), and the horizontal differences
 ``p_x - u_x`` vote, weighted, into the histogram of section 5.3.5. The steering is
 ``w = c * mode``. The next segment starts when ``d >= s``.
 
@@ -14,7 +14,7 @@ Lost lock: when the histogram is flat or there are too few matches the replayer 
 the odometric heading it had, slows down and reports ``lost``; after ``lost_timeout_s``
 lost it stops (``stopped``). It never steers on a histogram that is not locked.
 
-:class:`Replayer` implements the :class:`~pipeline.navigator.Navigator` protocol.
+:class:`Replayer` implements the :class:`~exanav.pipeline.navigator.Navigator` protocol.
 """
 
 from __future__ import annotations
@@ -27,12 +27,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from maps.landmarks import Route, Segment
-from pipeline.landmarks.features import FeatureExtractor, Features, create
-from pipeline.landmarks.histogram import MODE_RADIUS_PX, HistogramVote, vote
-from pipeline.landmarks.matching import PRODUCT_VOTES, VoteConfig, Votes, heading_votes
-from pipeline.navigator import NavigatorOutput
-from robot.types import Command, Pose2D
+from exanav.maps.landmarks import Route, Segment
+from exanav.pipeline.landmarks.features import FeatureExtractor, Features, create
+from exanav.pipeline.landmarks.histogram import MODE_RADIUS_PX, HistogramVote, vote
+from exanav.pipeline.landmarks.matching import PRODUCT_VOTES, VoteConfig, Votes, heading_votes
+from exanav.pipeline.navigator import NavigatorOutput
+from exanav.robot.types import Command, Pose2D
 
 __all__ = [
     "FrameCorrection",
@@ -76,7 +76,7 @@ class ReplayConfig:
     votes : VoteConfig
         Which correspondences vote and with what weight: the heading estimator shared
         with ``exanav eval-features`` (default :data:`PRODUCT_VOTES`; the thesis's one-way
-        ratio test 0.8 is :data:`~pipeline.landmarks.matching.THESIS_VOTES`).
+        ratio test 0.8 is :data:`~exanav.pipeline.landmarks.matching.THESIS_VOTES`).
     min_matches : float
         Fewest votes near the peak to steer (5).
     margin : float
@@ -283,7 +283,7 @@ def correct_heading(
     d : float
         Distance from the segment start [m].
     votes : VoteConfig
-        The heading estimator (:func:`pipeline.landmarks.matching.heading_votes`), with
+        The heading estimator (:func:`exanav.pipeline.landmarks.matching.heading_votes`), with
         the landmarks at their predicted positions as ``a`` and the features as ``b``.
     max_landmarks : int
         Pair at most this many landmarks, highest ``k`` first.

@@ -15,7 +15,7 @@ previous frame, and its camera sees the stopping point). Closing at the previous
 would make ``s`` one frame's travel shorter than the taught leg, and every replayed
 segment would end that much short.
 
-:class:`Teacher` implements the :class:`~pipeline.navigator.Navigator` protocol: its
+:class:`Teacher` implements the :class:`~exanav.pipeline.navigator.Navigator` protocol: its
 command is the operator's, and it records instead of steering.
 """
 
@@ -28,11 +28,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from maps.landmarks import Route, Segment
-from pipeline.landmarks.features import FeatureExtractor, Features, create
-from pipeline.landmarks.matching import knn2
-from pipeline.navigator import NavigatorOutput
-from robot.types import Command, Pose2D
+from exanav.maps.landmarks import Route, Segment
+from exanav.pipeline.landmarks.features import FeatureExtractor, Features, create
+from exanav.pipeline.landmarks.matching import knn2
+from exanav.pipeline.navigator import NavigatorOutput
+from exanav.robot.types import Command, Pose2D
 
 __all__ = ["SegmentTracker", "TeachConfig", "Teacher"]
 
@@ -259,7 +259,7 @@ class Teacher:
     -----
     Operator commands: :meth:`forward` starts (or continues) a segment, :meth:`turn`
     closes the current segment and turns in place, :meth:`stop` closes it and halts,
-    :meth:`finish` closes it and returns the :class:`~maps.landmarks.Route`. After
+    :meth:`finish` closes it and returns the :class:`~exanav.maps.landmarks.Route`. After
     :meth:`turn` or :meth:`stop` the segment closes at the next :meth:`step`, whose frame
     and odometry (where the stop took effect) are its last; :meth:`finish` closes it at
     once. A segment's

@@ -3,15 +3,15 @@
 :class:`PathFollower` runs horizon detection, median blur, segmentation (graph-based or
 Quick shift), segment Gaussian models, the ROI path model, classification, contour
 extraction and the control law; :class:`PathFollowerConfig` holds every threshold, one
-small config per stage (:mod:`pipeline.path_following.config`).
+small config per stage (:mod:`exanav.pipeline.path_following.config`).
 :class:`PathNavigator` (built by :func:`make_path_navigator`) is the follower in closed
 loop: the control law on a look-ahead band with the robot profile's gains, behind the
 path-acquisition scan.
 """
 
-from pipeline.path_following.config import PathFollowerConfig
-from pipeline.path_following.follower import STAGES, PathFollower, PathResult
-from pipeline.path_following.navigator import PathNavigator, make_path_navigator
+from exanav.pipeline.path_following.config import PathFollowerConfig
+from exanav.pipeline.path_following.follower import STAGES, PathFollower, PathResult
+from exanav.pipeline.path_following.navigator import PathNavigator, make_path_navigator
 
 __all__ = [
     "STAGES",

@@ -4,7 +4,7 @@ The chapter-4 follower learns what the path looks like from its ROI, a patch of 
 just ahead of the robot (4.6.2). When the robot is placed at the side of the road
 pointing away from it (4.9.2, figure 4.6), that patch shows the verge and the follower
 models and follows the verge. The acquisition scan (:class:`Scan`, run by
-:class:`~pipeline.path_following.navigator.PathNavigator` before it follows) turns on
+:class:`~exanav.pipeline.path_following.navigator.PathNavigator` before it follows) turns on
 the spot through a scan of headings measured by odometry (``scan_deg`` to the right of
 the initial heading, then to the left), scores each view with :func:`band_score`,
 turns back to the best heading and hands over to the follower; when no view shows a
@@ -34,8 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot.config import RobotConfig
-from robot.types import Command
+from exanav.robot.config import RobotConfig
+from exanav.robot.types import Command
 
 __all__ = ["OPTIONS", "SCAN_OPTIONS", "SCORE_OPTIONS", "GroundCamera", "Scan", "band_score",
            "best_heading"]
@@ -74,10 +74,10 @@ class GroundCamera:
     Notes
     -----
     Square pixels, principal point at the image centre, no distortion: the model of
-    :class:`robot.sim.CameraConfig` with ``k1 = k2 = 0``. Without roll, every image row
+    :class:`exanav.robot.sim.CameraConfig` with ``k1 = k2 = 0``. Without roll, every image row
     sees a ground line at one distance ahead, so :meth:`rows` gives per-row distances
     and per-column lateral scales. The defaults are the ExaBot's
-    (:class:`robot.config.RobotConfig`); :meth:`from_robot` reads any robot profile.
+    (:class:`exanav.robot.config.RobotConfig`); :meth:`from_robot` reads any robot profile.
     """
 
     height_m: float = 0.40

@@ -310,7 +310,7 @@ class ShadowConfig:
 
 
 #: Feature sets of :attr:`OnlineConfig.features` (indices into
-#: :data:`kernels.segment_features.FEATURE_NAMES`).
+#: :data:`exanav.kernels.segment_features.FEATURE_NAMES`).
 ONLINE_FEATURES = {
     "all": tuple(range(10)),
     # colour and texture only: chroma pair, intensity, saturation, texture
@@ -327,7 +327,7 @@ class OnlineConfig:
     Positives: the segments of the kept ROI models. Negatives: other segments whose
     centroid lies in the crop's upper ``negative_rows`` and whose bounding box touches
     the left or right border. A ridge-regularised logistic regression, trained on them,
-    decides every segment (:mod:`kernels.segment_features`). With no negatives in a frame
+    decides every segment (:mod:`exanav.kernels.segment_features`). With no negatives in a frame
     (a path as wide as the crop) equation 4.3 decides instead.
 
     The defaults are the values chosen by leave-one-source-out cross-validation on
@@ -662,7 +662,7 @@ def _path_of(key: str) -> tuple[str, ...]:
         raise ValueError(
             f"{key!r} is not a path-follower setting; use 'stage.field' (stages: "
             f"{', '.join(STAGE_CONFIGS)}; e.g. 'segment.algorithm') or a flat name of "
-            f"pipeline.path_following.config.FLAT_KEYS (e.g. segmenter, opening_ksize)"
+            f"exanav.pipeline.path_following.config.FLAT_KEYS (e.g. segmenter, opening_ksize)"
         )
     return path
 

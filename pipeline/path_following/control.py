@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from robot.types import Command
+from exanav.robot.types import Command
 
 __all__ = ["SLOWDOWNS", "control_law"]
 

@@ -10,7 +10,7 @@ w > 0 turns left); otherwise the mask implies no sign.
 
 :func:`cross_validate_paths` scores a grid of follower settings (:class:`Candidate`) on
 the labelled photographs and cross-validates choosing among them by leave-one-source-out
-(:func:`pipeline.evaluation.cross_validation.leave_one_group_out`): photographs of one
+(:func:`exanav.pipeline.evaluation.cross_validation.leave_one_group_out`): photographs of one
 source (one place, one camera) are alike, so a setting chosen on them is scored on the
 other sources only. A photograph's source is :func:`photo_source` of its name unless a
 groups file (:func:`read_groups`) says otherwise.
@@ -28,12 +28,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from maps.atomic import atomic_write_bytes, atomic_write_text
-from pipeline.evaluation.cross_validation import CVResult, leave_one_group_out
-from pipeline.path_following.config import PathFollowerConfig, method_config
-from pipeline.path_following.contour import middle_points
-from pipeline.path_following.follower import PathFollower
-from pipeline.progress import task
+from exanav.maps.atomic import atomic_write_bytes, atomic_write_text
+from exanav.pipeline.evaluation.cross_validation import CVResult, leave_one_group_out
+from exanav.pipeline.path_following.config import PathFollowerConfig, method_config
+from exanav.pipeline.path_following.contour import middle_points
+from exanav.pipeline.path_following.follower import PathFollower
+from exanav.pipeline.progress import task
 
 __all__ = [
     "Candidate",

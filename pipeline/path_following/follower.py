@@ -39,25 +39,25 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from kernels import horizon
-from kernels.classify import ShadowParams
-from kernels.device import init, resolve_device
-from pipeline.navigator import NavigatorOutput
-from pipeline.path_following.config import PathFollowerConfig
-from pipeline.path_following.contour import extract_path_contour, middle_points_of_contour
-from pipeline.path_following.control import control_law
-from pipeline.path_following.frame import DeviceFrame, SegmentedCrop
-from pipeline.path_following.model import (
+from exanav.kernels import horizon
+from exanav.kernels.classify import ShadowParams
+from exanav.kernels.device import init, resolve_device
+from exanav.pipeline.navigator import NavigatorOutput
+from exanav.pipeline.path_following.config import PathFollowerConfig
+from exanav.pipeline.path_following.contour import extract_path_contour, middle_points_of_contour
+from exanav.pipeline.path_following.control import control_law
+from exanav.pipeline.path_following.frame import DeviceFrame, SegmentedCrop
+from exanav.pipeline.path_following.model import (
     PathModel,
     SegmentModels,
     build_path_model,
     pool_colours,
     roi_spread,
 )
-from pipeline.path_following.overlay import draw_overlay
-from pipeline.path_following.scheduler import Scheduler
-from pipeline.path_following.segmentation import graph_segment, resolve_segmenter
-from robot.types import Command, Pose2D
+from exanav.pipeline.path_following.overlay import draw_overlay
+from exanav.pipeline.path_following.scheduler import Scheduler
+from exanav.pipeline.path_following.segmentation import graph_segment, resolve_segmenter
+from exanav.robot.types import Command, Pose2D
 
 __all__ = [
     "MIN_FRAME_SIDE",
@@ -316,10 +316,10 @@ class PathFollower:
     ----------
     config : PathFollowerConfig, optional
         Thresholds and constants, one config per stage (default: the thesis's values,
-        :data:`~pipeline.path_following.config.THESIS`).
+        :data:`~exanav.pipeline.path_following.config.THESIS`).
     device : str, optional
         Warp device for the kernels (``"cpu"``, ``"cuda:0"``; default: see
-        :func:`kernels.device.resolve_device`).
+        :func:`exanav.kernels.device.resolve_device`).
     clock : callable, optional
         Returns seconds; used for the stage timings (default ``time.perf_counter``).
 
@@ -375,7 +375,7 @@ class PathFollower:
             RGB camera frame, any size with both sides >= 32 px.
         odometry : Pose2D, optional
             Ignored: the path follower is purely reactive (accepted for the
-            :class:`~pipeline.navigator.Navigator` protocol).
+            :class:`~exanav.pipeline.navigator.Navigator` protocol).
 
         Returns
         -------

@@ -14,7 +14,7 @@ CUDA):
    graph segmenter the host segments (OpenCV) between the blur and the statistics, so
    this piece runs as launches.
 3. **classify** (per crop): the path models and parameters go up from staging buffers,
-   the kernels of :class:`kernels.classify.ClassifyBuffers` decide every segment and
+   the kernels of :class:`exanav.kernels.classify.ClassifyBuffers` decide every segment and
    paint the crop's mask, and the mask and the dropped models come back.
 
 Only the small tables and the mask cross the bus; the host merges the ROI models, finds
@@ -32,10 +32,10 @@ import cv2
 import numpy as np
 import warp as wp
 
-from kernels import filters, horizon, quickshift_launch, stats
-from kernels.classify import ClassifyBuffers, ShadowParams
-from kernels.segment_features import OnlineBuffers
-from pipeline.path_following.scheduler import Recording, Scheduler
+from exanav.kernels import filters, horizon, quickshift_launch, stats
+from exanav.kernels.classify import ClassifyBuffers, ShadowParams
+from exanav.kernels.segment_features import OnlineBuffers
+from exanav.pipeline.path_following.scheduler import Recording, Scheduler
 
 __all__ = ["MAX_CROPS", "DeviceFrame", "SegmentedCrop"]
 
@@ -57,7 +57,7 @@ class SegmentedCrop:
     ----------
     n_labels : int
         K, the number of segments.
-    stats : kernels.stats.SegmentStats
+    stats : exanav.kernels.stats.SegmentStats
         Statistics of the K segments (host arrays, owned).
     roi_labels : ndarray of shape (r1 - r0, W), int32
         Labels of the ROI's rows of the crop.
@@ -299,7 +299,7 @@ class DeviceFrame:
 
         Returns the crop's mask (rows, W) uint8 and the (M,) models dropped as blankets.
 
-        The arguments are those of :meth:`kernels.classify.ClassifyBuffers.stage`.
+        The arguments are those of :meth:`exanav.kernels.classify.ClassifyBuffers.stage`.
         """
         size, crop = self._size, self._crop
         if size is None or crop is None or crop.labels is None:
@@ -347,7 +347,7 @@ class DeviceFrame:
 
         Returns the crop's mask (rows, W) uint8 and the training set's (positives,
         negatives). The arguments are those of
-        :meth:`kernels.segment_features.OnlineBuffers.stage` and ``launch``;
+        :meth:`exanav.kernels.segment_features.OnlineBuffers.stage` and ``launch``;
         ``exclude_decided``: the segments :meth:`classify` last called path (this crop's)
         are never negatives.
         """

@@ -1,10 +1,10 @@
 """Segment Gaussian models and the path class mixture (thesis 4.6).
 
 Every segment is a Gaussian ``N(mu, Sigma)`` in HSV (hue in degrees [0, 360), S and V in
-[0, 1]), as computed by :func:`kernels.segment_stats` (4.6.1: the hue mean comes from the
+[0, 1]), as computed by :func:`exanav.kernels.segment_stats` (4.6.1: the hue mean comes from the
 RGB mean, hue deviations are taken on the circle). The segments that overlap the ROI are
 merged pairwise while similar (equation 4.3 with the floor of equation 4.4;
-:func:`kernels.classify.merge_models`), and the merged models covering more than ``c`` of
+:func:`exanav.kernels.classify.merge_models`), and the merged models covering more than ``c`` of
 the ROI are the path class (4.6.2).
 """
 
@@ -15,7 +15,7 @@ from functools import cached_property
 
 import numpy as np
 
-from kernels.classify import merge_models
+from exanav.kernels.classify import merge_models
 
 __all__ = ["PathModel", "SegmentModels", "build_path_model", "pool_colours", "roi_spread"]
 
@@ -60,7 +60,7 @@ class SegmentModels:
 
     @classmethod
     def from_stats(cls, stats: object) -> SegmentModels:
-        """Build from a :class:`kernels.SegmentStats` (``count``, ``hsv_mean``, ...)."""
+        """Build from a :class:`exanav.kernels.SegmentStats` (``count``, ``hsv_mean``, ...)."""
         return cls(
             count=np.asarray(stats.count, dtype=np.float64),  # type: ignore[attr-defined]
             mean=np.asarray(stats.hsv_mean, dtype=np.float64),  # type: ignore[attr-defined]

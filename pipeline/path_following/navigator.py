@@ -3,13 +3,13 @@
 :class:`PathNavigator` is what drives a robot along a path, in the simulator
 (``exanav experiment follow``, ``exanav follow --sim``), on a real robot
 (``exanav follow --robot``) or on recorded frames (``exanav follow --images``). Per frame
-it runs the segmentation follower (:class:`~pipeline.path_following.PathFollower`) and
+it runs the segmentation follower (:class:`~exanav.pipeline.path_following.PathFollower`) and
 steers by the control law of 4.8 applied to the middle points of a *look-ahead band* of
 image rows, not of every row; and it finds the path first when the robot does not face
-one, by the acquisition scan of :mod:`pipeline.path_following.acquisition`.
+one, by the acquisition scan of :mod:`exanav.pipeline.path_following.acquisition`.
 
 The look-ahead band and the gains come from the robot profile
-(:class:`robot.config.RobotConfig`): the band as ground distances ahead
+(:class:`exanav.robot.config.RobotConfig`): the band as ground distances ahead
 (``lookahead_near_m``, ``lookahead_far_m``: 1.25-1.85 m on the ExaBot), turned into
 image rows by the camera's mounting (:meth:`GroundCamera.band_rows`: rows 140-164 at
 320x240) for any frame size; the gains (``follow_alpha``, ``follow_beta``) given at
@@ -42,18 +42,18 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.navigator import NavigatorOutput
-from pipeline.path_following.acquisition import (
+from exanav.pipeline.navigator import NavigatorOutput
+from exanav.pipeline.path_following.acquisition import (
     OPTIONS,
     SCAN_OPTIONS,
     GroundCamera,
     Scan,
     band_score,
 )
-from pipeline.path_following.control import control_law
-from pipeline.path_following.follower import PathFollower, PathResult
-from robot.config import RobotConfig
-from robot.types import Command, Pose2D
+from exanav.pipeline.path_following.control import control_law
+from exanav.pipeline.path_following.follower import PathFollower, PathResult
+from exanav.robot.config import RobotConfig
+from exanav.robot.types import Command, Pose2D
 
 __all__ = ["ACQUIRE", "REFERENCE_SIZE", "STATUSES", "PathNavigator", "make_path_navigator"]
 
@@ -409,7 +409,7 @@ def make_path_navigator(
     ----------
     method : {"robust", "thesis"}
         The follower's named configuration
-        (:func:`~pipeline.path_following.config.method_config`).
+        (:func:`~exanav.pipeline.path_following.config.method_config`).
     segmenter : {"auto", "quickshift", "graph"}
         Segmentation back end (``"auto"``: Quick shift on CUDA, graph on the CPU).
     robot : RobotConfig, optional
@@ -419,7 +419,7 @@ def make_path_navigator(
         computed and checked for it here (frames of another size get their own band when
         first seen).
     device : str, optional
-        Warp device of the follower (see :func:`kernels.device.resolve_device`).
+        Warp device of the follower (see :func:`exanav.kernels.device.resolve_device`).
     acquire : {True, False, "auto"}
         See :class:`PathNavigator`.
     temporal_alpha : float
@@ -437,7 +437,7 @@ def make_path_navigator(
         If ``size`` is not two integers >= 32, the method or segmenter is unknown, or the
         robot's look-ahead band is not visible in a ``size`` frame.
     """
-    from pipeline.path_following.config import method_config
+    from exanav.pipeline.path_following.config import method_config
 
     try:
         width, height = (int(v) for v in size)

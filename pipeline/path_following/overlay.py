@@ -6,7 +6,7 @@ Top-left, two bars: the linear speed (top, 0 to 1 of ``max_v``, filling rightwar
 the angular speed (bottom, -1 to 1 of ``max_w``, filling from the centre towards the side
 the robot turns to: leftwards for w > 0, a left turn in REP-103). Right of each bar its
 label, ``v`` or ``w``, with the command in m/s or rad/s when given; below them the status
-and any notes. Text sits on a translucent dark box (:mod:`pipeline.annotate`), readable
+and any notes. Text sits on a translucent dark box (:mod:`exanav.pipeline.annotate`), readable
 on a bright sky.
 """
 
@@ -17,7 +17,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from pipeline.annotate import draw_lines, label_scale, shade, text_size
+from exanav.pipeline.annotate import draw_lines, label_scale, shade, text_size
 
 __all__ = ["BLUE", "GREEN", "YELLOW", "draw_overlay"]
 

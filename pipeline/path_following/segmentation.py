@@ -4,7 +4,7 @@ Two back ends, both returning contiguous labels ``0..K-1``:
 
 - ``graph``: Felzenszwalb and Huttenlocher's graph-based segmentation (4.5.1) through
   OpenCV ximgproc, with the thesis's threshold t = 140 (4.9.3). Runs on the host.
-- ``quickshift``: Quick shift (4.5.2, 4.5.3) through :func:`kernels.quickshift` on the
+- ``quickshift``: Quick shift (4.5.2, 4.5.3) through :func:`exanav.kernels.quickshift` on the
   Warp device, labels staying on the device.
 """
 

@@ -1,4 +1,4 @@
-"""Offline replay: a recording played as a plant of :func:`pipeline.runner.run`.
+"""Offline replay: a recording played as a plant of :func:`exanav.pipeline.runner.run`.
 
 :class:`RecordingPlant` gives the loop the recorded frames and odometry in recorded
 time: its clock starts at the first frame and advances by each ``step``'s ``dt``.
@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.recording.channels import Topics
-from pipeline.recording.reader import Recording, RecordingError, read_recording
-from robot.types import Command, Pose2D
+from exanav.pipeline.recording.channels import Topics
+from exanav.pipeline.recording.reader import Recording, RecordingError, read_recording
+from exanav.robot.types import Command, Pose2D
 
 __all__ = ["RecordingPlant"]
 
@@ -30,7 +30,7 @@ _NS = 1_000_000_000
 
 
 class RecordingPlant:
-    """Play a :class:`~pipeline.recording.reader.Recording` as a plant, open loop.
+    """Play a :class:`~exanav.pipeline.recording.reader.Recording` as a plant, open loop.
 
     Parameters
     ----------

@@ -7,7 +7,7 @@ odometry poses, commands and status objects, each with its log time. MCAP files 
 read record by record without their summary, so a file whose writer was killed is read
 up to its last whole chunk (:attr:`Recording.truncated`). The ``.db3`` storage is the
 standard SQLite schema of rosbag2 (tables ``topics`` and ``messages``), read with the
-standard library. Payloads are decoded by :mod:`pipeline.recording.ros`.
+standard library. Payloads are decoded by :mod:`exanav.pipeline.recording.ros`.
 """
 
 from __future__ import annotations
@@ -27,9 +27,9 @@ from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 
-from pipeline.recording.cdr import CdrError
-from pipeline.recording.channels import Topics
-from pipeline.recording.ros import (
+from exanav.pipeline.recording.cdr import CdrError
+from exanav.pipeline.recording.channels import Topics
+from exanav.pipeline.recording.ros import (
     COMPRESSED_IMAGE,
     IMAGE,
     ODOMETRY,
@@ -39,7 +39,7 @@ from pipeline.recording.ros import (
     decode_odometry,
     decode_twist,
 )
-from robot.types import Command, Pose2D
+from exanav.robot.types import Command, Pose2D
 
 __all__ = ["Frame", "Recording", "RecordingError", "read_recording"]
 

@@ -1,15 +1,15 @@
-"""The MCAP recorder: a sink of :func:`pipeline.runner.run` that ROS 2 tools can open.
+"""The MCAP recorder: a sink of :func:`exanav.pipeline.runner.run` that ROS 2 tools can open.
 
 Every cycle becomes up to four messages stamped with the cycle's time: the frame the
 navigator was given (``sensor_msgs/msg/CompressedImage``, JPEG or PNG), the odometry
 (``nav_msgs/msg/Odometry``), the command (``geometry_msgs/msg/Twist``) and the
-navigator's status (JSON, :data:`pipeline.recording.channels.STATUS_SCHEMA`). A stale
+navigator's status (JSON, :data:`exanav.pipeline.recording.channels.STATUS_SCHEMA`). A stale
 cycle has no frame and, without telemetry, no odometry; its stop and status are kept.
 
 The file is written in compressed chunks straight to the operating system (no buffer
 in this process), and a chunk is closed once it holds ``chunk_size`` bytes or
 ``max_chunk_s`` seconds of messages: a recorder killed with ``kill -9`` leaves every
-closed chunk readable (:func:`pipeline.recording.reader.read_recording` reads a file
+closed chunk readable (:func:`exanav.pipeline.recording.reader.read_recording` reads a file
 without its summary), so at most the last ``max_chunk_s`` is lost.
 """
 
@@ -27,8 +27,8 @@ import numpy as np
 from mcap.well_known import MessageEncoding, Profile, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
-from pipeline.recording.channels import STATUS_SCHEMA_NAME, Topics, status_schema_bytes
-from pipeline.recording.ros import (
+from exanav.pipeline.recording.channels import STATUS_SCHEMA_NAME, Topics, status_schema_bytes
+from exanav.pipeline.recording.ros import (
     COMPRESSED_IMAGE,
     DEFINITIONS,
     ODOMETRY,
@@ -37,9 +37,9 @@ from pipeline.recording.ros import (
     encode_odometry,
     encode_twist,
 )
-from pipeline.runner import StepRecord
-from pipeline.sinks import JsonLinesSink
-from robot.types import Command, Pose2D
+from exanav.pipeline.runner import StepRecord
+from exanav.pipeline.sinks import JsonLinesSink
+from exanav.robot.types import Command, Pose2D
 
 __all__ = ["IMAGE_FORMATS", "McapRecorder"]
 
@@ -89,7 +89,7 @@ class McapRecorder:
     path : str or Path
         The new ``.mcap`` file; its folder is created. An existing file is refused.
     topics : Topics, optional
-        Channel names (default :class:`~pipeline.recording.channels.Topics`).
+        Channel names (default :class:`~exanav.pipeline.recording.channels.Topics`).
     image_format : {"jpeg", "png"}
         Frame compression: JPEG (small, lossy) or PNG (lossless: an offline replay then
         sees exactly the frames the navigator saw).
@@ -211,7 +211,7 @@ class McapRecorder:
         self._add("cmd_vel", self.stamp_ns(t), encode_twist(command))
 
     def write_status(self, t: float, status: dict) -> None:
-        """Write a status object (JSON-safe: see :func:`pipeline.sinks.json_safe`)."""
+        """Write a status object (JSON-safe: see :func:`exanav.pipeline.sinks.json_safe`)."""
         data = json.dumps(status, allow_nan=False, separators=(",", ":")).encode("utf-8")
         self._add("status", self.stamp_ns(t), data)
 

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.recording.cdr import CdrReader, CdrWriter
-from robot.types import Command, Pose2D
+from exanav.pipeline.recording.cdr import CdrReader, CdrWriter
+from exanav.robot.types import Command, Pose2D
 
 __all__ = [
     "COMPRESSED_IMAGE",

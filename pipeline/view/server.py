@@ -1,20 +1,20 @@
 """The live web view: a sink of the run loop that serves its overlay, status and teleop.
 
-:class:`LiveView` is a :class:`pipeline.runner.Sink`. Made before the run, it binds a
+:class:`LiveView` is a :class:`exanav.pipeline.runner.Sink`. Made before the run, it binds a
 small HTTP server (the standard library's :class:`~http.server.ThreadingHTTPServer`, in
 a daemon thread) on ``127.0.0.1`` by default and serves:
 
 ``GET /?token=T``
-    The page (:mod:`pipeline.view._page`: inline HTML, CSS and script, nothing else).
+    The page (:mod:`exanav.pipeline.view._page`: inline HTML, CSS and script, nothing else).
 ``GET /status.json?token=T``
     The last step: index, time, command, the status rows of
-    :func:`pipeline.view.status.status_fields`, the navigator's ``info`` (JSON-safe),
+    :func:`exanav.pipeline.view.status.status_fields`, the navigator's ``info`` (JSON-safe),
     the teleop actions this run accepts and the number of the newest frame.
 ``GET /frame.jpg?token=T``
     The newest overlay as JPEG (drawn at most ``max_fps`` times a second, and only
     while a page is watching).
 ``POST /command`` ``{"action": NAME}`` and ``POST /heartbeat``
-    Teleop, into the :class:`~pipeline.view.teleop.TeleopChannel` that the loop's
+    Teleop, into the :class:`~exanav.pipeline.view.teleop.TeleopChannel` that the loop's
     ``before_step`` empties with :meth:`LiveView.take_actions`.
 
 Security: since teleop moves a robot, every request needs the run's random token (a
@@ -47,11 +47,11 @@ from urllib.parse import parse_qs, urlsplit
 import cv2
 import numpy as np
 
-from pipeline.runner import StepRecord
-from pipeline.sinks import json_safe
-from pipeline.view._page import PAGE
-from pipeline.view.status import FIELDS, NA, banner_overlay, status_fields
-from pipeline.view.teleop import RateLimiter, TeleopChannel
+from exanav.pipeline.runner import StepRecord
+from exanav.pipeline.sinks import json_safe
+from exanav.pipeline.view._page import PAGE
+from exanav.pipeline.view.status import FIELDS, NA, banner_overlay, status_fields
+from exanav.pipeline.view.teleop import RateLimiter, TeleopChannel
 
 __all__ = ["DEFAULT_PORT", "LiveView", "ViewConfig"]
 
@@ -142,7 +142,7 @@ class LiveView:
     ----------
     draw : callable, optional
         ``draw(record) -> (H, W, 3) uint8 RGB``, the overlay of a step (default
-        :func:`~pipeline.view.status.banner_overlay`: the frame under a status banner).
+        :func:`~exanav.pipeline.view.status.banner_overlay`: the frame under a status banner).
     plant : object, optional
         The run's plant, for the link and battery rows (read each step).
     teleop : iterable of str

@@ -15,7 +15,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from pipeline.runner import StepRecord
+from exanav.pipeline.runner import StepRecord
 
 __all__ = ["FIELDS", "NA", "banner_overlay", "status_fields"]
 

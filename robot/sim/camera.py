@@ -13,9 +13,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from kernels.render import Illumination, PinholeModel, Renderer
-from robot.config import RobotConfig
-from robot.types import Pose2D
+from exanav.kernels.render import Illumination, PinholeModel, Renderer
+from exanav.robot.config import RobotConfig
+from exanav.robot.types import Pose2D
 
 __all__ = ["SIZES", "Camera", "CameraConfig", "parse_size"]
 
@@ -76,7 +76,7 @@ class CameraConfig:
         Strength in [0, 1] of the camera's automatic exposure: each frame's gain is
         multiplied by ``(exposure_target * 255 / mean scene luma) ** auto_exposure``
         (clipped to [0.5, 2]; metered on the frame itself, see
-        :class:`kernels.render.Illumination`); 0 disables it. Partial strength leaves
+        :class:`exanav.kernels.render.Illumination`); 0 disables it. Partial strength leaves
         part of an illumination change visible, as real cameras do.
     exposure_target : float
         Mean luma the exposure aims for, as a fraction of full scale.
@@ -168,11 +168,11 @@ class Camera:
 
     Parameters
     ----------
-    scene : kernels.render.SceneArrays
+    scene : exanav.kernels.render.SceneArrays
         The world's static scene (``World.scene``).
     config : CameraConfig
     device : str, optional
-        Warp device; None resolves as in :func:`kernels.device.resolve_device`.
+        Warp device; None resolves as in :func:`exanav.kernels.device.resolve_device`.
     """
 
     def __init__(self, scene, config: CameraConfig, *, device: str | None = None) -> None:

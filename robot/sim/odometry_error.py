@@ -14,7 +14,7 @@ effects separate them (Borenstein and Feng's systematic/non-systematic split):
 
 :class:`OdometryErrorProcess` maps encoder travel increments to true ground increments;
 the simulator integrates the latter into the true pose and feeds the encoder counts to
-:class:`robot.odometry.Odometry` for the estimate.
+:class:`exanav.robot.odometry.Odometry` for the estimate.
 
 References
 ----------
@@ -135,7 +135,7 @@ class OdometryErrorProcess:
         Returns
         -------
         (d_left_m, d_right_m) : tuple of float
-            Ground travel to integrate with ``robot.odometry.integrate(..., track_m)``.
+            Ground travel to integrate with ``exanav.robot.odometry.integrate(..., track_m)``.
         """
         m, dr = self.model, self.draw
         gl = d_left_m * (1.0 + dr.left_scale)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from robot.types import Pose2D
+from exanav.robot.types import Pose2D
 
 __all__ = ["pose_right_of"]
 

@@ -1,13 +1,13 @@
 """The simulated ExaBot in a simulated world: true motion, drifting odometry, a camera.
 
-Commands go in as a :class:`robot.types.Command` (v, w) or as wheel pulse rates; the
-robot layer's :class:`robot.drive.DriveTrain` (motor model + per-wheel PID at 8.1 ms)
+Commands go in as a :class:`exanav.robot.types.Command` (v, w) or as wheel pulse rates; the
+robot layer's :class:`exanav.robot.drive.DriveTrain` (motor model + per-wheel PID at 8.1 ms)
 turns them into true sprocket motion and encoder counts. The
-:class:`~robot.sim.odometry_error.OdometryErrorProcess` turns sprocket motion into
+:class:`~exanav.robot.sim.odometry_error.OdometryErrorProcess` turns sprocket motion into
 ground motion (radius mismatch, slip, skid in turns), which moves the true pose; the
-encoder counts feed :class:`robot.odometry.Odometry`, the robot's own estimate.
+encoder counts feed :class:`exanav.robot.odometry.Odometry`, the robot's own estimate.
 
-Seam for the firmware emulator (:class:`robot.firmware.FirmwareEmulator`): build it on
+Seam for the firmware emulator (:class:`exanav.robot.firmware.FirmwareEmulator`): build it on
 the simulation's own drive train, ``FirmwareEmulator(sim.config, drive=sim.drive)``, and
 :meth:`Simulation.attach_firmware` it. From then on the emulator steps the drive train
 (watchdog, safety rules, PIDs) while the simulator integrates the true pose from the
@@ -25,14 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
-from kernels.render import MAX_OUTSIDE_M, RECT_FIELDS, ground_bounds
-from robot.config import RobotConfig
-from robot.drive import DriveTrain
-from robot.odometry import Odometry, integrate, velocity_to_pulse_rates
-from robot.sim.camera import Camera, CameraConfig
-from robot.sim.odometry_error import OdometryErrorModel, OdometryErrorProcess
-from robot.sim.world import Appearance, Route, World, WorldSpec, build_world
-from robot.types import Command, Pose2D
+from exanav.kernels.render import MAX_OUTSIDE_M, RECT_FIELDS, ground_bounds
+from exanav.robot.config import RobotConfig
+from exanav.robot.drive import DriveTrain
+from exanav.robot.odometry import Odometry, integrate, velocity_to_pulse_rates
+from exanav.robot.sim.camera import Camera, CameraConfig
+from exanav.robot.sim.odometry_error import OdometryErrorModel, OdometryErrorProcess
+from exanav.robot.sim.world import Appearance, Route, World, WorldSpec, build_world
+from exanav.robot.types import Command, Pose2D
 
 __all__ = ["Pedestrians", "Simulation"]
 
@@ -141,9 +141,9 @@ class Simulation:
     ----------
     time_s : float
         Simulated time since the start [s].
-    drive : robot.drive.DriveTrain
+    drive : exanav.robot.drive.DriveTrain
         The motor/PID/encoder model (true sprocket motion).
-    odometry : robot.odometry.Odometry
+    odometry : exanav.robot.odometry.Odometry
         The robot's odometric estimate from the encoder counts.
     """
 
@@ -222,7 +222,7 @@ class Simulation:
         -------
         Simulation
         """
-        from robot.sim.offset import pose_right_of
+        from exanav.robot.sim.offset import pose_right_of
 
         if isinstance(world, World):
             baked = world if appearance is None else build_world(world.spec, appearance)
@@ -241,7 +241,7 @@ class Simulation:
         """Raise ValueError unless the camera can render ``pose`` in this world.
 
         A pose needs finite coordinates within the world's ground map or
-        :data:`kernels.render.MAX_OUTSIDE_M` around it; ``what`` names it in the message.
+        :data:`exanav.kernels.render.MAX_OUTSIDE_M` around it; ``what`` names it in the message.
         """
         _check_pose_in(self.world, pose, what)
 
@@ -276,7 +276,7 @@ class Simulation:
 
         Parameters
         ----------
-        firmware : robot.firmware.FirmwareEmulator
+        firmware : exanav.robot.firmware.FirmwareEmulator
             Built with ``drive=sim.drive``; its clock is advanced by :meth:`step`.
 
         Raises

@@ -56,9 +56,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from kernels.render import RECT_FIELDS, GroundMaps, SceneArrays
-from robot.sim.textures import GROUND_MATERIALS, Atlas, build_atlas, periodic_noise
-from robot.types import Pose2D
+from exanav.kernels.render import RECT_FIELDS, GroundMaps, SceneArrays
+from exanav.robot.sim.textures import GROUND_MATERIALS, Atlas, build_atlas, periodic_noise
+from exanav.robot.types import Pose2D
 
 __all__ = [
     "SEASONS",
@@ -558,8 +558,8 @@ class World:
     ----------
     spec : WorldSpec
     appearance : Appearance
-    scene : kernels.render.SceneArrays
-        Ground maps, atlas and material table for :class:`kernels.render.Renderer`.
+    scene : exanav.kernels.render.SceneArrays
+        Ground maps, atlas and material table for :class:`exanav.kernels.render.Renderer`.
     atlas : Atlas
     rects : ndarray of shape (N, 16), float32
         The static rectangles (objects).

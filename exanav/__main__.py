@@ -1,0 +1,7 @@
+"""``python -m exanav`` runs the exanav command line."""
+
+import sys
+
+from exanav.pipeline.cli import main
+
+sys.exit(main())
