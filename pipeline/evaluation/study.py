@@ -58,7 +58,7 @@ __all__ = [
 _log = logging.getLogger(__name__)
 
 METHODS: tuple[str, ...] = ("histogram", "epipolar")
-#: Which image pairs of a place are compared: every ordered pair (the issue's 660 on
+#: Which image pairs of a place are compared: every ordered pair (660 on
 #: the 5x12 set), or each unordered pair once (a < b, as GRIEF ``match_all.cpp``: 330).
 PAIRS: tuple[str, ...] = ("ordered", "unordered")
 #: How images become grey: the file decoder's own conversion (``IMREAD_GRAYSCALE``;

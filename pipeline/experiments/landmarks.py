@@ -345,7 +345,7 @@ def _run_scenario(
                 entry["loop_errors_m"] = errors
                 entry["segment_errors_m"] = _segment_errors(start, teach_ends, trace.segment_ends)
             entries.append(entry)
-        if scenario.loops > 1:  # convergence: one entry per loop, as the JSON shape
+        if scenario.loops > 1:  # convergence: one entry per loop, the experiment's JSON shape
             first = entries[0]
             entries = [
                 {"final_error_m": e, "loop": k + 1, "statuses": first["statuses"]}

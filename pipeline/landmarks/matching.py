@@ -61,6 +61,20 @@ class Matches:
         return int(self.idx_a.shape[0])
 
 
+def _validate_pair(
+    desc_a: np.ndarray, desc_b: np.ndarray, binary: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Validate two descriptor sets that are to be compared (same width D)."""
+    a = _validate(desc_a, "desc_a", binary)
+    b = _validate(desc_b, "desc_b", binary)
+    if a.shape[1] != b.shape[1]:
+        raise ValueError(
+            f"desc_a has D={a.shape[1]} but desc_b has D={b.shape[1]}; descriptors must "
+            "come from the same feature scheme"
+        )
+    return a, b
+
+
 def _validate(desc: np.ndarray, name: str, binary: bool) -> np.ndarray:
     desc = np.asarray(desc)
     if desc.ndim != 2:
@@ -108,13 +122,7 @@ def knn2(
     ValueError
         On arrays that are not 2-D, of the wrong dtype, or of different D.
     """
-    a = _validate(desc_a, "desc_a", binary)
-    b = _validate(desc_b, "desc_b", binary)
-    if a.shape[1] != b.shape[1]:
-        raise ValueError(
-            f"desc_a has D={a.shape[1]} but desc_b has D={b.shape[1]}; descriptors must "
-            "come from the same feature scheme"
-        )
+    a, b = _validate_pair(desc_a, desc_b, binary)
     n = a.shape[0]
     idx1 = np.full(n, -1, np.int32)
     idx2 = np.full(n, -1, np.int32)
@@ -386,13 +394,7 @@ def nearest_neighbours(
     """
     if int(k) != k or k < 2:
         raise ValueError(f"k={k} must be an integer >= 2 (the ratio test reads two)")
-    a = _validate(desc_a, "desc_a", binary)
-    b = _validate(desc_b, "desc_b", binary)
-    if a.shape[1] != b.shape[1]:
-        raise ValueError(
-            f"desc_a has D={a.shape[1]} but desc_b has D={b.shape[1]}; descriptors must "
-            "come from the same feature scheme"
-        )
+    a, b = _validate_pair(desc_a, desc_b, binary)
     ab_idx, ab_dist = _knn_table(a, b, int(k), binary, device)
     ba_idx, ba_dist = _knn_table(b, a, int(k), binary, device)
     return Neighbours(ab_idx, ab_dist, ba_idx, ba_dist)
