@@ -23,6 +23,16 @@ Faults of real hardware are caught here, where the frames and the telemetry arri
   the same. A moving robot's view drifts by a few cells' worth per frame (in the faults
   experiment's fault-free replay at most 2 % of the cells changed between two frames,
   15 % while the tracks slipped; the pedestrian's arrival changed 38 %);
+- a track slipping more than the other (mud, sand, a wet kerb): the odometry turns
+  while the camera does not, or the other way round. Between consecutive fresh frames
+  the horizontal shift of the upper band of the view (:data:`SLIP_BAND`; distant scene,
+  so a turn by ``dyaw`` shifts it by ``focal_px * dyaw`` and driving forward barely
+  moves it) is the camera's turn; summed over :data:`SLIP_WINDOW_S` and compared with
+  the odometry's turn over the same frames, a disagreement above :data:`SLIP_DEG` is
+  reported as ``wheel_slip``, never acted on. Both tracks slipping alike leaves the
+  heading right and is not seen (it needs visual translation or an IMU); a band
+  without texture, or one that changed too much to match, gives no estimate, and
+  frames around stale ones are not compared;
 - a board that restarted (power dip, brown-out, a firmware reset): its clock and encoder
   counters start again from zero, which integrated as motion would throw the odometry
   back by the whole distance driven. A telemetry clock that runs backwards re-origins
@@ -38,6 +48,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 
 import cv2
@@ -59,7 +70,7 @@ _log = logging.getLogger(__name__)
 #: What :meth:`RobotPlant.take_alerts` may report.
 ALERTS = ("auth_refused", "board_reset", "camera_black", "camera_frozen",
           "camera_occluded", "camera_overexposed", "link_error", "link_retry",
-          "watchdog_tripped")
+          "watchdog_tripped", "wheel_slip")
 
 #: The occlusion check's grid (rows, columns) of mean grey cells.
 OCCLUSION_CELLS = (6, 8)
@@ -67,6 +78,19 @@ OCCLUSION_CELLS = (6, 8)
 OCCLUSION_LEVEL = 25.0
 #: ``camera_occluded`` when at least this share of the cells changed at once.
 OCCLUSION_SHARE = 0.3
+
+#: The slip check uses this upper share of the frame's rows (the distant scene).
+SLIP_BAND = 0.4
+#: The camera's and the odometry's turns are summed over this much time [s].
+SLIP_WINDOW_S = 1.0
+#: ``wheel_slip`` when the two sums differ by more than this [deg].
+SLIP_DEG = 6.0
+#: A band's shift counts only when its phase-correlation peak reaches this (below it
+#: the view changed too much between the frames to be one shifted picture).
+SLIP_MIN_RESPONSE = 0.2
+#: A band whose grey levels vary less than this (standard deviation) has no texture
+#: to measure a shift on.
+SLIP_MIN_TEXTURE = 4.0
 
 # Telemetry's clock is uint32 milliseconds: a step back by less than half its range is a
 # restart, a step back by more is the counter wrapping (every 49.7 days).
@@ -97,6 +121,10 @@ class RobotPlant:
         Frames refused as a frozen camera's repeats.
     board_resets : int
         Restarts of the board seen in its telemetry clock.
+    yaw_disagreement_deg : float or None
+        The slip check's newest disagreement between the camera's and the odometry's
+        turn over the last :data:`SLIP_WINDOW_S` [deg]; None before the first pair of
+        fresh frames with an estimate.
     last_telemetry : Telemetry or None
         The board's newest telemetry (battery, sensors, flags), kept for the run's
         displays; None before the first reply.
@@ -128,6 +156,13 @@ class RobotPlant:
         self._last_frame: np.ndarray | None = None
         self._frozen = False
         self._cells: np.ndarray | None = None
+        self.yaw_disagreement_deg: float | None = None
+        self._band: np.ndarray | None = None
+        self._hanning: np.ndarray | None = None
+        self._frame_turn: tuple[float | None] | None = None  # set until odometry is read
+        self._frame_theta: float | None = None
+        self._turns: deque[tuple[float, float, float]] = deque()
+        self._slipping = False
         self._moving = False
         self._clock_ms: int | None = None
         self._retries = 0
@@ -183,10 +218,12 @@ class RobotPlant:
         self._start()
         frame = self.frames.read()
         if frame is None:
+            self._band = self._frame_turn = None
             return None
         exposure = exposure_fault(frame)
         if exposure is not None:
             self._alerts.add(f"camera_{exposure}")
+            self._band = self._frame_turn = None
             return None
         last = self._last_frame
         if last is not None and (self._frozen or self._moving) and np.array_equal(frame, last):
@@ -195,15 +232,73 @@ class RobotPlant:
             self._frozen = True
             self.frozen_frames += 1
             self._alerts.add("camera_frozen")
+            self._band = self._frame_turn = None
             return None
         self._frozen = False
         self._last_frame = frame.copy()  # a source may reuse its buffer
-        self._note_occlusion(frame)
+        grey = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY)
+        self._note_occlusion(grey)
+        self._note_camera_turn(grey)
         return frame
 
-    def _note_occlusion(self, frame: np.ndarray) -> None:
+    def _note_camera_turn(self, grey: np.ndarray) -> None:
+        """Measure the camera's turn since the previous fresh frame, for the slip check.
+
+        The turn waits in ``_frame_turn`` for the odometry read of the same cycle.
+        """
+        if self._frame_turn is not None:
+            # the previous frame's odometry was never read: its heading is unknown
+            self._frame_theta = None
+        rows = max(16, round(grey.shape[0] * SLIP_BAND))
+        # at half resolution: a quarter of the cost, and the peak's sub-pixel fit keeps
+        # the shift to a fraction of a (half-size) pixel
+        small = (max(8, grey.shape[1] // 2), rows // 2)
+        band = cv2.resize(grey[:rows], small, interpolation=cv2.INTER_AREA).astype(np.float32)
+        textured = float(cv2.meanStdDev(band)[1][0, 0]) >= SLIP_MIN_TEXTURE
+        previous, self._band = self._band, (band if textured else None)
+        turn: float | None = None
+        if textured and previous is not None and previous.shape == band.shape:
+            if self._hanning is None or self._hanning.shape != band.shape:
+                self._hanning = cv2.createHanningWindow(band.shape[::-1], cv2.CV_32F)
+            (dx, _), response = cv2.phaseCorrelate(previous, band, self._hanning)
+            if response >= SLIP_MIN_RESPONSE:
+                # turning left (yaw up) moves the distant scene right in the image
+                half_fov = math.radians(self.config.camera_hfov_deg) / 2
+                focal_px = band.shape[1] / 2 / math.tan(half_fov)
+                turn = math.atan2(dx, focal_px)
+        self._frame_turn = (turn,)
+
+    def _note_odometry_turn(self, theta: float | None) -> None:
+        """Pair the odometry's heading with the frame of this cycle; alert ``wheel_slip``."""
+        pending, self._frame_turn = self._frame_turn, None
+        if theta is None:  # no telemetry: this frame cannot be compared, nor the next
+            self._frame_theta = None
+            return
+        if pending is None:
+            return
+        previous, self._frame_theta = self._frame_theta, theta
+        camera_turn = pending[0]
+        if camera_turn is None or previous is None:
+            return
+        odometry_turn = math.remainder(theta - previous, math.tau)
+        now = self.clock()
+        self._turns.append((now, camera_turn, odometry_turn))
+        while self._turns and self._turns[0][0] <= now - SLIP_WINDOW_S:
+            self._turns.popleft()
+        camera_sum = sum(c for _, c, _ in self._turns)
+        odometry_sum = sum(o for _, _, o in self._turns)
+        self.yaw_disagreement_deg = math.degrees(abs(camera_sum - odometry_sum))
+        slipping = self.yaw_disagreement_deg > SLIP_DEG
+        if slipping:
+            self._alerts.add("wheel_slip")
+            if not self._slipping:
+                _log.warning("wheel slip: over %.1f s the camera turned %.1f deg, the "
+                             "odometry %.1f deg", SLIP_WINDOW_S, math.degrees(camera_sum),
+                             math.degrees(odometry_sum))
+        self._slipping = slipping
+
+    def _note_occlusion(self, grey: np.ndarray) -> None:
         """Alert ``camera_occluded`` when much of the frame changed since the last one."""
-        grey = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY)
         rows, cols = OCCLUSION_CELLS
         cells = cv2.resize(grey, (cols, rows), interpolation=cv2.INTER_AREA).astype(np.float32)
         previous, self._cells = self._cells, cells
@@ -224,6 +319,7 @@ class RobotPlant:
             self.link_errors += 1
             self._alerts.add("link_error")
             _log.warning("robot telemetry failed: %s", exc)
+            self._note_odometry_turn(None)
             return None
         finally:
             self._note_retries()
@@ -234,8 +330,11 @@ class RobotPlant:
             pose = self._odometry.pose if self._odometry is not None else None
             self._odometry = Odometry(self.config, pose=pose,
                                       counts=(tel.left_count, tel.right_count))
-            return self._odometry.pose
-        return self._odometry.update(tel.left_count, tel.right_count)
+            now = self._odometry.pose
+        else:
+            now = self._odometry.update(tel.left_count, tel.right_count)
+        self._note_odometry_turn(now.theta)
+        return now
 
     def _board_restarted(self, tel: Telemetry) -> bool:
         """Return True when the board's clock ran backwards since the last telemetry."""
@@ -272,7 +371,8 @@ class RobotPlant:
         request failed), ``link_retry`` (a request needed another attempt),
         ``auth_refused`` (the board refused unauthenticated frames: another sender on
         the link), ``watchdog_tripped`` (the board stopped the motors while commanded
-        to move).
+        to move), ``wheel_slip`` (the camera's and the odometry's turns over the last
+        second disagree: see the module notes).
         """
         out = tuple(sorted(self._alerts))
         self._alerts.clear()

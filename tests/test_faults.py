@@ -13,6 +13,7 @@ from __future__ import annotations
 import itertools
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -24,7 +25,7 @@ from exanav.robot.exabot import DriverStats
 from exanav.robot.exposure import exposure_fault
 from exanav.robot.faults import FaultyFrames, FaultyPlant, FaultyTransport, LinkedSimulation, Window
 from exanav.robot.odometry import velocity_to_pulse_rates
-from exanav.robot.plant import RobotPlant
+from exanav.robot.plant import SLIP_DEG, RobotPlant
 from exanav.robot.protocol import Decoder, Flags, SetWheelSpeeds, Telemetry, encode
 from exanav.robot.signing import Role, Signing
 from exanav.robot.types import Command, Pose2D
@@ -274,6 +275,93 @@ def test_link_troubles_and_refused_senders_are_alerted():
     assert plant.take_alerts() == ("auth_refused", "link_retry")
 
 
+class Panorama:
+    """Frames cut from a wide textured picture; ``look(px)`` moves the cut (a turn)."""
+
+    def __init__(self, shape=(240, 320)) -> None:
+        rng = np.random.default_rng(7)
+        wide = rng.normal(0.0, 1.0, (shape[0], shape[1] + 400)).astype(np.float32)
+        wide = cv2.GaussianBlur(wide, (0, 0), 2.0)
+        wide = (wide - wide.min()) / (wide.max() - wide.min()) * 190 + 30
+        self.wide = np.repeat(wide.astype(np.uint8)[:, :, None], 3, axis=2)
+        self.width, self.at = shape[1], 200
+        self.flat = False
+
+    def look(self, px: int) -> None:
+        self.at += px
+
+    def read(self):
+        if self.flat:  # a bare wall: nothing to measure a shift on
+            return np.full((self.wide.shape[0], self.width, 3), 120 + self.at % 7, np.uint8)
+        return self.wide[:, self.at:self.at + self.width].copy()
+
+    def close(self) -> None:
+        pass
+
+
+def focal_px(plant: RobotPlant, width: int = 320) -> float:
+    return width / 2 / math.tan(math.radians(plant.config.camera_hfov_deg) / 2)
+
+
+def turn_counts(plant: RobotPlant, yaw: float) -> int:
+    """Encoder pulses each track runs (left back, right forward) to turn by ``yaw``."""
+    return round(yaw * plant.config.track_m / 2 / plant.config.metres_per_pulse)
+
+
+def cycle(plant: RobotPlant) -> tuple[str, ...]:
+    """One loop cycle's reads (frame, then odometry); return the alerts."""
+    assert plant.camera() is not None and plant.odometry_pose is not None
+    return plant.take_alerts()
+
+
+def test_a_view_that_turns_while_the_odometry_goes_straight_is_a_wheel_slip():
+    view, bot = Panorama(), FakeBot()
+    plant = plant_of(view, bot)
+    assert cycle(plant) == ()
+    shift = 36  # the camera turned left by atan(36 / f), about 8.4 degrees
+    view.look(-shift)  # turning left moves the scene right: the cut moves left
+    bot.counts = (500, 500)  # both tracks ran alike: the odometry says straight
+    assert cycle(plant) == ("wheel_slip",)
+    camera_deg = math.degrees(math.atan2(shift, focal_px(plant)))
+    assert plant.yaw_disagreement_deg == pytest.approx(camera_deg, abs=0.5)
+    assert camera_deg > SLIP_DEG
+
+
+def test_a_turn_the_odometry_agrees_with_is_no_wheel_slip():
+    view, bot = Panorama(), FakeBot()
+    plant = plant_of(view, bot)
+    assert cycle(plant) == ()
+    for shift in (36, 36, -20):
+        view.look(-shift)
+        n = turn_counts(plant, math.atan2(shift, focal_px(plant)))
+        bot.counts = (bot.counts[0] - n, bot.counts[1] + n)
+        assert cycle(plant) == ()
+        assert plant.yaw_disagreement_deg < 1.0
+    # the same turns the other way round (the odometry turning right) disagree
+    view.look(-36)
+    n = turn_counts(plant, math.atan2(36, focal_px(plant)))
+    bot.counts = (bot.counts[0] + n, bot.counts[1] - n)
+    assert cycle(plant) == ("wheel_slip",)
+
+
+def test_no_texture_or_a_stale_frame_between_gives_no_slip_estimate():
+    view, bot = Panorama(), FakeBot()
+    view.flat = True
+    plant = plant_of(view, bot)
+    for _ in range(3):
+        view.look(-36)
+        assert cycle(plant) == ()
+    assert plant.yaw_disagreement_deg is None  # a bare wall: no estimate, no alert
+    view.flat = False
+    assert cycle(plant) == ()
+    plant.frames = type("Gap", (), {"read": lambda self: None, "close": lambda self: None})()
+    assert plant.camera() is None and plant.odometry_pose is not None  # a dropped frame
+    plant.frames = view
+    view.look(-36)
+    assert cycle(plant) == ()  # not compared across the gap
+    assert plant.yaw_disagreement_deg is None
+
+
 # --------------------------------------------------------------- closed loop, per fault
 class Forward:
     """Drive straight at 0.3 m/s; ``done`` after ``n`` fresh frames."""
@@ -388,6 +476,19 @@ def test_a_slip_burst_moves_the_robot_less_than_its_odometry_believes():
     odometric = r["log"].odometry[-1].x - r["log"].odometry[0].x
     true = r["sim"].true_pose.x - 1.0
     assert odometric - true == pytest.approx(0.8 * 0.3 * 1.0, abs=0.08)
+    assert "wheel_slip" not in alerts_of(r["trace"])  # both alike: the heading stays right
+
+
+def test_a_differential_slip_turns_the_view_and_is_reported_as_wheel_slip():
+    r = drive(plant={"slip": (Window(0.5, 1.0), 0.8, 0.3)})
+    assert r["log"].stop_reason == "done" and r["stopped"] and r["unsafe_s"] == 0.0
+    turned = math.degrees(r["sim"].true_pose.theta)
+    believed = math.degrees(r["log"].odometry[-1].theta)
+    assert turned > 10.0 and abs(believed) < 2.0  # it veered left; the odometry says not
+    slipping = [row[0] for row in r["trace"].rows if "wheel_slip" in row[3]]
+    assert slipping and 0.5 < slipping[0] <= 1.5  # said while it slipped
+    assert all(t <= 2.5 + 1e-9 for t in slipping)  # and no longer a second after
+    assert all(row[1] in ("ok", "done") for row in r["trace"].rows)  # never withheld
 
 
 def test_serial_bit_errors_are_retried_and_the_run_completes():

@@ -234,7 +234,8 @@ def _injection(fault: str, s: FaultSettings) -> _Injection:
         return _Injection(frames={key: window}, window=seen, report=report)
     if fault == "wheel_slip":
         window, seen = timed(s.slip_s)
-        return _Injection(plant={"slip": (window, *s.slip)}, window=seen)
+        return _Injection(plant={"slip": (window, *s.slip)}, window=seen,
+                          report=lambda st, why, al: "wheel_slip" in al)
     if fault == "serial_bit_errors":
         return _Injection(link={"bit_error_rate": s.bit_error_rate},
                           report=lambda st, why, al: "link_retry" in al or "link_error" in al)
