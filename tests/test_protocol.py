@@ -248,7 +248,8 @@ def test_protocol_md_example_matches_the_encoder():
     import re
     from pathlib import Path
 
-    text = (Path(__file__).resolve().parents[1] / "robot" / "PROTOCOL.md").read_text()
+    # beside the module, wherever the package is laid out (a checkout, an install, mutmut's copy)
+    text = Path(P.__file__).with_name("PROTOCOL.md").read_text()
     example = re.search(r"with seq 1 is\n`([0-9a-f ]+)`", text).group(1)
     assert bytes.fromhex(example) == encode(SetWheelSpeeds(10, -5.5, seq=1))
     assert P.Telemetry.FORMAT.format in text and f"{P.Telemetry.FORMAT.size} bytes" in text
