@@ -154,17 +154,18 @@ def horizon_row_counts_launch(
     h, w = frame_dev.shape[0], frame_dev.shape[1]
     dev = frame_dev.device
     row_counts = output_array(out, (h,), wp.int32, dev)
-    row_counts.zero_()
-    absdy = wp.empty((h, w), dtype=wp.uint8, device=dev)
-    hist = wp.zeros(256, dtype=wp.int32, device=dev)
-    threshold = wp.empty(1, dtype=wp.int32, device=dev)
     chunk = ROW_CHUNK_CUDA if dev.is_cuda else ROW_CHUNK_CPU
     dim = (h, -(-w // chunk))
-    wp.launch(_k.abs_sobel_y_histogram, dim=dim, inputs=[frame_dev, chunk],
-              outputs=[absdy, hist], device=dev)  # fmt: skip
-    wp.launch(_k.otsu_threshold, dim=1, inputs=[hist], outputs=[threshold], device=dev)
-    wp.launch(_k.count_eroded_rows, dim=dim, inputs=[absdy, threshold, chunk],
-              outputs=[row_counts], device=dev)  # fmt: skip
+    with wp.ScopedDevice(dev):  # every buffer and launch on the frame's device
+        row_counts.zero_()
+        absdy = wp.empty((h, w), dtype=wp.uint8)
+        hist = wp.zeros(256, dtype=wp.int32)
+        threshold = wp.empty(1, dtype=wp.int32)
+        wp.launch(_k.abs_sobel_y_histogram, dim=dim, inputs=[frame_dev, chunk],
+                  outputs=[absdy, hist])  # fmt: skip
+        wp.launch(_k.otsu_threshold, dim=1, inputs=[hist], outputs=[threshold])
+        wp.launch(_k.count_eroded_rows, dim=dim, inputs=[absdy, threshold, chunk],
+                  outputs=[row_counts])  # fmt: skip
     return row_counts
 
 
@@ -247,8 +248,7 @@ def detect_horizon(
     ----------
     De Cristoforis (2013), section 4.4; the stripe histogram follows its reference [142].
     """
-    arr = check_rgb(image, "image", allow_float=False)
+    arr = check_rgb(image, allow_float=False)
     _check_stripes(stripes, arr.shape[0])
-    dev = resolve_device(device)
-    with wp.ScopedDevice(dev):
-        return detect_horizon_device(wp.array(arr, device=dev), stripes)
+    with wp.ScopedDevice(resolve_device(device)):
+        return detect_horizon_device(wp.array(arr), stripes)

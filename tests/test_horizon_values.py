@@ -142,6 +142,17 @@ def test_counts_are_summed_in_int64():
     assert horizon_from_row_counts(row_counts, 1).counts.tolist() == [4 * (2**31 - 1)]
 
 
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint32, np.int16, np.uint64])
+def test_counts_are_int64_whatever_the_integer_type_of_the_rows(dtype):
+    # unsigned rows would otherwise sum in uint64, and [0] + uint64 concatenates to float64
+    row_counts = np.zeros(20, dtype)
+    row_counts[[4, 5, 6, 7]] = 3
+    result = horizon_from_row_counts(row_counts, 5)
+    assert result.counts.dtype == np.int64
+    assert result.counts.tolist() == [0, 6, 12, 6, 0, 0, 0, 0, 0]
+    assert (result.stripe, result.row) == (2, 6)
+
+
 def test_stripe_bounds_at_the_ends():
     assert stripe_bounds(240, 10, 0) == (0, 24)
     assert stripe_bounds(240, 10, 1) == (12, 36)
@@ -222,6 +233,16 @@ def test_bad_device_frames_are_named_frame_dev(device):
         detect_horizon_device(four, 6)
     with pytest.raises(ValueError, match=r"^frame_dev must be a 3-D warp array of uint8"):
         horizon_row_counts_launch(wp.array(np.zeros((10, 8), np.uint8), device=device))
+
+
+def test_an_explicit_device_wins_over_exanav_device(device, monkeypatch):
+    monkeypatch.setenv("EXANAV_DEVICE", "cuda:99")
+    img = ramp_image(40, 70, 20)
+    result = detect_horizon(img, 10, device=device)
+    assert (result.stripe, result.row) == (10, 22)
+    # without a device the environment is read, and cuda:99 is on no machine
+    with pytest.raises(ValueError, match=r"^EXANAV_DEVICE='cuda:99': this machine has "):
+        detect_horizon(img, 10)
 
 
 def test_float_images_are_refused(device):
