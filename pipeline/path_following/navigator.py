@@ -51,6 +51,7 @@ from exanav.pipeline.path_following.acquisition import (
     band_score,
 )
 from exanav.pipeline.path_following.control import control_law
+from exanav.pipeline.path_following.crossing import CROSSING, CrossingConfig, CrossingHold
 from exanav.pipeline.path_following.follower import PathFollower, PathResult
 from exanav.robot.config import RobotConfig
 from exanav.robot.types import Command, Pose2D
@@ -100,6 +101,10 @@ class PathNavigator:
         Options of the scan (:class:`Scan`: ``scan_deg``, ``turn_rate_rad_s``,
         ``tolerance_deg``, ``window_deg``) and of :func:`band_score` (``max_range_m``,
         ``min_width_m``, ``max_width_m``, ``width_ratio``, ``width_slope``).
+    crossing : CrossingConfig or None
+        Hold the path's heading by odometry across a band of another surface with the
+        path going on beyond it (a crossing or joining path:
+        :mod:`~exanav.pipeline.path_following.crossing`); None: steer by the law there too.
 
     Attributes
     ----------
@@ -138,6 +143,7 @@ class PathNavigator:
         frame_delay: int = 0,
         lost_frames: int = 8,
         acquisition: dict | None = None,
+        crossing: CrossingConfig | None = CROSSING,
     ) -> None:
         if not callable(getattr(follower, "step", None)):
             raise ValueError(
@@ -166,6 +172,11 @@ class PathNavigator:
         self.score_options = {k: v for k, v in options.items() if k not in SCAN_OPTIONS}
         band_score(np.zeros((2, 2), np.uint8), self.ground, **self.score_options)  # validate
         self._bands: dict[tuple[int, int], tuple[int, int]] = {}
+        if crossing is not None and not isinstance(crossing, CrossingConfig):
+            raise ValueError(f"crossing must be a CrossingConfig or None (no crossing hold); "
+                             f"got {type(crossing).__name__}")
+        self.crossing = (None if crossing is None else
+                         CrossingHold(self.ground, crossing, max_w=robot.follow_max_w))
         self.reset()
 
     @property
@@ -222,6 +233,8 @@ class PathNavigator:
         self._lost = 0
         self.failure = ""
         self.last_result: PathResult | None = None
+        if getattr(self, "crossing", None) is not None:
+            self.crossing.reset()
 
     @property
     def phase(self) -> str:
@@ -254,7 +267,7 @@ class PathNavigator:
             return NavigatorOutput(Command.stop(), "failed", {},
                                    {"phase": "failed", "failure": self.failure})
         if self._mode == "follow":
-            return self._follow(self.follower.step(frame, odometry), frame)
+            return self._follow(self.follower.step(frame, odometry), frame, odometry)
         if self._mode == "scan":
             if odometry is None:
                 return self._no_odometry(self.follower.step(frame, odometry), frame)
@@ -271,7 +284,7 @@ class PathNavigator:
         if score > 0:
             self._mode = "follow"
             self._lost = 0
-            return self._follow(result, frame)
+            return self._follow(result, frame, odometry)
         if odometry is None:
             return self._no_odometry(result, frame)
         _log.info("path navigator: no path band in view; acquisition scan")
@@ -308,7 +321,7 @@ class PathNavigator:
             self._lost = 0
             if hasattr(self.follower, "reset"):
                 self.follower.reset()
-            return self._follow(self.follower.step(frame, odometry), frame)
+            return self._follow(self.follower.step(frame, odometry), frame, odometry)
         if result is None:  # returning: the view is shown, not scored
             result = self.follower.step(frame, odometry)
             if hasattr(self.follower, "reset"):
@@ -322,10 +335,21 @@ class PathNavigator:
         self.last_result = dataclasses.replace(result, command=command)
         return NavigatorOutput(command, "acquiring", dict(result.timings_ms), info)
 
-    def _follow(self, result: PathResult, frame: np.ndarray) -> NavigatorOutput:
+    def _follow(self, result: PathResult, frame: np.ndarray,
+                odometry: Pose2D | None) -> NavigatorOutput:
         h, w = frame.shape[:2]
         command, mids = self._law(result, w, h)
         info = self._result_info(result, frame, "follow")
+        if self.crossing is not None:
+            hold = self.crossing.step(frame, odometry, command)
+            if hold is not None:  # across a band of another surface, by odometry
+                self._lost = 0
+                info["n_midpoints"] = int(mids.shape[0])
+                info["crossing_m"] = self.crossing.remaining_m
+                self.last_result = dataclasses.replace(
+                    result, command=hold, midpoints=mids, max_v=self.robot.follow_max_v,
+                    max_w=self.robot.follow_max_w)
+                return NavigatorOutput(hold, "ok", dict(result.timings_ms), info)
         if command is None:
             self._lost += 1
             self.last_result = dataclasses.replace(result, command=Command.stop())
@@ -402,6 +426,7 @@ def make_path_navigator(
     acquire: bool | str = "auto",
     temporal_alpha: float = 0.0,
     frame_delay: int = 0,
+    crossing: CrossingConfig | None = CROSSING,
 ) -> PathNavigator:
     """Build the path-following navigator: a :class:`PathFollower` behind a :class:`PathNavigator`.
 
@@ -426,6 +451,8 @@ def make_path_navigator(
         The follower's temporal smoothing weight in [0, 1] (0: every frame on its own).
     frame_delay : int
         The runner's latency in whole frames (>= 0).
+    crossing : CrossingConfig or None
+        See :class:`PathNavigator` (None: no crossing hold).
 
     Returns
     -------
@@ -448,6 +475,6 @@ def make_path_navigator(
         raise ValueError(f"size={size!r} must be two integers >= 32 px (the thesis: 320x240)")
     config = method_config(method, segmenter=segmenter, temporal_alpha=temporal_alpha)
     navigator = PathNavigator(PathFollower(config, device=device), robot, acquire=acquire,
-                              frame_delay=frame_delay)
+                              frame_delay=frame_delay, crossing=crossing)
     navigator.lookahead(width, height)
     return navigator
