@@ -18,6 +18,7 @@ import numpy as np
 from exanav.maps.landmarks import Route
 from exanav.pipeline.landmarks.teach import Teacher
 from exanav.pipeline.navigator import NavigatorOutput
+from exanav.robot.odometry import wrap_angle
 from exanav.robot.types import Command, Pose2D
 
 __all__ = ["ScriptedOperator"]
@@ -30,10 +31,6 @@ STEER_GAIN = 0.8  # steering while driving [1/s] ...
 MAX_STEER_RAD_S = 0.15  # ... within this rate
 STEER_UNTIL_M = 0.3  # no steering in the last metres of a leg (the turn aligns it)
 REST_CYCLES = 2  # stopped periods after the segment's closing frame, before the next turn
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class ScriptedOperator:
@@ -123,7 +120,7 @@ class ScriptedOperator:
             target = self.waypoints[self._leg + 1]
             if self._phase == "turn":
                 p = self.true_pose()
-                err = _wrap(math.atan2(target[1] - p.y, target[0] - p.x) - p.theta)
+                err = wrap_angle(math.atan2(target[1] - p.y, target[0] - p.x) - p.theta)
                 if self._count >= self.max_steps or abs(err) < ALIGNED_RAD:
                     self._phase, self._count = "turn_stop", 0
                     continue
@@ -146,7 +143,7 @@ class ScriptedOperator:
                     self._phase, self._count = "drive_stop", 0
                     continue
                 self._count += 1
-                err = _wrap(math.atan2(target[1] - p.y, target[0] - p.x) - p.theta)
+                err = wrap_angle(math.atan2(target[1] - p.y, target[0] - p.x) - p.theta)
                 w = (float(np.clip(STEER_GAIN * err, -MAX_STEER_RAD_S, MAX_STEER_RAD_S))
                      if to_go > STEER_UNTIL_M else 0.0)
                 teacher.forward(w)

@@ -32,6 +32,7 @@ from exanav.pipeline.landmarks.features import FeatureExtractor, Features, creat
 from exanav.pipeline.landmarks.histogram import MODE_RADIUS_PX, HistogramVote, vote
 from exanav.pipeline.landmarks.matching import PRODUCT_VOTES, VoteConfig, Votes, heading_votes
 from exanav.pipeline.navigator import NavigatorOutput
+from exanav.robot.odometry import wrap_angle
 from exanav.robot.types import Command, Pose2D
 
 __all__ = [
@@ -44,10 +45,6 @@ __all__ = [
 ]
 
 _log = logging.getLogger(__name__)
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)
@@ -402,7 +399,7 @@ class Replayer:
         self.loops = int(loops)
         self.loop = 0
         alphas = [seg.alpha for seg in route.segments]
-        self._loop_alpha = _wrap(alphas[0] - sum(alphas))
+        self._loop_alpha = wrap_angle(alphas[0] - sum(alphas))
         self.route = route
         self.extractor = extractor or create(route.scheme)
         if self.extractor.scheme != route.scheme:
@@ -437,7 +434,7 @@ class Replayer:
         alpha = self.segment.alpha
         if self.loop > 0 and self.segment_index == 0:
             alpha = self._loop_alpha
-        self._turn_target = _wrap(odometry.theta + alpha)
+        self._turn_target = wrap_angle(odometry.theta + alpha)
         self._phase = "turn"
 
     def step(self, frame: np.ndarray, odometry: Pose2D) -> NavigatorOutput:
@@ -466,7 +463,7 @@ class Replayer:
             self._start_turn(odometry)
         if self._phase == "turn":
             assert self._turn_target is not None
-            err = _wrap(self._turn_target - odometry.theta)
+            err = wrap_angle(self._turn_target - odometry.theta)
             if abs(err) > self.config.turn_tolerance_rad:
                 w = math.copysign(min(self.config.turn_rate_rad_s, max(2.0 * abs(err), 0.05)), err)
                 info.update(turn_error_rad=err)
@@ -591,5 +588,5 @@ class Replayer:
 
     def _hold(self, odometry: Pose2D) -> float:
         """Steer back to the held odometric heading (no vision)."""
-        err = _wrap(self._hold_theta - odometry.theta)
+        err = wrap_angle(self._hold_theta - odometry.theta)
         return float(np.clip(2.0 * err, -self.config.max_w_rad_s, self.config.max_w_rad_s))

@@ -32,15 +32,12 @@ from exanav.maps.landmarks import Route, Segment
 from exanav.pipeline.landmarks.features import FeatureExtractor, Features, create
 from exanav.pipeline.landmarks.matching import knn2
 from exanav.pipeline.navigator import NavigatorOutput
+from exanav.robot.odometry import wrap_angle
 from exanav.robot.types import Command, Pose2D
 
 __all__ = ["SegmentTracker", "TeachConfig", "Teacher"]
 
 _log = logging.getLogger(__name__)
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)
@@ -392,7 +389,7 @@ class Teacher:
             self._close_segment()
         if self._op.mode == "forward":
             if self._segment is None:
-                alpha = _wrap(odometry.theta - self._reference.theta)
+                alpha = wrap_angle(odometry.theta - self._reference.theta)
                 self._segment = _SegmentStart(odometry, alpha, 0.0, odometry)
                 self._tracker = SegmentTracker(
                     self.extractor.descriptor_size,
