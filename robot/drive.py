@@ -17,7 +17,32 @@ from exanav.robot.config import RobotConfig
 from exanav.robot.motor import DCMotor
 from exanav.robot.pid import PID, Form
 
-__all__ = ["DriveTrain", "Wheel"]
+__all__ = ["DriveTrain", "Wheel", "whole_periods"]
+
+
+def whole_periods(pending_s: float, dt: float, period_s: float) -> tuple[int, float]:
+    """Split accumulated time into whole control periods and the remainder carried over.
+
+    Parameters
+    ----------
+    pending_s : float
+        Time left over from earlier calls [s].
+    dt : float
+        Time elapsed since the last call [s].
+    period_s : float
+        The control period [s].
+
+    Returns
+    -------
+    n : int
+        Whole periods in ``pending_s + dt``.
+    pending_s : float
+        The time left over for the next call [s], never negative.
+    """
+    pending_s += dt
+    # the tolerance makes time summed from period-sized steps count its last period
+    n = int(pending_s / period_s + 1e-9)
+    return n, max(0.0, pending_s - n * period_s)
 
 
 class Wheel:
@@ -128,10 +153,7 @@ class DriveTrain:
         """
         if not (math.isfinite(dt) and dt >= 0.0):
             raise ValueError(f"dt={dt!r} must be a finite number of seconds >= 0")
-        period = self.config.pid_period_s
-        self._pending_s += dt
-        n = int(self._pending_s / period + 1e-9)
-        self._pending_s = max(0.0, self._pending_s - n * period)
+        n, self._pending_s = whole_periods(self._pending_s, dt, self.config.pid_period_s)
         for _ in range(n):
             self.left.control_period()
             self.right.control_period()

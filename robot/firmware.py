@@ -32,7 +32,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from exanav.robot.config import RobotConfig
-from exanav.robot.drive import DriveTrain
+from exanav.robot.drive import DriveTrain, whole_periods
 from exanav.robot.link import Transport
 from exanav.robot.protocol import (
     Ack,
@@ -280,9 +280,7 @@ class FirmwareEmulator:
         with self.lock:
             period = self.config.pid_period_s
             end = self.time_s + dt
-            self._pending_s += dt
-            n = int(self._pending_s / period + 1e-9)
-            self._pending_s = max(0.0, self._pending_s - n * period)
+            n, self._pending_s = whole_periods(self._pending_s, dt, period)
             for k in range(n):
                 self._now = end - self._pending_s - (n - 1 - k) * period  # period end
                 self._period()

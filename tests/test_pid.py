@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from exanav.robot.config import RobotConfig
-from exanav.robot.drive import DriveTrain, Wheel
+from exanav.robot.drive import DriveTrain, Wheel, whole_periods
 from exanav.robot.pid import FORMS, PID, ziegler_nichols
 
 SETPOINTS = (5, 10, 15, 20, 25, 30)
@@ -209,6 +209,20 @@ def test_drivetrain_runs_whole_periods_and_carries_remainder():
     vl, vr = drive.wheel_speeds_m_s
     assert vl == pytest.approx(cfg.pulses_per_period_to_m_s(8), rel=0.1)
     assert vr == pytest.approx(-vl, rel=0.1)
+
+
+def test_whole_periods_counts_whole_periods_and_carries_the_rest():
+    period = RobotConfig().pid_period_s
+    n, rest = whole_periods(0.0, 2.5 * period, period)
+    assert n == 2 and rest == pytest.approx(0.5 * period)
+    n, rest = whole_periods(rest, 0.5 * period, period)
+    assert n == 1 and 0.0 <= rest < 1e-12
+    counted = 0
+    for _ in range(1000):  # period-sized steps: rounding must not lose a period
+        n, rest = whole_periods(rest, period, period)
+        counted += n
+        assert rest >= 0.0
+    assert counted == 1000
 
 
 def test_drivetrain_clamps_and_validates():
