@@ -20,7 +20,13 @@ import pytest
 
 from exanav.pipeline.cli import build_parser, main
 from exanav.pipeline.experiments import registry
-from exanav.pipeline.experiments.params import ConfigError, Parameter, parameters_of, parse_options
+from exanav.pipeline.experiments.params import (
+    ConfigError,
+    Parameter,
+    parameters_of,
+    parse_options,
+    settings_of,
+)
 
 
 def _png_header(path: Path, width: int, height: int) -> None:
@@ -241,3 +247,20 @@ def test_a_custom_parameter_is_used_as_declared():
     param = Parameter("rate_hz", "number or device", lambda t: t if t == "device" else float(t))
     assert parse_options(["rate_hz=device"], [param]) == {"rate_hz": "device"}
     assert parse_options(["rate_hz=2"], [param]) == {"rate_hz": 2.0}
+
+
+def test_settings_of_checks_the_keys_and_makes_lists_tuples():
+    from dataclasses import dataclass
+
+    @dataclass(frozen=True)
+    class Settings:
+        rate_hz: float = 4.0
+        straight: tuple[str, ...] = ()
+
+    options = {"rate_hz": 2.0, "straight": ["a", "b"]}
+    assert settings_of(Settings, options, tuples=("straight",)) == Settings(2.0, ("a", "b"))
+    assert options["straight"] == ["a", "b"]  # the caller's dict is left as it was
+    assert settings_of(Settings, {"straight": ["a"]}).straight == ["a"]
+    with pytest.raises(ValueError, match=re.escape(
+            "unknown option(s) ['nope']; use Settings fields (rate_hz, straight)")):
+        settings_of(Settings, {"nope": 1})

@@ -42,7 +42,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from exanav.pipeline.experiments import Experiment
-from exanav.pipeline.experiments.params import parameters_of
+from exanav.pipeline.experiments.params import parameters_of, settings_of
 from exanav.robot.types import Command, Pose2D
 
 __all__ = ["EXPERIMENTS", "FAULTS", "FaultSettings", "FaultTrace", "replay_with_fault",
@@ -355,18 +355,6 @@ def _detail(linked: Any, frames: Any, link: Any, plant: Any, nav: Any) -> dict[s
 
 
 # --------------------------------------------------------------------------- experiment
-def _options(options: dict[str, Any]) -> FaultSettings:
-    known = set(FaultSettings.__dataclass_fields__)
-    bad = sorted(set(options) - known)
-    if bad:
-        raise ValueError(f"unknown option(s) {bad}; use FaultSettings fields "
-                         f"({', '.join(sorted(known))})")
-    for name in ("faults", "slip"):
-        if isinstance(options.get(name), list):
-            options[name] = tuple(options[name])
-    return FaultSettings(**options)
-
-
 def run_faults(seed: int = 0, device: str | None = None, **options: Any) -> dict[str, Any]:
     """Teach the route once, then replay it under each fault (``exanav experiment faults``).
 
@@ -387,7 +375,7 @@ def run_faults(seed: int = 0, device: str | None = None, **options: Any) -> dict
     from exanav.pipeline.experiments.hybrid import HybridSettings, teach_hybrid
     from exanav.pipeline.experiments.landmarks import default_extractor, make_sim
 
-    settings = _options(dict(options))
+    settings = settings_of(FaultSettings, options, tuples=("faults", "slip"))
     extractor = default_extractor()
     teach_sim = make_sim(settings.world, 1000 * seed + 1, device)
     hybrid = HybridSettings(world=settings.world, route=settings.route, loops=1,

@@ -46,7 +46,7 @@ from exanav.maps.landmarks import Route
 from exanav.maps.topological import TopologicalMap
 from exanav.pipeline.experiments import Experiment
 from exanav.pipeline.experiments.landmarks import default_extractor, make_sim, replay_config
-from exanav.pipeline.experiments.params import parameters_of
+from exanav.pipeline.experiments.params import parameters_of, settings_of
 from exanav.pipeline.landmarks.features import FeatureExtractor
 from exanav.pipeline.landmarks.replay import Replayer
 from exanav.pipeline.landmarks.teach import TeachConfig, Teacher
@@ -406,17 +406,6 @@ def _side_points(trace: _Trace) -> list[dict[str, Any]]:
 
 
 # ------------------------------------------------------------------------------ experiment
-def _options(options: dict[str, Any]) -> HybridSettings:
-    known = set(HybridSettings.__dataclass_fields__)
-    bad = sorted(set(options) - known)
-    if bad:
-        raise ValueError(f"unknown option(s) {bad}; use HybridSettings fields "
-                         f"({', '.join(sorted(known))})")
-    if isinstance(options.get("straight"), list):
-        options["straight"] = tuple(options["straight"])
-    return HybridSettings(**options)
-
-
 def run_hybrid(seed: int = 0, device: str | None = None, **options: Any) -> dict[str, Any]:
     """Teach, replay for loops, and compare with landmarks alone (``exanav experiment hybrid``).
 
@@ -436,7 +425,7 @@ def run_hybrid(seed: int = 0, device: str | None = None, **options: Any) -> dict
     """
     from exanav.pipeline.progress import task
 
-    settings = _options(dict(options))
+    settings = settings_of(HybridSettings, options, tuples=("straight",))
     phases = 2 + int(settings.explore) + 2 * int(settings.landmark_only)
     with task("experiment hybrid", total=phases, unit="phases"):  # each phase's run a unit
         return _run_hybrid(settings, seed, device)

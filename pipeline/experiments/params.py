@@ -21,9 +21,18 @@ import types
 import typing
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
-__all__ = ["ConfigError", "Parameter", "parameters_of", "parse_options", "parser_for"]
+__all__ = [
+    "ConfigError",
+    "Parameter",
+    "parameters_of",
+    "parse_options",
+    "parser_for",
+    "settings_of",
+]
+
+_T = TypeVar("_T")
 
 
 class ConfigError(ValueError):
@@ -199,6 +208,36 @@ def parameters_of(cls: type, *, exclude: Iterable[str] = ()) -> tuple[Parameter,
         kind, parse = parser_for(hints[f.name])
         out.append(Parameter(f.name, kind, parse))
     return tuple(out)
+
+
+def settings_of(cls: type[_T], options: dict[str, Any], *, tuples: Iterable[str] = ()) -> _T:
+    """Build the settings dataclass ``cls`` from an experiment's ``**options``.
+
+    Parameters
+    ----------
+    cls : type
+        A dataclass whose fields are the experiment's options.
+    options : dict
+        Field values by name; lists given for the ``tuples`` fields become tuples (JSON,
+        and callers writing ``[a, b]``, give lists where the frozen settings keep tuples).
+    tuples : iterable of str
+        Names of the tuple-valued fields.
+
+    Raises
+    ------
+    ValueError
+        For a key that is not a field of ``cls`` (the message lists the fields).
+    """
+    known = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    bad = sorted(set(options) - known)
+    if bad:
+        raise ValueError(f"unknown option(s) {bad}; use {cls.__name__} fields "
+                         f"({', '.join(sorted(known))})")
+    values = dict(options)
+    for name in tuples:
+        if isinstance(values.get(name), list):
+            values[name] = tuple(values[name])
+    return cls(**values)
 
 
 def _describe(parameters: Sequence[Parameter]) -> str:
