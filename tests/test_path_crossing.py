@@ -169,3 +169,16 @@ def test_the_navigator_holds_across_a_band_and_says_so():
     assert nav.crossing.remaining_m is None
     with pytest.raises(ValueError, match="CrossingConfig"):
         PathNavigator(_SceneFollower(), crossing={"max_chroma": 0.1})
+
+
+def test_the_overlay_says_when_the_hold_steers():
+    from exanav.pipeline.cli._view import path_overlay
+
+    nav = PathNavigator(_SceneFollower(), acquire=False)
+    draw = path_overlay(nav)
+    for k in range(12):
+        nav.step(_frame(), Pose2D(0.06 * k, 0.0, 0.0))
+    np.testing.assert_array_equal(draw(None), nav.last_result.overlay())  # no note
+    nav.step(_frame((1.8, 3.3)), Pose2D(0.72, 0.0, 0.2))
+    assert nav.crossing.remaining_m is not None
+    assert not np.array_equal(draw(None), nav.last_result.overlay())  # the note is drawn

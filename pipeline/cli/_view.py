@@ -124,7 +124,8 @@ def path_overlay(navigator: Any) -> Callable[[Any], Any]:
 
     ``navigator`` is a :class:`~exanav.pipeline.path_following.navigator.PathNavigator`; a step
     on which its follower did not run (a scan, a stale cycle) shows the frame under the
-    status banner instead.
+    status banner instead. While the crossing hold steers, a note says so: the command
+    drawn is then the held heading's, not the law's on the drawn middle points.
     """
     from exanav.pipeline.view import banner_overlay
 
@@ -132,6 +133,8 @@ def path_overlay(navigator: Any) -> Callable[[Any], Any]:
         result = navigator.last_result
         if result is None or result.frame is None:
             return banner_overlay(record)
-        return result.overlay()
+        hold = getattr(getattr(navigator, "crossing", None), "remaining_m", None)
+        notes = () if hold is None else (f"crossing: heading held {hold:.1f} m more",)
+        return result.overlay(notes=notes)
 
     return draw
