@@ -182,3 +182,20 @@ def test_the_overlay_says_when_the_hold_steers():
     nav.step(_frame((1.8, 3.3)), Pose2D(0.72, 0.0, 0.2))
     assert nav.crossing.remaining_m is not None
     assert not np.array_equal(draw(None), nav.last_result.overlay())  # the note is drawn
+
+
+def test_no_hold_in_a_bend():
+    """Past the grass inside a bend lies the path's far side: that is not a crossing."""
+    hold = CrossingHold(CAMERA)
+    theta = 0.0
+    for k in range(12):  # turning left by 3 degrees a frame
+        theta = math.radians(3.0 * k)
+        hold.step(_frame(), Pose2D(0.06 * k, 0.0, theta), Command(0.3, 0.5))
+    assert hold.step(_frame((1.8, 3.3), colour=GRASS), Pose2D(0.8, 0.0, theta),
+                     Command(0.3, 0.5)) is None
+    assert hold.crossings == 0
+    straight = CrossingHold(CAMERA, CrossingConfig(max_turn_deg=30.0))  # a wider limit holds
+    for k in range(12):
+        straight.step(_frame(), Pose2D(0.06 * k, 0.0, math.radians(3.0 * k)), Command(0.3, 0.5))
+    assert straight.step(_frame((1.8, 3.3), colour=GRASS), Pose2D(0.8, 0.0, 0.6),
+                         Command(0.3, 0.5)) is not None

@@ -20,7 +20,10 @@ little, and needs no crossing. A bin *matches* the path when its chromaticity li
 
 A crossing is in view when the near bins match, a run of at least ``min_gap_m`` of bins
 that do not match begins within ``trigger_m`` ahead, and at least ``min_beyond_m`` of
-matching bins lie beyond it: the path goes on past the band. The navigator then holds
+matching bins lie beyond it: the path goes on past the band. It is looked for only on a
+straight stretch, while the headings of those frames lie within ``max_turn_deg`` of their
+median: in a bend the axis leaves the path, and past the grass inside a bend lies the
+path's own far side. The navigator then holds
 the odometric heading it had (the median over the last frames followed) until it has
 driven to the band's far edge plus ``margin_m`` (at most ``max_hold_m``), and follows
 again. A band with no path beyond it (the path's end, a plaza of another surface, a
@@ -64,10 +67,11 @@ class CrossingConfig:
     margin_m: float = 0.3
     max_hold_m: float = 4.0
     heading_gain: float = 1.0
+    max_turn_deg: float = 10.0
 
     def __post_init__(self) -> None:
         for name in ("near_m", "far_m", "step_m", "half_width_m", "max_chroma", "trigger_m",
-                     "min_gap_m", "min_beyond_m", "max_hold_m", "heading_gain"):
+                     "min_gap_m", "min_beyond_m", "max_hold_m", "heading_gain", "max_turn_deg"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"CrossingConfig.{name}={value!r} must be a finite number > 0")
@@ -222,13 +226,23 @@ class CrossingHold:
         matching bins, then a band of at least ``min_gap_m`` of bins that do not match
         (empty bins neither end nor extend it) beginning within ``trigger_m``, then
         ``min_beyond_m`` of matching bins. Nothing is in view before ``memory_frames``
-        frames were learnt.
+        frames were learnt, nor while those frames' headings spread by more than
+        ``max_turn_deg`` about their median: in a bend the axis leaves the path, and past
+        the grass inside a bend lies the path's own far side.
         """
         if len(self._colour) < self.config.memory_frames:
+            return None
+        if not self._straight():
             return None
         return self._gap(chroma)
 
     # ------------------------------------------------------------------ internals
+    def _straight(self) -> bool:
+        """Return True when the headings learnt lie within ``max_turn_deg`` of their median."""
+        median = _median_angle(self._headings)
+        limit = math.radians(self.config.max_turn_deg)
+        return all(abs(math.remainder(h - median, math.tau)) <= limit for h in self._headings)
+
     def _frame_bins(self, frame: np.ndarray) -> list[np.ndarray]:
         h, w = frame.shape[:2]
         if (w, h) not in self._bins:
