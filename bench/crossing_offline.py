@@ -3,10 +3,11 @@
 Run: ``python -m bench.crossing_offline [--seed 0] [--chroma 0.05,0.06,0.08] [--json F]``.
 For every path of ``exanav experiment explore`` (the same starts and seeds) the robot
 explores with the hold off (``crossing=None``), and every frame's chromaticity profile
-along the robot's axis is kept; then, for each ``max_chroma``, the hold's own test
+along the robot's axis is kept with the odometric heading; then, for each
+``max_chroma``, the hold's own test
 (:class:`~exanav.pipeline.path_following.crossing.CrossingHold`, the default settings
-otherwise) is replayed over those profiles, learning the path's colour from the frames
-followed as the navigator does, and the distances where it would start are printed.
+otherwise) is replayed over those frames, learning the path's colour and headings from the
+frames followed as the navigator does, and the distances where it would start are printed.
 docs/FOLLOW.md says how ``max_chroma`` was chosen from this (on the plaza world only).
 """
 
@@ -30,8 +31,9 @@ from exanav.pipeline.path_following.crossing import (
 )
 
 
-def profiles(case: Any, k: int, seed: int) -> tuple[list[tuple[float, np.ndarray]], Any]:
-    """Explore one case with the hold off; return (odometric distance, profile) per frame."""
+def profiles(case: Any, k: int,
+             seed: int) -> tuple[list[tuple[float, float, np.ndarray]], Any]:
+    """Explore one case with the hold off; return (distance, heading, profile) per frame."""
     from exanav.pipeline.hybrid.explore import Explorer
     from exanav.pipeline.path_following.navigator import make_path_navigator
     from exanav.pipeline.runner import run
@@ -44,7 +46,7 @@ def profiles(case: Any, k: int, seed: int) -> tuple[list[tuple[float, np.ndarray
     sim = Simulation(world, seed=1000 * seed + 10 + k, start=line.pose_at(min(s0 + 0.5, s1)))
     nav = make_path_navigator("robust", crossing=None)
     explorer = Explorer(nav, edge=case.path)
-    rows: list[tuple[float, np.ndarray]] = []
+    rows: list[tuple[float, float, np.ndarray]] = []
     bins: dict[tuple[int, int], list[np.ndarray]] = {}
 
     class Keep:
@@ -54,7 +56,8 @@ def profiles(case: Any, k: int, seed: int) -> tuple[list[tuple[float, np.ndarray
             h, w = record.frame.shape[:2]
             if (w, h) not in bins:
                 bins[(w, h)] = ground_bins(nav.ground, w, h, CROSSING)
-            rows.append((explorer.distance_m, surface_chroma(record.frame, bins[(w, h)])))
+            rows.append((explorer.distance_m, record.odometry.theta,
+                         surface_chroma(record.frame, bins[(w, h)])))
 
         def close(self) -> None:
             pass
@@ -63,15 +66,15 @@ def profiles(case: Any, k: int, seed: int) -> tuple[list[tuple[float, np.ndarray
     return rows, explorer
 
 
-def starts(rows: list[tuple[float, np.ndarray]], max_chroma: float) -> list[float]:
-    """Distances [m] at which the hold would start over the recorded profiles."""
+def starts(rows: list[tuple[float, float, np.ndarray]], max_chroma: float) -> list[float]:
+    """Distances [m] at which the hold would start over the recorded frames."""
     hold = CrossingHold(GroundCamera(), replace(CROSSING, max_chroma=max_chroma))
     fired = []
-    for distance, chroma in rows:
+    for distance, heading, chroma in rows:
         if hold.crossing_ahead(chroma) is not None:
             fired.append(round(distance, 2))
         else:
-            hold.learn(chroma, 0.0, 0.0)
+            hold.learn(chroma, heading, 0.0)
     return fired
 
 

@@ -51,15 +51,16 @@ __all__ = ["CROSSING", "CrossingConfig", "CrossingHold", "ground_bins", "surface
 class CrossingConfig:
     """Settings of :class:`CrossingHold` (distances ahead of the robot's centre [m]).
 
-    The defaults were set on the plaza world's path and the campus world's north path
-    junction (docs/FOLLOW.md): they are not cross-validated.
+    ``max_chroma`` was chosen on the plaza world's path alone, the campus world held out;
+    the geometry (bins, trigger, gap, beyond) was set looking at the campus north path's
+    junction and is not cross-validated (docs/FOLLOW.md).
     """
 
     near_m: float = 0.6
     far_m: float = 6.0
     step_m: float = 0.25
     half_width_m: float = 0.4
-    max_chroma: float = 0.06
+    max_chroma: float = 0.07
     memory_frames: int = 10
     trigger_m: float = 2.0
     min_gap_m: float = 0.5
