@@ -126,15 +126,31 @@ def surface_chroma(frame: np.ndarray, bins: list[np.ndarray]) -> np.ndarray:
     -------
     ndarray of shape (len(bins), 2), float64
         NaN for an empty bin or a black one.
+
+    Notes
+    -----
+    Each channel's median comes from the bin's 256-level histogram (the mean of the two
+    middle values for an even count, as :func:`numpy.median` gives): one pass over the
+    pixels for every bin, which runs on every frame the robot follows a path.
     """
-    pixels = frame.reshape(-1, 3)
+    sizes = np.array([idx.size for idx in bins], dtype=np.int64)
     out = np.full((len(bins), 2), np.nan)
-    for k, idx in enumerate(bins):
-        if idx.size:
-            median = np.median(pixels[idx], axis=0)
-            total = float(median.sum())
-            if total > 0:
-                out[k] = median[:2] / total
+    if not sizes.any():
+        return out
+    flat = 3 * np.concatenate(bins)  # a channel's values, taken from the flat frame
+    which = np.repeat(np.arange(len(bins)), sizes) * 256
+    lower, upper = (sizes - 1) // 2, sizes // 2
+    median = np.empty((len(bins), 3))
+    values = np.ascontiguousarray(frame).reshape(-1)
+    for c in range(3):
+        cum = np.bincount(which + np.take(values, flat + c), minlength=256 * len(bins))
+        cum = np.cumsum(cum.reshape(len(bins), 256), axis=1)
+        low = np.argmax(cum > lower[:, None], axis=1)
+        high = np.argmax(cum > upper[:, None], axis=1)
+        median[:, c] = 0.5 * (low + high)
+    total = median.sum(axis=1)
+    ok = (sizes > 0) & (total > 0)
+    out[ok] = median[ok, :2] / total[ok, None]
     return out
 
 
