@@ -218,16 +218,20 @@ def _csv_list(text: str) -> list[str]:
     return items
 
 
-def _int_list(text: str) -> list[int]:
-    """Comma-separated integers, each 1..100000."""
-    one = int_in(1, 100000)
+def _ints(text: str, high: int, example: str) -> list[int]:
+    """Comma-separated integers, each 1..``high``."""
+    one = int_in(1, high)
     try:
-        values = [one(t) for t in _csv_list(text)]
+        return [one(t) for t in _csv_list(text)]
     except argparse.ArgumentTypeError:
         raise argparse.ArgumentTypeError(
-            f"{text!r} must be comma-separated integers from 1 to 100000, e.g. 1000,1600"
+            f"{text!r} must be comma-separated integers from 1 to {high}, e.g. {example}"
         ) from None
-    return values
+
+
+def _int_list(text: str) -> list[int]:
+    """Comma-separated integers, each 1..100000."""
+    return _ints(text, 100000, "1000,1600")
 
 
 def _star(text: str) -> list[int]:
@@ -241,13 +245,7 @@ def _star(text: str) -> list[int]:
 
 def _knn_list(text: str) -> list[int]:
     """Comma-separated neighbour counts, each 1..1000."""
-    one = int_in(1, 1000)
-    try:
-        values = [one(t) for t in _csv_list(text)]
-    except argparse.ArgumentTypeError:
-        raise argparse.ArgumentTypeError(
-            f"{text!r} must be comma-separated integers from 1 to 1000, e.g. 4 or 2,4,6"
-        ) from None
+    values = _ints(text, 1000, "4 or 2,4,6")
     if len(set(values)) != len(values):
         raise argparse.ArgumentTypeError(f"{text!r} repeats a value; list each k once")
     return values
