@@ -233,7 +233,7 @@ class PathNavigator:
         self._lost = 0
         self.failure = ""
         self.last_result: PathResult | None = None
-        if getattr(self, "crossing", None) is not None:
+        if self.crossing is not None:
             self.crossing.reset()
 
     @property
