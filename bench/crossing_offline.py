@@ -20,8 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from exanav.pipeline.experiments.explore import CASES, area_entry_m
-from exanav.pipeline.experiments.follow import path_line
+from exanav.pipeline.experiments.explore import CASES, explore_case
 from exanav.pipeline.path_following.acquisition import GroundCamera
 from exanav.pipeline.path_following.crossing import (
     CROSSING,
@@ -31,23 +30,12 @@ from exanav.pipeline.path_following.crossing import (
 )
 
 
-def profiles(case: Any, k: int,
-             seed: int) -> tuple[list[tuple[float, float, np.ndarray]], Any]:
+def profiles(case: Any, k: int, seed: int) -> tuple[list[tuple[float, float, np.ndarray]],
+                                                   dict[str, Any]]:
     """Explore one case with the hold off; return (distance, heading, profile) per frame."""
-    from exanav.pipeline.hybrid.explore import Explorer
-    from exanav.pipeline.path_following.navigator import make_path_navigator
-    from exanav.pipeline.runner import run
-    from exanav.robot.sim import Simulation
-    from exanav.robot.sim.world import build_world
-
-    world = build_world(case.world)
-    line = path_line(world, case.path)
-    s0, s1 = area_entry_m(world, line)
-    sim = Simulation(world, seed=1000 * seed + 10 + k, start=line.pose_at(min(s0 + 0.5, s1)))
-    nav = make_path_navigator("robust", crossing=None)
-    explorer = Explorer(nav, edge=case.path)
     rows: list[tuple[float, float, np.ndarray]] = []
     bins: dict[tuple[int, int], list[np.ndarray]] = {}
+    camera = GroundCamera()  # the ExaBot's, as the explorer's navigator has it
 
     class Keep:
         def on_step(self, record: Any) -> None:
@@ -55,15 +43,15 @@ def profiles(case: Any, k: int,
                 return
             h, w = record.frame.shape[:2]
             if (w, h) not in bins:
-                bins[(w, h)] = ground_bins(nav.ground, w, h, CROSSING)
-            rows.append((explorer.distance_m, record.odometry.theta,
+                bins[(w, h)] = ground_bins(camera, w, h, CROSSING)
+            rows.append((record.output.info["distance_m"], record.odometry.theta,
                          surface_chroma(record.frame, bins[(w, h)])))
 
         def close(self) -> None:
             pass
 
-    run(explorer, sim, rate_hz=5.0, max_time_s=4.0 * (s1 - s0) / 0.2 + 60.0, sinks=[Keep()])
-    return rows, explorer
+    entry = explore_case(case, k, seed=seed, crossing=None, sinks=(Keep(),))
+    return rows, entry
 
 
 def starts(rows: list[tuple[float, float, np.ndarray]], max_chroma: float) -> list[float]:
@@ -88,9 +76,9 @@ def main() -> None:
     values = [float(v) for v in args.chroma.split(",")]
     out: dict[str, Any] = {"seed": args.seed, "cases": []}
     for k, case in enumerate(CASES):
-        rows, explorer = profiles(case, k, args.seed)
+        rows, explored = profiles(case, k, args.seed)
         entry = {"world": case.world, "path": case.path, "frames": len(rows),
-                 "explored_m": explorer.length_m,
+                 "explored_m": explored["length_m"],
                  "starts": {str(v): starts(rows, v) for v in values}}
         out["cases"].append(entry)
         for v in values:

@@ -25,8 +25,9 @@ import numpy as np
 from exanav.pipeline.experiments import Experiment
 from exanav.pipeline.experiments.follow import path_line
 from exanav.pipeline.experiments.params import Parameter, parser_for
+from exanav.pipeline.path_following.crossing import CROSSING, CrossingConfig
 
-__all__ = ["CASES", "ExploreCase", "area_entry_m", "run_explore"]
+__all__ = ["CASES", "ExploreCase", "area_entry_m", "explore_case", "run_explore"]
 
 
 @dataclass(frozen=True)
@@ -100,16 +101,23 @@ def run_explore(seed: int = 0, device: str | None = None, **options: Any) -> dic
     edges = []
     with task("experiment explore", total=len(cases), unit="paths"):  # a run per path
         for k, case in enumerate(cases):
-            edges.append(_explore_case(case, k, seed=seed, margin=margin, rate=rate,
-                                       device=device))
+            edges.append(explore_case(case, k, seed=seed, margin=margin, rate=rate,
+                                      device=device))
     errors = [abs(e["error_percent"]) for e in edges if e["error_percent"] is not None]
     return {"experiment": "explore", "seed": seed, "edges": edges,
             "max_abs_error_percent": max(errors) if errors else None}
 
 
-def _explore_case(case: Any, k: int, *, seed: int, margin: float, rate: float,
-                  device: str | None) -> dict[str, Any]:
-    """Explore one case's path from ``margin`` past the area's edge; return its entry."""
+def explore_case(case: ExploreCase, k: int, *, seed: int, margin: float = 0.5,
+                 rate: float = 5.0, device: str | None = None,
+                 crossing: CrossingConfig | None = CROSSING,
+                 sinks: tuple = ()) -> dict[str, Any]:
+    """Explore one case's path from ``margin`` past the area's edge; return its entry.
+
+    ``k`` is the case's index in :data:`CASES` (it picks the run's seed);
+    ``crossing`` is the path navigator's crossing hold (None: none); ``sinks`` are run
+    beside the progress line.
+    """
     from exanav.pipeline.hybrid.explore import Explorer
     from exanav.pipeline.path_following.navigator import make_path_navigator
     from exanav.pipeline.runner import run
@@ -122,11 +130,12 @@ def _explore_case(case: Any, k: int, *, seed: int, margin: float, rate: float,
     s0, s1 = area_entry_m(world, line)
     start = line.pose_at(min(s0 + margin, s1))
     sim = Simulation(world, seed=1000 * seed + 10 + k, device=device, start=start)
-    explorer = Explorer(make_path_navigator("robust", device=device), edge=case.path)
+    explorer = Explorer(make_path_navigator("robust", device=device, crossing=crossing),
+                        edge=case.path)
     progress = ProgressSink(lambda _r: f"{case.world}:{case.path} {explorer.phase}",
                             label=f"{case.world}:{case.path}")
     log = run(explorer, sim, rate_hz=rate, max_time_s=4.0 * (s1 - s0) / 0.2 + 60.0,
-              sinks=[progress])
+              sinks=[progress, *sinks])
     truth = s1 - (s0 + margin)
     length = explorer.length_m
     return {
