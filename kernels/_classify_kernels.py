@@ -79,6 +79,20 @@ def floored_distance(
 ) -> wp.float64:
     """``d^T floor(ca + cb)^-1 d`` of one pair, ``d = ma - mb`` (hue on the circle).
 
+    See :func:`floored_distance_r`, which takes the floor's square roots.
+    """
+    r = wp.vec3d(wp.sqrt(floor[0]), wp.sqrt(floor[1]), wp.sqrt(floor[2]))
+    return floored_distance_r(ma, ca, mb, cb, r, min_sat)
+
+
+@wp.func
+def floored_distance_r(
+    ma: wp.vec3d, ca: wp.mat33d, mb: wp.vec3d, cb: wp.mat33d, r: wp.vec3d, min_sat: wp.float64
+) -> wp.float64:
+    """:func:`floored_distance` with ``r = sqrt(floor)`` per channel.
+
+    A loop over many pairs takes the square roots once.
+
     In floor units (``A = R^-1 (ca + cb) R^-1``, ``y = R^-1 d``, ``R = diag(sqrt(T))``)
     the distance is ``sum_i (v_i . y)^2 / max(l_i, 1)`` over the eigenpairs of ``A``, i.e.
     ``|y|^2 - y^T f(A) y`` with ``f(x) = 1 - 1/max(x, 1)``. The eigenvalues come from the
@@ -89,9 +103,9 @@ def floored_distance(
     formed.
     """
     one = wp.float64(1.0)
-    r0 = wp.sqrt(floor[0])
-    r1 = wp.sqrt(floor[1])
-    r2 = wp.sqrt(floor[2])
+    r0 = r[0]
+    r1 = r[1]
+    r2 = r[2]
     y0 = hue_difference(ma, mb, min_sat) / r0
     y1 = (ma[1] - mb[1]) / r1
     y2 = (ma[2] - mb[2]) / r2
@@ -153,11 +167,11 @@ def vec_at(rows: wp.array2d[wp.float64], i: int, c: int) -> wp.vec3d:
 
 @wp.func
 def packed_distance(
-    packed: wp.array2d[wp.float64], a: int, b: int, floor: wp.vec3d, min_sat: wp.float64
+    packed: wp.array2d[wp.float64], a: int, b: int, r: wp.vec3d, min_sat: wp.float64
 ) -> wp.float64:
-    """:func:`floored_distance` of packed rows ``a`` and ``b``."""
+    """:func:`floored_distance_r` of packed rows ``a`` and ``b``."""
     ma, ca = vec_at(packed, a, 0), matrix_at(packed, a, 3)
-    return floored_distance(ma, ca, vec_at(packed, b, 0), matrix_at(packed, b, 3), floor, min_sat)
+    return floored_distance_r(ma, ca, vec_at(packed, b, 0), matrix_at(packed, b, 3), r, min_sat)
 
 
 @wp.kernel
@@ -201,6 +215,8 @@ def merge_roi_models(
     left: wp.array[wp.int32],
     right: wp.array[wp.int32],
     n_out: wp.array[wp.int32],
+    leaves: wp.array[wp.int32],
+    group_start: wp.array[wp.int32],
 ):
     """Merge similar models pairwise, each with its nearest neighbour, until none merge.
 
@@ -210,11 +226,13 @@ def merge_roi_models(
     segments; every merge writes a new slot (so up to ``2 n_in - 1`` are used) and
     records its two parents in ``left``/``right``. On return ``order[:n_out[0]]`` lists
     the final models' slots (those that did not merge in their order, then each round's
-    new ones); ``n_out[1]`` is the number of slots used. Every buffer has at least
-    ``2 n_in`` entries per dimension.
+    new ones); ``n_out[1]`` is the number of slots used. The input models of final
+    model ``g`` are ``leaves[group_start[g] : group_start[g + 1]]``. Every buffer has at
+    least ``2 n_in`` entries per dimension.
     """
     n_in = int(params[0].n_in)
     floor = params[0].floor
+    r = wp.vec3d(wp.sqrt(floor[0]), wp.sqrt(floor[1]), wp.sqrt(floor[2]))
     min_sat = params[0].min_sat
     threshold = params[0].threshold
     n = n_in
@@ -223,11 +241,12 @@ def merge_roi_models(
         order[p] = p
         left[p] = -1
         right[p] = -1
-        for q in range(n):
-            v = INF
-            if p != q:
-                v = packed_distance(packed, p, q, floor, min_sat)
+        dist[p, p] = INF
+        # One evaluation per pair, as for the new models' rows below.
+        for q in range(p + 1, n):
+            v = packed_distance(packed, p, q, r, min_sat)
             dist[p, q] = v
+            dist[q, p] = v
     while n > 1:
         # Every model proposes its nearest neighbour (first minimum, as argmin).
         ncand = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
@@ -311,11 +330,29 @@ def merge_roi_models(
                 sj = int(order[j])
                 v = INF
                 if i != j:
-                    v = packed_distance(packed, si, sj, floor, min_sat)
+                    v = packed_distance(packed, si, sj, r, min_sat)
                 dist[si, sj] = v
                 dist[sj, si] = v
     n_out[0] = n
     n_out[1] = nslots
+    # Each final model's input models, the left parent's first (a depth-first walk);
+    # the walk's stack reuses ``used``.
+    nl = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
+    for g in range(n):
+        group_start[g] = nl
+        top = int(1)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
+        used[0] = order[g]
+        while top > 0:
+            top -= 1
+            x = int(used[top])
+            if left[x] < 0:
+                leaves[nl] = x
+                nl += 1
+            else:
+                used[top] = right[x]
+                used[top + 1] = left[x]
+                top += 2
+    group_start[n] = nl
 
 
 # -- shadows by chromaticity ---------------------------------------------------------------
@@ -358,7 +395,10 @@ def chroma_distance(ca: wp.vec3d, cb: wp.vec3d) -> wp.float64:
 
 @wp.func
 def not_a_shadow(
-    rgb_a: wp.vec3d, rgb_b: wp.vec3d, min_ratio: wp.float64, min_sum: wp.float64,
+    rgb_a: wp.vec3d,
+    rgb_b: wp.vec3d,
+    min_ratio: wp.float64,
+    min_sum: wp.float64,
     min_red_shift: wp.float64,
 ) -> bool:
     """Whether ``a`` and ``b``, ``min_ratio`` or more apart in brightness, are two materials.

@@ -25,6 +25,7 @@ below use it.
 
 from __future__ import annotations
 
+import itertools
 import threading
 from dataclasses import dataclass
 
@@ -77,6 +78,8 @@ class _MergeScratch:
         self.left, self.left_np = arr((s,), wp.int32)
         self.right, self.right_np = arr((s,), wp.int32)
         self.n_out, self.n_out_np = arr((2,), wp.int32)
+        self.leaves, self.leaves_np = arr((s,), wp.int32)
+        self.group_start, self.group_start_np = arr((s + 1,), wp.int32)
         self.params, self.params_np = arr((1,), _k.MergeParams)
         # Every argument is an array: one recorded launch replays without packing its
         # arguments again (about half the launch's host cost).
@@ -85,7 +88,7 @@ class _MergeScratch:
             dim=1,
             inputs=[self.packed, self.count, self.roi, self.params, self.dist, self.order,
                     self.order_tmp, self.cand_best, self.cand_lo, self.cand_hi, self.used,
-                    self.left, self.right, self.n_out],
+                    self.left, self.right, self.n_out, self.leaves, self.group_start],
             device="cpu",
             record_cmd=True,
         )  # fmt: skip
@@ -100,23 +103,6 @@ def _get_scratch(n: int) -> _MergeScratch:
     if _scratch is None or _scratch.capacity < n:
         _scratch = _MergeScratch(max(64, 1 << (n - 1).bit_length()))
     return _scratch
-
-
-def _groups(slots: np.ndarray, left: np.ndarray, right: np.ndarray) -> list[np.ndarray]:
-    """Input indices merged into each final slot, the left parent's first."""
-    groups = []
-    for slot in slots.tolist():
-        out: list[int] = []
-        stack = [slot]
-        while stack:
-            x = stack.pop()
-            if left[x] < 0:
-                out.append(x)
-            else:
-                stack.append(int(right[x]))
-                stack.append(int(left[x]))
-        groups.append(np.asarray(out, dtype=np.int64))
-    return groups
 
 
 def merge_models(
@@ -178,19 +164,22 @@ def merge_models(
         s.packed_np[:k, 3:] = np.reshape(cov, (k, 9))
         s.count_np[:k] = count
         s.roi_np[:k] = roi_count
-        _set_fields(s.params_np, n_in=k, floor=t, min_sat=min_saturation_for_hue,
-                    threshold=threshold)
+        _set_fields(
+            s.params_np, n_in=k, floor=t, min_sat=min_saturation_for_hue, threshold=threshold
+        )
         s.launch.launch()
         n = int(s.n_out_np[0])
         slots = s.order_np[:n].copy()
-        left, right = s.left_np.copy(), s.right_np.copy()
+        # Fancy indexing copies: nothing returned shares the scratch buffers.
         merged = (
-            s.count_np[slots].copy(),
-            s.packed_np[slots, :3].copy(),
-            s.packed_np[slots, 3:].reshape(n, 3, 3).copy(),
-            s.roi_np[slots].copy(),
+            s.count_np[slots],
+            s.packed_np[slots, :3],
+            s.packed_np[slots, 3:].reshape(n, 3, 3),
+            s.roi_np[slots],
         )
-    return (*merged, _groups(slots, left, right))
+        leaves = s.leaves_np[:k].astype(np.int64)
+        bounds = s.group_start_np[: n + 1].tolist()
+    return (*merged, [leaves[a:b] for a, b in itertools.pairwise(bounds)])
 
 
 # -- classification ------------------------------------------------------------------------
@@ -353,8 +342,12 @@ class ClassifyBuffers:
         dev, m = self.device, self.models
         if not 0 < dim <= min(self.segments, table.shape[0]):
             raise ValueError(f"dim={dim} must be in 1..{min(self.segments, table.shape[0])}")
-        for host, device in ((self.params_host, self.params), (self.models_host, self.models_dev),
-                             (self.rgb_host, self.rgb_dev), (self.n_models_host, self.n_models)):
+        for host, device in (
+            (self.params_host, self.params),
+            (self.models_host, self.models_dev),
+            (self.rgb_host, self.rgb_dev),
+            (self.n_models_host, self.n_models),
+        ):
             wp.copy(device, host)  # fmt: skip
         wp.launch(_k.pair_flags, dim=dim,
                   inputs=[table, self.models_dev, self.rgb_dev, self.params, n_labels,
