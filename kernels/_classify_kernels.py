@@ -323,14 +323,14 @@ def merge_roi_models(
         n = nk + npairs
         for p in range(n):
             order[p] = order_tmp[p]
-        # Distances among kept models are unchanged; only the new models' rows are new.
+        # Distances among kept models are unchanged; only the new models' rows are new,
+        # one evaluation per pair (a pair of new models with the later one first).
         for i in range(nk, n):
             si = int(order[i])
-            for j in range(n):
+            dist[si, si] = INF
+            for j in range(i):
                 sj = int(order[j])
-                v = INF
-                if i != j:
-                    v = packed_distance(packed, si, sj, r, min_sat)
+                v = packed_distance(packed, si, sj, r, min_sat)
                 dist[si, sj] = v
                 dist[sj, si] = v
     n_out[0] = n

@@ -9,6 +9,7 @@ outer contour encloses.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -55,6 +56,30 @@ def _largest_contour(
     no overlap at all falling back to the perimeter.
     """
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    return _choose(contours, mask, roi)
+
+
+def _contour_and_region(
+    patch: np.ndarray, roi: tuple[int, int, int, int] | None
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Return the chosen external contour of a 0/1 ``patch`` and its fill, or None.
+
+    The fill is ``patch`` itself (not a copy) when it is one component without holes:
+    the fill of such a component's contour is the component. The tree's top-level
+    contours are the external ones, in the same order.
+    """
+    contours, hierarchy = cv2.findContours(patch, cv2.RETR_TREE, cv2.CHAIN_APPROX_NONE)
+    if len(contours) <= 1:
+        return (contours[0], patch) if contours else None
+    top = [c for c, link in zip(contours, hierarchy[0], strict=True) if link[3] < 0]
+    chosen = _choose(top, patch, roi)
+    return None if chosen is None else (chosen, _fill(patch.shape, chosen))
+
+
+def _choose(
+    contours: Sequence[np.ndarray], mask: np.ndarray, roi: tuple[int, int, int, int] | None
+) -> np.ndarray | None:
+    """Return the contour chosen as the path among the external ``contours`` of ``mask``."""
     if not contours:
         return None
     if roi is not None and len(contours) > 1:
@@ -144,18 +169,20 @@ def extract_path_contour(
     if opening_ksize > 1:
         kernel = np.ones((opening_ksize, opening_ksize), dtype=np.uint8)
         patch = cv2.morphologyEx(patch, cv2.MORPH_OPEN, kernel)
-    final = _largest_contour(patch, roi)
-    if final is None:
+    chosen = _contour_and_region(patch, roi)
+    if chosen is None:
         return empty
-    region = _fill(m.shape, final)
+    final, region = chosen
     if widen is not None:
-        cut = cut_where_widening(region, widen)
+        if not widen > 1.0:
+            raise ValueError(f"widen={widen} must be > 1 (a factor on the narrowest row below)")
+        cut = _cut_from_widths(_row_widths01(region), widen, 3)
         if cut > 0:
             region[:cut] = 0
-            final = _largest_contour(region, roi)
-            if final is None:
+            chosen = _contour_and_region(region, roi)
+            if chosen is None:
                 return empty
-            region = _fill(m.shape, final)
+            final, region = chosen
     return ContourResult(region, final.reshape(-1, 2).astype(np.int32))
 
 
@@ -188,12 +215,25 @@ def cut_where_widening(region: np.ndarray, widen: float, *, min_rows: int = 3) -
     if min_rows < 1:
         raise ValueError(f"min_rows={min_rows} must be >= 1")
     r = np.asarray(region)
-    if r.ndim == 2 and _is_01_uint8(r):
-        # 0/1: the sum. (Not cv2.reduce: faster alone, but in a frame loop it can wait
-        # ~1 ms for OpenCV's idle thread pool, measured on the 2-core CI-class VM.)
-        widths = r.sum(axis=1, dtype=np.int32)
-    else:
-        widths = np.count_nonzero(r, axis=1)
+    widths = _row_widths01(r) if r.ndim == 2 and _is_01_uint8(r) else np.count_nonzero(r, axis=1)
+    return _cut_from_widths(widths, widen, min_rows)
+
+
+def _row_widths01(region: np.ndarray) -> np.ndarray:
+    """Return the path pixels of each row of a 0/1 uint8 region (int64)."""
+    h, w = region.shape
+    if w % 8 == 0 and w <= 8 * 255 and region.flags.c_contiguous:
+        # Eight pixels per 64-bit word: the words' sum keeps each byte lane below 256,
+        # so the row's count is the sum of its lanes.
+        lanes = region.view(np.uint64).sum(axis=1, dtype=np.uint64)
+        return lanes.view(np.uint8).reshape(h, 8).sum(axis=1, dtype=np.int64)
+    # (Not cv2.reduce: in a frame loop it can wait ~1 ms for OpenCV's idle thread pool,
+    # measured on the 2-core CI-class VM.)
+    return region.sum(axis=1, dtype=np.int64)
+
+
+def _cut_from_widths(widths: np.ndarray, widen: float, min_rows: int) -> int:
+    """:func:`cut_where_widening` of a region with these row widths (top row first)."""
     up = widths[::-1].astype(np.float64)  # bottom first
     n = up.shape[0]
     filled = np.flatnonzero(up > 0)
@@ -264,12 +304,19 @@ def middle_points_of_contour(contour: np.ndarray) -> np.ndarray:
     pts = np.asarray(contour).reshape(-1, 2)
     if pts.shape[0] == 0:
         return np.zeros((0, 2), dtype=np.float64)
-    cols = pts[:, 0].astype(np.int64)
-    span = int(cols.max()) + 1
-    # One sort of row * span + col orders the points by row, then column.
-    key = np.sort(pts[:, 1].astype(np.int64) * span + cols)
+    span = int(pts[:, 0].max()) + 1
+    # One sort of row * span + col orders the points by row, then column (int32 keys
+    # when the points are int32 and the keys fit: they sort faster).
+    if pts.dtype != np.int32 or (int(pts[:, 1].max()) + 1) * span >= 2**31:
+        pts = pts.astype(np.int64)
+    cols = pts[:, 0]
+    key = np.sort(pts[:, 1] * pts.dtype.type(span) + cols)
     rows = key // span
-    first = np.flatnonzero(np.diff(rows, prepend=-1))
-    last = np.append(first[1:], key.shape[0]) - 1
-    left, right = key[first] - rows[first] * span, key[last] - rows[last] * span
-    return np.column_stack([rows[first].astype(np.float64), 0.5 * (left + right)])
+    change = np.flatnonzero(rows[1:] != rows[:-1])
+    first = np.concatenate(([0], change + 1))
+    last = np.concatenate((change, [key.shape[0] - 1]))
+    row = rows[first]
+    out = np.empty((first.shape[0], 2))
+    out[:, 0] = row
+    out[:, 1] = 0.5 * ((key[first] - row * span) + (key[last] - row * span))
+    return out
