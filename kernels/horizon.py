@@ -30,6 +30,7 @@ removes as a thin line (camera images are blurred enough not to hit this).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -117,11 +118,20 @@ def stripe_bounds(height: int, stripes: int, index: int) -> tuple[int, int]:
     return (index * height) // (2 * stripes), ((index + 2) * height) // (2 * stripes)
 
 
-def _result(row_counts: np.ndarray, stripes: int) -> HorizonResult:
-    height = row_counts.shape[0]
+@functools.lru_cache(maxsize=64)
+def _half_stripe_edges(height: int, stripes: int) -> np.ndarray:
+    """Return the ``2 * stripes + 1`` half-stripe boundaries (strictly increasing), read-only."""
     edges = (np.arange(2 * stripes + 1) * height) // (2 * stripes)
-    cum = np.concatenate(([0], np.cumsum(row_counts, dtype=np.int64)))
-    counts = cum[edges[2:]] - cum[edges[:-2]]
+    edges.flags.writeable = False
+    return edges
+
+
+def _result(row_counts: np.ndarray, stripes: int) -> HorizonResult:
+    edges = _half_stripe_edges(row_counts.shape[0], stripes)
+    # Half-stripe sums (the edges increase strictly: 2 * stripes <= H), then each
+    # candidate stripe is two neighbouring halves.
+    halves = np.add.reduceat(row_counts, edges[:-1], dtype=np.int64)
+    counts = halves[:-1] + halves[1:]
     best = int(np.argmax(counts))
     if counts[best] == 0:
         return HorizonResult(row=0, stripe=-1, counts=counts)
