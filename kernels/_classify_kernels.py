@@ -485,31 +485,51 @@ def pair_flags(
 
 
 @wp.kernel
-def full_row_counts(
+def row_match_counts(
     labels: wp.array2d[wp.int32],
     flags: wp.array2d[wp.uint8],
     n_labels: wp.array[wp.int32],
+    n_models: wp.array[wp.int32],
+    params: wp.array[ClassifyParams],
+    lanes: int,
+    counts: wp.array2d[wp.int32],
+):
+    """``counts[m, i]`` += the pixels of crop row ``i`` whose segment matches model ``m``.
+
+    Thread ``(m, i, c)`` of ``lanes`` per row reads columns ``c, c + lanes, ...`` (the lanes
+    of a warp read neighbouring pixels) and adds its count with an integer atomic, so
+    the count is the same in every order. ``counts`` is zeroed before the launch.
+    """
+    m, i, c = wp.tid()
+    if m >= n_models[0] or params[0].blanket == 0:
+        return
+    k = n_labels[0]
+    n = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
+    for j in range(c, labels.shape[1], lanes):
+        lab = labels[i, j]
+        if lab >= 0 and lab < k:
+            if (int(flags[lab, m]) & MATCH) != 0:
+                n += 1
+    if n > 0:
+        wp.atomic_add(counts, m, i, n)
+
+
+@wp.kernel
+def full_row_counts(
+    counts: wp.array2d[wp.int32],
+    width: int,
     n_models: wp.array[wp.int32],
     params: wp.array[ClassifyParams],
     full: wp.array[wp.int32],
 ):
     """``full[m]`` += 1 for each crop row whose matches of model ``m`` cover the blanket width.
 
-    Thread ``(i, m)`` counts the pixels of crop row ``i`` whose segment matches model
-    ``m`` (eq. 4.3) and adds the row when they reach ``width_frac * W``: an integer
-    atomic, so the count is the same in every order. ``full`` is zeroed before the launch.
+    ``counts`` from :func:`row_match_counts`; ``full`` is zeroed before the launch.
     """
-    i, m = wp.tid()
+    m, i = wp.tid()
     if m >= n_models[0] or params[0].blanket == 0:
         return
-    k = n_labels[0]
-    n = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
-    for j in range(labels.shape[1]):
-        lab = labels[i, j]
-        if lab >= 0 and lab < k:
-            if (int(flags[lab, m]) & MATCH) != 0:
-                n += 1
-    if wp.float64(n) >= params[0].width_frac * wp.float64(labels.shape[1]):
+    if wp.float64(counts[m, i]) >= params[0].width_frac * wp.float64(width):
         wp.atomic_add(full, m, 1)
 
 

@@ -9,9 +9,6 @@ import warp as wp
 
 wp.set_module_options({"enable_backward": False})
 
-OTSU_GROUPS = wp.constant(32)  # the 256 bins of Otsu's histogram, read 8 at a time
-
-
 @wp.func
 def clamp_index(k: int, n: int) -> int:
     """Replicate border (OpenCV BORDER_REPLICATE): ``aaa|abcd|ddd``."""
@@ -455,72 +452,69 @@ def histogram_u8(values: wp.array2d[wp.uint8], chunk: int, hist: wp.array[wp.int
         wp.atomic_add(hist, int(values[i, j]), 1)
 
 
-vec8d = wp.types.vector(length=8, dtype=wp.float64)
-
-
 @wp.func
-def eight_bins(hist: wp.array[wp.int32], b: int) -> vec8d:
-    """Bins ``b .. b + 7`` of ``hist`` as float64, loaded together."""
-    return vec8d(
-        wp.float64(hist[b]), wp.float64(hist[b + 1]), wp.float64(hist[b + 2]),
-        wp.float64(hist[b + 3]), wp.float64(hist[b + 4]), wp.float64(hist[b + 5]),
-        wp.float64(hist[b + 6]), wp.float64(hist[b + 7]),
-    )  # fmt: skip
+def otsu_sigma(c1: wp.float64, m1: wp.float64, n: wp.float64, total: wp.float64) -> wp.float64:
+    """Otsu's between-class variance, up to a constant, of one threshold; -1 if a class is empty.
 
-
-@wp.func
-def otsu_step(
-    state: wp.vec4d, count: wp.float64, b: int, n: wp.float64, total: wp.float64
-) -> wp.vec4d:
-    """Add bin ``b`` (``count`` values) to ``state = (c1, m1, best, t)`` (Otsu, in order)."""
-    c1 = state[0] + count
-    m1 = state[1] + wp.float64(b) * count
-    best = state[2]
-    t = state[3]
+    ``(N m1 - M c1)^2 / (c1 (N - c1))`` with ``c1`` the count and ``m1`` the value sum of
+    the bins <= the threshold, ``N`` and ``M`` the totals. Every sum is an integer below
+    2**53 in float64, so the sums are exact in any order and ``N m1 - M c1`` is exact:
+    the result does not depend on the device or the order of the additions.
+    """
     if c1 > wp.float64(0.0) and c1 < n:
         d = n * m1 - total * c1
-        sigma = d * d / (c1 * (n - c1))
-        if sigma > best:
-            best = sigma
-            t = wp.float64(b)
-    return wp.vec4d(c1, m1, best, t)
-
-
-@wp.func
-def otsu_from_histogram(hist: wp.array[wp.int32]) -> int:
-    """Otsu's threshold t of a 256-bin histogram: foreground is ``value > t``.
-
-    Maximises the between-class variance, proportional to
-    ``(N m1 - M c1)^2 / (c1 (N - c1))`` with ``c1`` the count and ``m1`` the value sum of
-    bins <= t, ``N`` and ``M`` the totals. ``N m1 - M c1`` is computed exactly (integers
-    below 2**53 in float64), so the result does not depend on the device's rounding.
-    Thresholds that leave a class empty are skipped, as in OpenCV; the first maximum
-    wins; a histogram with one occupied bin gives 0.
-
-    One thread runs it, so both passes read the bins eight at a time: the eight loads
-    are in flight together instead of one memory latency per bin (same sums, same order).
-    """
-    n = wp.float64(0.0)
-    total = wp.float64(0.0)
-    for g in range(OTSU_GROUPS):
-        b = g * 8
-        h = eight_bins(hist, b)
-        for j in range(8):
-            n += h[j]
-            total += wp.float64(b + j) * h[j]
-    state = wp.vec4d(0.0, 0.0, 0.0, 0.0)  # c1, m1, best, t
-    for g in range(OTSU_GROUPS):
-        b = g * 8
-        h = eight_bins(hist, b)
-        for j in range(8):
-            state = otsu_step(state, h[j], b + j, n, total)
-    return int(state[3])
+        return d * d / (c1 * (n - c1))
+    return wp.float64(-1.0)
 
 
 @wp.kernel
-def otsu(hist: wp.array[wp.int32], threshold: wp.array[wp.int32]):
-    """One thread: write Otsu's threshold of ``hist`` to ``threshold[0]``."""
-    threshold[0] = otsu_from_histogram(hist)
+def otsu_sigmas(hist: wp.array[wp.int32], sigma: wp.array[wp.float64]):
+    """Thread t (of 256): :func:`otsu_sigma` of threshold t of the 256-bin ``hist``."""
+    t = wp.tid()
+    n = wp.float64(0.0)
+    total = wp.float64(0.0)
+    c1 = wp.float64(0.0)
+    m1 = wp.float64(0.0)
+    for b in range(256):
+        h = wp.float64(hist[b])
+        n += h
+        total += wp.float64(b) * h
+        if b <= t:
+            c1 += h
+            m1 += wp.float64(b) * h
+    sigma[t] = otsu_sigma(c1, m1, n, total)
+
+
+@wp.kernel
+def otsu_group_best(sigma: wp.array[wp.float64], best: wp.array[wp.float64],
+                    at: wp.array[wp.int32]):  # fmt: skip
+    """Thread g (of 32): the first largest positive variance of thresholds 8g .. 8g + 7."""
+    g = wp.tid()
+    top = wp.float64(0.0)
+    t = int(-1)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
+    for j in range(8):
+        v = sigma[g * 8 + j]
+        if v > top:
+            top = v
+            t = g * 8 + j
+    best[g] = top
+    at[g] = t
+
+
+@wp.kernel
+def otsu_pick(best: wp.array[wp.float64], at: wp.array[wp.int32],
+              threshold: wp.array[wp.int32]):  # fmt: skip
+    """One thread: the first of the groups' maxima, the first threshold of largest variance.
+
+    0 when every threshold leaves a class empty or none separates the values.
+    """
+    top = wp.float64(0.0)
+    t = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
+    for g in range(32):
+        if best[g] > top:
+            top = best[g]
+            t = int(at[g])
+    threshold[0] = t
 
 
 @wp.func

@@ -1,13 +1,14 @@
 """Warp kernels of the horizon detector; wrapped by :mod:`exanav.kernels.horizon`.
 
-Three launches per frame: grey + Sobel + |.| + histogram fused, Otsu's threshold in one
-thread, erosion + per-row foreground counts fused.
+Per frame: grey + Sobel + |.| + histogram fused, Otsu's threshold
+(:func:`exanav.kernels.filters.otsu_from_histogram_launch`), erosion + per-row foreground
+counts fused.
 """
 
 import warp as wp
 
 from exanav.kernels._color_kernels import grey_milli_at
-from exanav.kernels._filters_kernels import otsu_from_histogram, reflect101_index
+from exanav.kernels._filters_kernels import reflect101_index
 
 wp.set_module_options({"enable_backward": False})
 
@@ -42,6 +43,10 @@ def abs_sobel_y_histogram(
     down_l = grey_milli_at(image, down, left)
     up_c = grey_milli_at(image, up, start)
     down_c = grey_milli_at(image, down, start)
+    # Neighbouring pixels mostly share a value: one atomic add per run of equal values
+    # (most pixels fall in a few bins, whose atomics would otherwise queue).
+    run_v = int(-1)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
+    run_n = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
     for j in range(start, stop):
         right = reflect101_index(j + 1, w)
         up_r = grey_milli_at(image, up, right)
@@ -49,17 +54,19 @@ def abs_sobel_y_histogram(
         dy = down_l + 2 * down_c + down_r - up_l - 2 * up_c - up_r
         v = wp.min((wp.abs(dy) + 500) // 1000, 255)
         absdy[i, j] = wp.uint8(v)
-        wp.atomic_add(hist, v, 1)
+        if v == run_v:
+            run_n += 1
+        else:
+            if run_n > 0:
+                wp.atomic_add(hist, run_v, run_n)
+            run_v = v
+            run_n = 1
         up_l = up_c
         up_c = up_r
         down_l = down_c
         down_c = down_r
-
-
-@wp.kernel
-def otsu_threshold(hist: wp.array[wp.int32], threshold: wp.array[wp.int32]):
-    """One thread: Otsu's threshold of ``hist`` into ``threshold[0]``."""
-    threshold[0] = otsu_from_histogram(hist)
+    if run_n > 0:
+        wp.atomic_add(hist, run_v, run_n)
 
 
 @wp.func

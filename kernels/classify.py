@@ -38,6 +38,9 @@ from exanav.kernels.device import init
 
 __all__ = ["ClassifyBuffers", "ShadowParams", "check_floor", "merge_models"]
 
+#: Threads per crop row counting a model's matches for the blanket test.
+ROW_LANES = 32
+
 
 def check_floor(floor: object) -> np.ndarray:
     """Return ``floor`` as a float64 (3,) array; raise ValueError unless all > 0."""
@@ -352,9 +355,16 @@ class ClassifyBuffers:
         wp.launch(_k.pair_flags, dim=dim,
                   inputs=[table, self.models_dev, self.rgb_dev, self.params, n_labels,
                           self.n_models], outputs=[self.flags], device=dev)  # fmt: skip
+        rows, width = labels.shape
+        lanes = min(width, ROW_LANES)
+        # Allocated here, so that each recorded graph owns its rows' counts.
+        counts = wp.zeros((m, rows), dtype=wp.int32, device=dev)
+        wp.launch(_k.row_match_counts, dim=(m, rows, lanes),
+                  inputs=[labels, self.flags, n_labels, self.n_models, self.params, lanes],
+                  outputs=[counts], device=dev)  # fmt: skip
         self.full.zero_()
-        wp.launch(_k.full_row_counts, dim=(labels.shape[0], m),
-                  inputs=[labels, self.flags, n_labels, self.n_models, self.params],
+        wp.launch(_k.full_row_counts, dim=(m, rows),
+                  inputs=[counts, width, self.n_models, self.params],
                   outputs=[self.full], device=dev)  # fmt: skip
         wp.launch(_k.drop_blankets, dim=1,
                   inputs=[self.full, labels.shape[0], self.rgb_dev, self.params, self.n_models,

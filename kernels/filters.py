@@ -32,6 +32,7 @@ __all__ = [
     "erode3x3_device",
     "median_blur",
     "median_blur_device",
+    "otsu_from_histogram_launch",
     "otsu_threshold",
     "otsu_threshold_device",
     "sobel_y",
@@ -279,8 +280,25 @@ def otsu_threshold_device(
     out = output_array(out, (1,), wp.int32, dev)
     hist.zero_()
     _launch_rows(_k.histogram_u8, values_dev, [values_dev], [hist])
-    wp.launch(_k.otsu, dim=1, inputs=[hist], outputs=[out], device=dev)
+    otsu_from_histogram_launch(hist, out)
     return out
+
+
+def otsu_from_histogram_launch(hist: wp.array, out: wp.array) -> None:
+    """Launch Otsu's threshold of a 256-bin int32 device histogram into ``out[0]``.
+
+    Three launches and no waits (a CUDA graph can capture them): every threshold's
+    variance in its own thread, the first maximum of each group of eight, the first of
+    the groups' maxima. The first threshold of largest variance wins; thresholds that
+    leave a class empty are skipped, as in OpenCV; one occupied bin gives 0.
+    """
+    dev = hist.device
+    sigma = wp.empty(256, dtype=wp.float64, device=dev)
+    best = wp.empty(32, dtype=wp.float64, device=dev)
+    at = wp.empty(32, dtype=wp.int32, device=dev)
+    wp.launch(_k.otsu_sigmas, dim=256, inputs=[hist], outputs=[sigma], device=dev)
+    wp.launch(_k.otsu_group_best, dim=32, inputs=[sigma], outputs=[best, at], device=dev)
+    wp.launch(_k.otsu_pick, dim=1, inputs=[best, at], outputs=[out], device=dev)
 
 
 def otsu_threshold(values_uint8: np.ndarray, *, device: str | None = None) -> int:

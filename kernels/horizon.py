@@ -39,6 +39,7 @@ import warp as wp
 from exanav.kernels import _horizon_kernels as _k
 from exanav.kernels._image_checks import check_device_array, check_rgb, output_array
 from exanav.kernels.device import init, resolve_device
+from exanav.kernels.filters import otsu_from_histogram_launch
 
 # columns walked by one thread of the horizon kernels (results do not depend on it)
 ROW_CHUNK_CPU = 64
@@ -173,7 +174,7 @@ def horizon_row_counts_launch(
         threshold = wp.empty(1, dtype=wp.int32)
         wp.launch(_k.abs_sobel_y_histogram, dim=dim, inputs=[frame_dev, chunk],
                   outputs=[absdy, hist])  # fmt: skip
-        wp.launch(_k.otsu_threshold, dim=1, inputs=[hist], outputs=[threshold])
+        otsu_from_histogram_launch(hist, threshold)
         wp.launch(_k.count_eroded_rows, dim=dim, inputs=[absdy, threshold, chunk],
                   outputs=[row_counts])  # fmt: skip
     return row_counts
