@@ -174,6 +174,31 @@ def packed_distance(
     return floored_distance_r(ma, ca, vec_at(packed, b, 0), matrix_at(packed, b, 3), r, min_sat)
 
 
+@wp.func
+def packed_distance_within(
+    packed: wp.array2d[wp.float64], a: int, b: int, r: wp.vec3d, min_sat: wp.float64,
+    threshold: wp.float64,
+) -> wp.float64:
+    """:func:`packed_distance`, or INF when a lower bound already exceeds ``threshold``.
+
+    In floor units the distance is at least ``|y|^2 / max(trace A, 1)`` (every floored
+    eigenvalue lies in ``[1, max(trace A, 1)]``); a pair whose bound exceeds the threshold
+    by 1 % can be neither similar nor a row's nearest similar neighbour, so the merging
+    decides the same without its exact distance (about half the ROI's pairs).
+    """
+    ma, mb = vec_at(packed, a, 0), vec_at(packed, b, 0)
+    y0 = hue_difference(ma, mb, min_sat) / r[0]
+    y1 = (ma[1] - mb[1]) / r[1]
+    y2 = (ma[2] - mb[2]) / r[2]
+    trace = ((packed[a, 3] + packed[b, 3]) / (r[0] * r[0])
+             + (packed[a, 7] + packed[b, 7]) / (r[1] * r[1])
+             + (packed[a, 11] + packed[b, 11]) / (r[2] * r[2]))  # fmt: skip
+    bound = (y0 * y0 + y1 * y1 + y2 * y2) / wp.max(trace, wp.float64(1.0))
+    if bound > wp.float64(1.01) * threshold:
+        return INF
+    return packed_distance(packed, a, b, r, min_sat)
+
+
 @wp.kernel
 def pairwise_distances(
     a: wp.array2d[wp.float64],
@@ -244,7 +269,7 @@ def merge_roi_models(
         dist[p, p] = INF
         # One evaluation per pair, as for the new models' rows below.
         for q in range(p + 1, n):
-            v = packed_distance(packed, p, q, r, min_sat)
+            v = packed_distance_within(packed, p, q, r, min_sat, threshold)
             dist[p, q] = v
             dist[q, p] = v
     while n > 1:
@@ -330,7 +355,7 @@ def merge_roi_models(
             dist[si, si] = INF
             for j in range(i):
                 sj = int(order[j])
-                v = packed_distance(packed, si, sj, r, min_sat)
+                v = packed_distance_within(packed, si, sj, r, min_sat, threshold)
                 dist[si, sj] = v
                 dist[sj, si] = v
     n_out[0] = n

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import warp as wp
 
+from exanav.kernels import _classify_kernels as _ck
 from exanav.kernels import quickshift_device, quickshift_launch, stats
 from exanav.kernels.classify import ClassifyBuffers, ShadowParams, merge_models
 from exanav.kernels.device import init
@@ -59,6 +60,32 @@ def test_merging_kernel_matches_the_numpy_rounds(rng):
         merge_models(mean, cov, seg.count, seg.roi_count, (1.0, -1.0, 1.0))
     with pytest.raises(ValueError, match=r"must be \(K, 3\)"):
         merge_models(mean[:2], cov, seg.count, seg.roi_count, (1.0, 1.0, 1.0))
+
+
+@wp.kernel
+def _distances_within(packed: wp.array2d[wp.float64], r: wp.vec3d, min_sat: wp.float64,
+                      threshold: wp.float64, out: wp.array2d[wp.float64]):  # fmt: skip
+    i, j = wp.tid()
+    out[i, j] = _ck.packed_distance_within(packed, i, j, r, min_sat, threshold)
+
+
+@pytest.mark.parametrize("threshold", [0.25, 1.0, 4.0])
+def test_the_merging_bound_skips_only_pairs_beyond_the_threshold(device, rng, threshold):
+    """A pair the cheap bound skips (INF) is farther than the threshold; others are exact."""
+    n, floor = 60, np.array([100.0, 0.01, 0.01])
+    mean, cov = _random_models(rng, n)
+    mean[:, 0] = rng.normal(30, 40, n) % 360
+    packed = np.concatenate([mean, cov.reshape(n, 9)], axis=1)
+    out = wp.zeros((n, n), dtype=wp.float64, device=device)
+    wp.launch(_distances_within, dim=(n, n),
+              inputs=[wp.array(packed, dtype=wp.float64, device=device),
+                      wp.vec3d(*np.sqrt(floor)), 0.1, threshold, out], device=device)  # fmt: skip
+    got = out.numpy()
+    ref = pairwise_mahalanobis_sq(mean, cov, mean, cov, floor, min_saturation_for_hue=0.1)
+    skipped = got >= 1e299
+    assert skipped.any() and (~skipped).any()
+    assert (ref[skipped] > threshold).all()
+    np.testing.assert_allclose(got[~skipped], ref[~skipped], rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.parametrize("scale", [0.0, 0.5, 1.0, 1.0 + 1e-12, 1.0 - 1e-12, 2.0])
