@@ -25,6 +25,9 @@ Run (the first tree is the reference of the ratios)::
 
     .venv/bin/python bench/ab_follow.py --tree /tmp/wt-old --tree /tmp/wt-new \\
         --rounds 8 --frames 20 --json bench/runs/ab_follow.json
+
+A tree may also be an export without history: ``git archive C exanav kernels pipeline
+robot maps | tar x -C DIR`` and ``git rev-parse --short C > DIR/COMMIT``.
 """
 
 from __future__ import annotations
@@ -141,7 +144,10 @@ class Worker:
     def __init__(self, tree: Path, spec: dict) -> None:
         self.tree = tree
         self.log = tempfile.TemporaryFile(mode="w+")
-        env = {**os.environ, **ONE_THREAD, "PYTHONPATH": str(tree)}
+        # The tree first, then what the caller's path holds besides (warp, where it is not
+        # installed); the worker checks that the follower came from the tree.
+        path = os.pathsep.join([str(tree), *filter(None, [os.environ.get("PYTHONPATH")])])
+        env = {**os.environ, **ONE_THREAD, "PYTHONPATH": path}
         self.proc = subprocess.Popen(
             [sys.executable, "-P", str(Path(__file__).resolve()), "--worker", str(tree),
              json.dumps(spec)],
@@ -179,6 +185,15 @@ def _commit(tree: Path) -> str:
     """Return the short commit of checkout ``tree``; exit with one line if it is none."""
     if not tree.is_dir():
         raise SystemExit(f"ab_follow: --tree {tree} is not a directory")
+    stamp = tree / "COMMIT"
+    if stamp.is_file() and not (tree / ".git").exists():
+        # An exported tree (git archive COMMIT exanav kernels pipeline robot maps),
+        # e.g. on a machine that gets a copy of the working tree without its history.
+        try:
+            _follower_package(tree)
+        except ValueError as exc:
+            raise SystemExit(f"ab_follow: {exc}") from None
+        return stamp.read_text().split()[0]
     out = subprocess.run(["git", "-C", str(tree), "rev-parse", "--show-toplevel",
                           "--short", "HEAD"], capture_output=True, text=True)  # fmt: skip
     top = out.stdout.split()

@@ -468,35 +468,55 @@ def otsu_sigma(c1: wp.float64, m1: wp.float64, n: wp.float64, total: wp.float64)
 
 
 @wp.kernel
-def otsu_sigmas(hist: wp.array[wp.int32], sigma: wp.array[wp.float64]):
-    """Thread t (of 256): :func:`otsu_sigma` of threshold t of the 256-bin ``hist``."""
-    t = wp.tid()
+def otsu_group_sums(hist: wp.array[wp.int32], count: wp.array[wp.float64],
+                    value: wp.array[wp.float64]):  # fmt: skip
+    """Thread g (of 32): the count and the value sum of bins 8g .. 8g + 7."""
+    g = wp.tid()
+    c = wp.float64(0.0)
+    m = wp.float64(0.0)
+    for j in range(8):
+        h = wp.float64(hist[g * 8 + j])
+        c += h
+        m += wp.float64(g * 8 + j) * h
+    count[g] = c
+    value[g] = m
+
+
+@wp.kernel
+def otsu_group_best(
+    hist: wp.array[wp.int32],
+    count: wp.array[wp.float64],
+    value: wp.array[wp.float64],
+    best: wp.array[wp.float64],
+    at: wp.array[wp.int32],
+):
+    """Thread g (of 32): the first largest positive variance of thresholds 8g .. 8g + 7.
+
+    The class sums below the group come from the groups' sums (exact integers), then
+    each of the group's bins is added in order.
+    """
+    g = wp.tid()
     n = wp.float64(0.0)
     total = wp.float64(0.0)
     c1 = wp.float64(0.0)
     m1 = wp.float64(0.0)
-    for b in range(256):
-        h = wp.float64(hist[b])
-        n += h
-        total += wp.float64(b) * h
-        if b <= t:
-            c1 += h
-            m1 += wp.float64(b) * h
-    sigma[t] = otsu_sigma(c1, m1, n, total)
-
-
-@wp.kernel
-def otsu_group_best(sigma: wp.array[wp.float64], best: wp.array[wp.float64],
-                    at: wp.array[wp.int32]):  # fmt: skip
-    """Thread g (of 32): the first largest positive variance of thresholds 8g .. 8g + 7."""
-    g = wp.tid()
+    for q in range(32):
+        n += count[q]
+        total += value[q]
+        if q < g:
+            c1 += count[q]
+            m1 += value[q]
     top = wp.float64(0.0)
     t = int(-1)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
     for j in range(8):
-        v = sigma[g * 8 + j]
+        b = g * 8 + j
+        h = wp.float64(hist[b])
+        c1 += h
+        m1 += wp.float64(b) * h
+        v = otsu_sigma(c1, m1, n, total)
         if v > top:
             top = v
-            t = g * 8 + j
+            t = b
     best[g] = top
     at[g] = t
 

@@ -319,8 +319,9 @@ class ClassifyBuffers:
         )  # fmt: skip
 
     def launch(
-        self, table: wp.array, labels: wp.array, n_labels: wp.array, mask: wp.array, *, dim: int
-    ) -> None:
+        self, table: wp.array, labels: wp.array, n_labels: wp.array, mask: wp.array, *,
+        dim: int, models_dim: int | None = None, lanes: int = ROW_LANES,
+    ) -> None:  # fmt: skip
         """Upload the staged inputs, classify ``dim`` table rows, paint ``mask``; no waits.
 
         Parameters
@@ -336,15 +337,27 @@ class ClassifyBuffers:
         dim : int
             Threads of the per-segment kernels: K when it is known on the host, the
             capacity when the launches are recorded before K is known.
+        models_dim : int, optional
+            Models covered by the per-model launches: at least the staged number (the
+            staged number when it is known on the host; default :attr:`models`).
+        lanes : int
+            Threads per crop row of the blanket test's counts (1: one thread reads the
+            whole row, the cheapest where launches run one thread after another).
 
         Notes
         -----
         The models dropped as blankets come back into :attr:`drop_view` (host) once the
         device has finished.
         """
-        dev, m = self.device, self.models
+        dev = self.device
+        m = self.models if models_dim is None else int(models_dim)
         if not 0 < dim <= min(self.segments, table.shape[0]):
             raise ValueError(f"dim={dim} must be in 1..{min(self.segments, table.shape[0])}")
+        if not (0 < m <= self.models and int(self.n_models_view[0]) <= m):
+            raise ValueError(f"models_dim={m} must cover the {int(self.n_models_view[0])} "
+                             f"staged models and at most {self.models}")  # fmt: skip
+        if lanes < 1:
+            raise ValueError(f"lanes={lanes} must be >= 1")
         for host, device in (
             (self.params_host, self.params),
             (self.models_host, self.models_dev),
@@ -356,7 +369,7 @@ class ClassifyBuffers:
                   inputs=[table, self.models_dev, self.rgb_dev, self.params, n_labels,
                           self.n_models], outputs=[self.flags], device=dev)  # fmt: skip
         rows, width = labels.shape
-        lanes = min(width, ROW_LANES)
+        lanes = min(width, lanes)
         # Allocated here, so that each recorded graph owns its rows' counts.
         counts = wp.zeros((m, rows), dtype=wp.int32, device=dev)
         wp.launch(_k.row_match_counts, dim=(m, rows, lanes),

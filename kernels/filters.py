@@ -287,17 +287,20 @@ def otsu_threshold_device(
 def otsu_from_histogram_launch(hist: wp.array, out: wp.array) -> None:
     """Launch Otsu's threshold of a 256-bin int32 device histogram into ``out[0]``.
 
-    Three launches and no waits (a CUDA graph can capture them): every threshold's
-    variance in its own thread, the first maximum of each group of eight, the first of
-    the groups' maxima. The first threshold of largest variance wins; thresholds that
-    leave a class empty are skipped, as in OpenCV; one occupied bin gives 0.
+    Three launches of at most 32 threads and no waits (a CUDA graph can capture them):
+    the sums of each group of eight bins, each group's first threshold of largest
+    variance, the first of the groups' maxima. The first threshold of largest variance
+    wins; thresholds that leave a class empty are skipped, as in OpenCV; one occupied
+    bin gives 0.
     """
     dev = hist.device
-    sigma = wp.empty(256, dtype=wp.float64, device=dev)
+    count = wp.empty(32, dtype=wp.float64, device=dev)
+    value = wp.empty(32, dtype=wp.float64, device=dev)
     best = wp.empty(32, dtype=wp.float64, device=dev)
     at = wp.empty(32, dtype=wp.int32, device=dev)
-    wp.launch(_k.otsu_sigmas, dim=256, inputs=[hist], outputs=[sigma], device=dev)
-    wp.launch(_k.otsu_group_best, dim=32, inputs=[sigma], outputs=[best, at], device=dev)
+    wp.launch(_k.otsu_group_sums, dim=32, inputs=[hist], outputs=[count, value], device=dev)
+    wp.launch(_k.otsu_group_best, dim=32, inputs=[hist, count, value], outputs=[best, at],
+              device=dev)  # fmt: skip
     wp.launch(_k.otsu_pick, dim=1, inputs=[best, at], outputs=[out], device=dev)
 
 

@@ -33,7 +33,7 @@ import numpy as np
 import warp as wp
 
 from exanav.kernels import filters, horizon, quickshift_launch, stats
-from exanav.kernels.classify import ClassifyBuffers, ShadowParams
+from exanav.kernels.classify import ROW_LANES, ClassifyBuffers, ShadowParams
 from exanav.kernels.segment_features import OnlineBuffers
 from exanav.pipeline.path_following.scheduler import Recording, Scheduler
 
@@ -319,10 +319,13 @@ class DeviceFrame:
         k = int(size.n_labels[1][0])
         n = crop.rows * size.frame_dev.shape[1]
         dim = self.scheduler.dim(k, buffers.segments)
+        models_dim = self.scheduler.dim(m, buffers.models)
+        lanes = self.scheduler.lanes(ROW_LANES)
         table = size.stats_buffers.table
 
         def work() -> None:
-            buffers.launch(table, crop.labels, crop.n_labels, crop.mask, dim=dim)
+            buffers.launch(table, crop.labels, crop.n_labels, crop.mask, dim=dim,
+                           models_dim=models_dim, lanes=lanes)  # fmt: skip
             wp.copy(size.mask[0], crop.mask.flatten(), count=n)
 
         self.scheduler.run(crop.classify, work)

@@ -74,6 +74,14 @@ class Scheduler:
         arr = wp.zeros(shape, dtype=dtype, device="cpu", pinned=self.device.is_cuda)
         return arr, arr.numpy()
 
+    def lanes(self, n: int) -> int:
+        """Return the threads that share one row's loop: ``n`` on CUDA, 1 on the CPU.
+
+        On CUDA neighbouring lanes read neighbouring pixels; Warp's CPU backend runs the
+        threads one after another, where one thread per row costs least.
+        """
+        return n if self.device.is_cuda else 1
+
     def dim(self, known: int, capacity: int) -> int:
         """Return the threads of a per-segment launch.
 
