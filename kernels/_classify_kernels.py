@@ -86,6 +86,22 @@ def floored_distance(
 
 
 @wp.func
+def floor_units_difference(
+    ma: wp.vec3d, mb: wp.vec3d, r: wp.vec3d, min_sat: wp.float64
+) -> wp.vec3d:
+    """``y = R^-1 (ma - mb)`` (hue on the circle, scaled by :func:`hue_difference`)."""
+    return wp.vec3d(hue_difference(ma, mb, min_sat) / r[0], (ma[1] - mb[1]) / r[1],
+                    (ma[2] - mb[2]) / r[2])  # fmt: skip
+
+
+@wp.func
+def floor_units_diagonal(ca: wp.mat33d, cb: wp.mat33d, r: wp.vec3d) -> wp.vec3d:
+    """Return the diagonal of ``A = R^-1 (ca + cb) R^-1``."""
+    return wp.vec3d((ca[0, 0] + cb[0, 0]) / (r[0] * r[0]), (ca[1, 1] + cb[1, 1]) / (r[1] * r[1]),
+                    (ca[2, 2] + cb[2, 2]) / (r[2] * r[2]))  # fmt: skip
+
+
+@wp.func
 def floored_distance_r(
     ma: wp.vec3d, ca: wp.mat33d, mb: wp.vec3d, cb: wp.mat33d, r: wp.vec3d, min_sat: wp.float64
 ) -> wp.float64:
@@ -106,13 +122,15 @@ def floored_distance_r(
     r0 = r[0]
     r1 = r[1]
     r2 = r[2]
-    y0 = hue_difference(ma, mb, min_sat) / r0
-    y1 = (ma[1] - mb[1]) / r1
-    y2 = (ma[2] - mb[2]) / r2
+    y = floor_units_difference(ma, mb, r, min_sat)
+    y0 = y[0]
+    y1 = y[1]
+    y2 = y[2]
     half = wp.float64(0.5)
-    a00 = (ca[0, 0] + cb[0, 0]) / (r0 * r0)
-    a11 = (ca[1, 1] + cb[1, 1]) / (r1 * r1)
-    a22 = (ca[2, 2] + cb[2, 2]) / (r2 * r2)
+    diag = floor_units_diagonal(ca, cb, r)
+    a00 = diag[0]
+    a11 = diag[1]
+    a22 = diag[2]
     a01 = half * (ca[0, 1] + ca[1, 0] + cb[0, 1] + cb[1, 0]) / (r0 * r1)
     a02 = half * (ca[0, 2] + ca[2, 0] + cb[0, 2] + cb[2, 0]) / (r0 * r2)
     a12 = half * (ca[1, 2] + ca[2, 1] + cb[1, 2] + cb[2, 1]) / (r1 * r2)
@@ -166,37 +184,26 @@ def vec_at(rows: wp.array2d[wp.float64], i: int, c: int) -> wp.vec3d:
 
 
 @wp.func
-def packed_distance(
-    packed: wp.array2d[wp.float64], a: int, b: int, r: wp.vec3d, min_sat: wp.float64
-) -> wp.float64:
-    """:func:`floored_distance_r` of packed rows ``a`` and ``b``."""
-    ma, ca = vec_at(packed, a, 0), matrix_at(packed, a, 3)
-    return floored_distance_r(ma, ca, vec_at(packed, b, 0), matrix_at(packed, b, 3), r, min_sat)
-
-
-@wp.func
 def packed_distance_within(
     packed: wp.array2d[wp.float64], a: int, b: int, r: wp.vec3d, min_sat: wp.float64,
     threshold: wp.float64,
 ) -> wp.float64:
-    """:func:`packed_distance`, or INF when a lower bound already exceeds ``threshold``.
+    """:func:`floored_distance_r` of packed rows ``a`` and ``b``, or INF if surely > threshold.
 
     In floor units the distance is at least ``|y|^2 / max(trace A, 1)`` (every floored
     eigenvalue lies in ``[1, max(trace A, 1)]``); a pair whose bound exceeds the threshold
     by 1 % can be neither similar nor a row's nearest similar neighbour, so the merging
     decides the same without its exact distance (about half the ROI's pairs).
     """
-    ma, mb = vec_at(packed, a, 0), vec_at(packed, b, 0)
-    y0 = hue_difference(ma, mb, min_sat) / r[0]
-    y1 = (ma[1] - mb[1]) / r[1]
-    y2 = (ma[2] - mb[2]) / r[2]
-    trace = ((packed[a, 3] + packed[b, 3]) / (r[0] * r[0])
-             + (packed[a, 7] + packed[b, 7]) / (r[1] * r[1])
-             + (packed[a, 11] + packed[b, 11]) / (r[2] * r[2]))  # fmt: skip
-    bound = (y0 * y0 + y1 * y1 + y2 * y2) / wp.max(trace, wp.float64(1.0))
+    ma, ca = vec_at(packed, a, 0), matrix_at(packed, a, 3)
+    mb, cb = vec_at(packed, b, 0), matrix_at(packed, b, 3)
+    y = floor_units_difference(ma, mb, r, min_sat)
+    diag = floor_units_diagonal(ca, cb, r)
+    trace = diag[0] + diag[1] + diag[2]
+    bound = (y[0] * y[0] + y[1] * y[1] + y[2] * y[2]) / wp.max(trace, wp.float64(1.0))
     if bound > wp.float64(1.01) * threshold:
         return INF
-    return packed_distance(packed, a, b, r, min_sat)
+    return floored_distance_r(ma, ca, mb, cb, r, min_sat)
 
 
 @wp.kernel
@@ -222,6 +229,158 @@ class MergeParams:
     floor: wp.vec3d
     min_sat: wp.float64
     threshold: wp.float64
+
+
+@wp.func
+def first_distances(
+    packed: wp.array2d[wp.float64], n: int, r: wp.vec3d, min_sat: wp.float64,
+    threshold: wp.float64, dist: wp.array2d[wp.float64], order: wp.array[wp.int32],
+    left: wp.array[wp.int32], right: wp.array[wp.int32],
+):  # fmt: skip
+    """Set the first ``n`` slots as leaves in order, and their distances (one per pair)."""
+    for p in range(n):
+        order[p] = p
+        left[p] = -1
+        right[p] = -1
+        dist[p, p] = INF
+        for q in range(p + 1, n):
+            v = packed_distance_within(packed, p, q, r, min_sat, threshold)
+            dist[p, q] = v
+            dist[q, p] = v
+
+
+@wp.func
+def propose(
+    n: int, order: wp.array[wp.int32], dist: wp.array2d[wp.float64], threshold: wp.float64,
+    cand_best: wp.array[wp.float64], cand_lo: wp.array[wp.int32], cand_hi: wp.array[wp.int32],
+) -> int:  # fmt: skip
+    """Every model proposes its nearest neighbour (first minimum, as argmin) if similar.
+
+    Returns the number of candidate pairs, sorted by (distance, lower index, higher
+    index) as np.lexsort would.
+    """
+    ncand = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
+    for p in range(n):
+        best = INF
+        nearest = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
+        sp = int(order[p])
+        for q in range(n):
+            v = dist[sp, int(order[q])]
+            if v < best:
+                best = v
+                nearest = q
+        if best <= threshold:
+            lo = wp.min(p, nearest)
+            hi = wp.max(p, nearest)
+            c = ncand
+            while c > 0 and (
+                cand_best[c - 1] > best
+                or (cand_best[c - 1] == best and (
+                    cand_lo[c - 1] > lo or (cand_lo[c - 1] == lo and cand_hi[c - 1] > hi)))
+            ):  # fmt: skip
+                cand_best[c] = cand_best[c - 1]
+                cand_lo[c] = cand_lo[c - 1]
+                cand_hi[c] = cand_hi[c - 1]
+                c -= 1
+            cand_best[c] = best
+            cand_lo[c] = lo
+            cand_hi[c] = hi
+            ncand += 1
+    return ncand
+
+
+@wp.func
+def take_pairs(
+    n: int, ncand: int, cand_lo: wp.array[wp.int32], cand_hi: wp.array[wp.int32],
+    used: wp.array[wp.int32],
+) -> int:  # fmt: skip
+    """Take the candidates in order, each model at most once ("by pairs", 4.6.2).
+
+    The pairs are kept in the first entries of ``cand_lo``/``cand_hi``; returns their number.
+    """
+    for p in range(n):
+        used[p] = 0
+    npairs = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
+    for c in range(ncand):
+        a = int(cand_lo[c])
+        b = int(cand_hi[c])
+        if used[a] == 0 and used[b] == 0:
+            used[a] = 1
+            used[b] = 1
+            cand_lo[npairs] = a
+            cand_hi[npairs] = b
+            npairs += 1
+    return npairs
+
+
+@wp.func
+def merge_slots(
+    packed: wp.array2d[wp.float64], count: wp.array[wp.float64], roi: wp.array[wp.float64],
+    si: int, sj: int, s: int,
+):  # fmt: skip
+    """Write into slot ``s`` the pixel-weighted merge of slots ``si`` and ``sj``.
+
+    The hue mean is taken on the circle.
+    """
+    total = count[si] + count[sj]
+    w2 = wp.float64(0.5)
+    if total > wp.float64(0.0):
+        w2 = count[sj] / total
+    dh = packed[sj, 0] - packed[si, 0] + wp.float64(180.0)
+    dh = dh - wp.float64(360.0) * wp.floor(dh / wp.float64(360.0)) - wp.float64(180.0)
+    h = packed[si, 0] + w2 * dh
+    packed[s, 0] = h - wp.float64(360.0) * wp.floor(h / wp.float64(360.0))
+    packed[s, 1] = packed[si, 1] + w2 * (packed[sj, 1] - packed[si, 1])
+    packed[s, 2] = packed[si, 2] + w2 * (packed[sj, 2] - packed[si, 2])
+    for e in range(9):
+        packed[s, 3 + e] = ((wp.float64(1.0) - w2) * packed[si, 3 + e]
+                            + w2 * packed[sj, 3 + e])  # fmt: skip
+    count[s] = total
+    roi[s] = roi[si] + roi[sj]
+
+
+@wp.func
+def new_rows(
+    packed: wp.array2d[wp.float64], order: wp.array[wp.int32], nk: int, n: int, r: wp.vec3d,
+    min_sat: wp.float64, threshold: wp.float64, dist: wp.array2d[wp.float64],
+):  # fmt: skip
+    """Write the distances of the new models ``order[nk:n]``, one evaluation per pair.
+
+    Distances among kept models are unchanged; a pair of new models is evaluated with
+    the later one first.
+    """
+    for i in range(nk, n):
+        si = int(order[i])
+        dist[si, si] = INF
+        for j in range(i):
+            sj = int(order[j])
+            v = packed_distance_within(packed, si, sj, r, min_sat, threshold)
+            dist[si, sj] = v
+            dist[sj, si] = v
+
+
+@wp.func
+def list_groups(
+    order: wp.array[wp.int32], n: int, left: wp.array[wp.int32], right: wp.array[wp.int32],
+    stack: wp.array[wp.int32], leaves: wp.array[wp.int32], group_start: wp.array[wp.int32],
+):  # fmt: skip
+    """List each final model's input models, the left parent's first (a depth-first walk)."""
+    nl = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
+    for g in range(n):
+        group_start[g] = nl
+        top = int(1)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
+        stack[0] = order[g]
+        while top > 0:
+            top -= 1
+            x = int(stack[top])
+            if left[x] < 0:
+                leaves[nl] = x
+                nl += 1
+            else:
+                stack[top] = right[x]
+                stack[top + 1] = left[x]
+                top += 2
+    group_start[n] = nl
 
 
 @wp.kernel
@@ -262,61 +421,12 @@ def merge_roi_models(
     threshold = params[0].threshold
     n = n_in
     nslots = n_in
-    for p in range(n):
-        order[p] = p
-        left[p] = -1
-        right[p] = -1
-        dist[p, p] = INF
-        # One evaluation per pair, as for the new models' rows below.
-        for q in range(p + 1, n):
-            v = packed_distance_within(packed, p, q, r, min_sat, threshold)
-            dist[p, q] = v
-            dist[q, p] = v
+    first_distances(packed, n, r, min_sat, threshold, dist, order, left, right)
     while n > 1:
-        # Every model proposes its nearest neighbour (first minimum, as argmin).
-        ncand = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
-        for p in range(n):
-            best = INF
-            nearest = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
-            sp = int(order[p])
-            for q in range(n):
-                v = dist[sp, int(order[q])]
-                if v < best:
-                    best = v
-                    nearest = q
-            if best <= threshold:
-                # Insertion by (distance, lower index, higher index), as np.lexsort.
-                lo = wp.min(p, nearest)
-                hi = wp.max(p, nearest)
-                c = ncand
-                while c > 0 and (
-                    cand_best[c - 1] > best
-                    or (cand_best[c - 1] == best and (
-                        cand_lo[c - 1] > lo or (cand_lo[c - 1] == lo and cand_hi[c - 1] > hi)))
-                ):  # fmt: skip
-                    cand_best[c] = cand_best[c - 1]
-                    cand_lo[c] = cand_lo[c - 1]
-                    cand_hi[c] = cand_hi[c - 1]
-                    c -= 1
-                cand_best[c] = best
-                cand_lo[c] = lo
-                cand_hi[c] = hi
-                ncand += 1
+        ncand = propose(n, order, dist, threshold, cand_best, cand_lo, cand_hi)
         if ncand == 0:
             break
-        for p in range(n):
-            used[p] = 0
-        npairs = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
-        for c in range(ncand):
-            a = int(cand_lo[c])
-            b = int(cand_hi[c])
-            if used[a] == 0 and used[b] == 0:
-                used[a] = 1
-                used[b] = 1
-                # Pairs are kept in cand_lo/cand_hi's first entries (npairs <= c).
-                cand_lo[npairs] = a
-                cand_hi[npairs] = b
-                npairs += 1
+        npairs = take_pairs(n, ncand, cand_lo, cand_hi, used)
         nk = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
         for p in range(n):
             if used[p] == 0:
@@ -325,59 +435,18 @@ def merge_roi_models(
         for c in range(npairs):
             si = int(order[int(cand_lo[c])])
             sj = int(order[int(cand_hi[c])])
-            s = nslots
+            merge_slots(packed, count, roi, si, sj, nslots)
+            left[nslots] = si
+            right[nslots] = sj
+            order_tmp[nk + c] = nslots
             nslots += 1
-            total = count[si] + count[sj]
-            w2 = wp.float64(0.5)
-            if total > wp.float64(0.0):
-                w2 = count[sj] / total
-            dh = packed[sj, 0] - packed[si, 0] + wp.float64(180.0)
-            dh = dh - wp.float64(360.0) * wp.floor(dh / wp.float64(360.0)) - wp.float64(180.0)
-            h = packed[si, 0] + w2 * dh
-            packed[s, 0] = h - wp.float64(360.0) * wp.floor(h / wp.float64(360.0))
-            packed[s, 1] = packed[si, 1] + w2 * (packed[sj, 1] - packed[si, 1])
-            packed[s, 2] = packed[si, 2] + w2 * (packed[sj, 2] - packed[si, 2])
-            for e in range(9):
-                packed[s, 3 + e] = ((wp.float64(1.0) - w2) * packed[si, 3 + e]
-                                    + w2 * packed[sj, 3 + e])  # fmt: skip
-            count[s] = total
-            roi[s] = roi[si] + roi[sj]
-            left[s] = si
-            right[s] = sj
-            order_tmp[nk + c] = s
         n = nk + npairs
         for p in range(n):
             order[p] = order_tmp[p]
-        # Distances among kept models are unchanged; only the new models' rows are new,
-        # one evaluation per pair (a pair of new models with the later one first).
-        for i in range(nk, n):
-            si = int(order[i])
-            dist[si, si] = INF
-            for j in range(i):
-                sj = int(order[j])
-                v = packed_distance_within(packed, si, sj, r, min_sat, threshold)
-                dist[si, sj] = v
-                dist[sj, si] = v
+        new_rows(packed, order, nk, n, r, min_sat, threshold, dist)
     n_out[0] = n
     n_out[1] = nslots
-    # Each final model's input models, the left parent's first (a depth-first walk);
-    # the walk's stack reuses ``used``.
-    nl = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
-    for g in range(n):
-        group_start[g] = nl
-        top = int(1)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
-        used[0] = order[g]
-        while top > 0:
-            top -= 1
-            x = int(used[top])
-            if left[x] < 0:
-                leaves[nl] = x
-                nl += 1
-            else:
-                used[top] = right[x]
-                used[top + 1] = left[x]
-                top += 2
-    group_start[n] = nl
+    list_groups(order, n, left, right, used, leaves, group_start)  # ``used`` as the stack
 
 
 # -- shadows by chromaticity ---------------------------------------------------------------
