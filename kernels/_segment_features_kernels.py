@@ -277,6 +277,120 @@ def sample_mass(table: wp.array2d[wp.float64], k: int, p: OnlineParams) -> wp.fl
     return wp.float64(1.0)
 
 
+@wp.func
+def class_masses(table: wp.array2d[wp.float64], target: wp.array[wp.int32], k_all: int,
+                 p: OnlineParams) -> wp.vec4d:  # fmt: skip
+    """Return (positives, negatives, their mass, their mass) of the training set."""
+    n_pos = wp.float64(0.0)
+    n_neg = wp.float64(0.0)
+    m_pos = wp.float64(0.0)
+    m_neg = wp.float64(0.0)
+    for k in range(k_all):
+        if target[k] == 1:
+            n_pos += wp.float64(1.0)
+            m_pos += sample_mass(table, k, p)
+        elif target[k] == 0:
+            n_neg += wp.float64(1.0)
+            m_neg += sample_mass(table, k, p)
+    return wp.vec4d(n_pos, n_neg, m_pos, m_neg)
+
+
+@wp.func
+def standardise(table: wp.array2d[wp.float64], target: wp.array[wp.int32], k_all: int,
+                p: OnlineParams, w_pos: wp.float64, w_neg: wp.float64,
+                model: wp.array[wp.float64]):  # fmt: skip
+    """Write each feature's class-balanced mean and standard deviation into ``model``."""
+    zero = wp.float64(0.0)
+    total = wp.float64(2.0)
+    for f in range(NF):
+        s = zero
+        for k in range(k_all):
+            if target[k] == 1:
+                s += w_pos * sample_mass(table, k, p) * table[k, f]
+            elif target[k] == 0:
+                s += w_neg * sample_mass(table, k, p) * table[k, f]
+        mean = s / total
+        v = zero
+        for k in range(k_all):
+            d = table[k, f] - mean
+            if target[k] == 1:
+                v += w_pos * sample_mass(table, k, p) * d * d
+            elif target[k] == 0:
+                v += w_neg * sample_mass(table, k, p) * d * d
+        model[1 + NF + f] = mean
+        model[1 + 2 * NF + f] = wp.sqrt(v / total) + wp.float64(1.0e-3)
+
+
+@wp.func
+def newton_system(table: wp.array2d[wp.float64], target: wp.array[wp.int32], k_all: int,
+                  p: OnlineParams, w_pos: wp.float64, w_neg: wp.float64,
+                  model: wp.array[wp.float64], hess: wp.array2d[wp.float64],
+                  grad: wp.array[wp.float64]):  # fmt: skip
+    """Write the gradient and the lower triangle of the Hessian of the loss at ``model``."""
+    zero = wp.float64(0.0)
+    one = wp.float64(1.0)
+    tiny = wp.float64(1.0e-9)
+    for a in range(NP):
+        grad[a] = zero
+        for c in range(NP):
+            hess[a, c] = zero
+    for k in range(k_all):
+        t = target[k]
+        if t >= 0:
+            wk = w_neg * sample_mass(table, k, p)
+            y = zero
+            if t == 1:
+                wk = w_pos * sample_mass(table, k, p)
+                y = one
+            q = sigmoid(score(table, k, model, p))
+            r = wk * (q - y)
+            h = wk * wp.max(q * (one - q), tiny)
+            for a in range(NP):
+                za = one
+                if a > 0:
+                    za = standardised(table, k, a - 1, model, p.use[a - 1])
+                grad[a] += r * za
+                for c in range(a + 1):
+                    zc = one
+                    if c > 0:
+                        zc = standardised(table, k, c - 1, model, p.use[c - 1])
+                    hess[a, c] += h * za * zc
+    hess[0, 0] += tiny
+    for a in range(1, NP):
+        grad[a] += p.ridge * model[a]
+        hess[a, a] += p.ridge
+
+
+@wp.func
+def newton_step(hess: wp.array2d[wp.float64], grad: wp.array[wp.float64],
+                model: wp.array[wp.float64]):  # fmt: skip
+    """Solve ``H d = g`` by Cholesky (in place, in the lower triangle) and step ``-d``."""
+    tiny = wp.float64(1.0e-9)
+    for a in range(NP):
+        for c in range(a + 1):
+            s = hess[a, c]
+            for m in range(c):
+                s -= hess[a, m] * hess[c, m]
+            if a == c:
+                hess[a, a] = wp.sqrt(wp.max(s, tiny))
+            else:
+                hess[a, c] = s / hess[c, c]
+    # solve L y = g, then L^T d = y
+    for a in range(NP):
+        s = grad[a]
+        for m in range(a):
+            s -= hess[a, m] * grad[m]
+        grad[a] = s / hess[a, a]
+    for step in range(NP):
+        a = NP - 1 - step
+        s = grad[a]
+        for m in range(a + 1, NP):
+            s -= hess[m, a] * grad[m]
+        grad[a] = s / hess[a, a]
+    for a in range(NP):
+        model[a] = model[a] - grad[a]
+
+
 @wp.kernel
 def train_logistic(
     table: wp.array2d[wp.float64],
@@ -301,103 +415,21 @@ def train_logistic(
     """
     p = params[0]
     k_all = n_labels[0]
-    zero = wp.float64(0.0)
-    one = wp.float64(1.0)
-    n_pos = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
-    n_neg = int(0)  # noqa: UP018, RUF046
-    m_pos = zero
-    m_neg = zero
-    for k in range(k_all):
-        if target[k] == 1:
-            n_pos += 1
-            m_pos += sample_mass(table, k, p)
-        elif target[k] == 0:
-            n_neg += 1
-            m_neg += sample_mass(table, k, p)
-    counts[0] = n_pos
-    counts[1] = n_neg
+    masses = class_masses(table, target, k_all, p)
+    counts[0] = int(masses[0])
+    counts[1] = int(masses[1])
     for c in range(1 + 3 * NF):
-        model[c] = zero
+        model[c] = wp.float64(0.0)
     for f in range(NF):
-        model[1 + 2 * NF + f] = one
-    if n_pos == 0 or n_neg == 0:
+        model[1 + 2 * NF + f] = wp.float64(1.0)
+    if masses[0] == wp.float64(0.0) or masses[1] == wp.float64(0.0):
         return
-    w_pos = one / m_pos
-    w_neg = one / m_neg
-    total = wp.float64(2.0)
-    # standardisation by the class-balanced training set
-    for f in range(NF):
-        s = zero
-        for k in range(k_all):
-            if target[k] == 1:
-                s += w_pos * sample_mass(table, k, p) * table[k, f]
-            elif target[k] == 0:
-                s += w_neg * sample_mass(table, k, p) * table[k, f]
-        mean = s / total
-        v = zero
-        for k in range(k_all):
-            d = table[k, f] - mean
-            if target[k] == 1:
-                v += w_pos * sample_mass(table, k, p) * d * d
-            elif target[k] == 0:
-                v += w_neg * sample_mass(table, k, p) * d * d
-        model[1 + NF + f] = mean
-        model[1 + 2 * NF + f] = wp.sqrt(v / total) + wp.float64(1.0e-3)
-    tiny = wp.float64(1.0e-9)
+    w_pos = wp.float64(1.0) / masses[2]
+    w_neg = wp.float64(1.0) / masses[3]
+    standardise(table, target, k_all, p, w_pos, w_neg, model)
     for _it in range(p.iterations):
-        for a in range(NP):
-            grad[a] = zero
-            for c in range(NP):
-                hess[a, c] = zero
-        for k in range(k_all):
-            t = target[k]
-            if t >= 0:
-                wk = w_neg * sample_mass(table, k, p)
-                y = zero
-                if t == 1:
-                    wk = w_pos * sample_mass(table, k, p)
-                    y = one
-                q = sigmoid(score(table, k, model, p))
-                r = wk * (q - y)
-                h = wk * wp.max(q * (one - q), tiny)
-                for a in range(NP):
-                    za = one
-                    if a > 0:
-                        za = standardised(table, k, a - 1, model, p.use[a - 1])
-                    grad[a] += r * za
-                    for c in range(a + 1):
-                        zc = one
-                        if c > 0:
-                            zc = standardised(table, k, c - 1, model, p.use[c - 1])
-                        hess[a, c] += h * za * zc
-        hess[0, 0] += tiny
-        for a in range(1, NP):
-            grad[a] += p.ridge * model[a]
-            hess[a, a] += p.ridge
-        # Cholesky H = L L^T in the lower triangle, in place
-        for a in range(NP):
-            for c in range(a + 1):
-                s = hess[a, c]
-                for m in range(c):
-                    s -= hess[a, m] * hess[c, m]
-                if a == c:
-                    hess[a, a] = wp.sqrt(wp.max(s, tiny))
-                else:
-                    hess[a, c] = s / hess[c, c]
-        # solve L y = g, then L^T d = y; the step is -d
-        for a in range(NP):
-            s = grad[a]
-            for m in range(a):
-                s -= hess[a, m] * grad[m]
-            grad[a] = s / hess[a, a]
-        for step in range(NP):
-            a = NP - 1 - step
-            s = grad[a]
-            for m in range(a + 1, NP):
-                s -= hess[m, a] * grad[m]
-            grad[a] = s / hess[a, a]
-        for a in range(NP):
-            model[a] = model[a] - grad[a]
+        newton_system(table, target, k_all, p, w_pos, w_neg, model, hess, grad)
+        newton_step(hess, grad, model)
 
 
 @wp.kernel
