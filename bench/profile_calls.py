@@ -54,6 +54,10 @@ TIMED: tuple[tuple[Any, str, str], ...] = (
     (pfollower, "middle_points_of_contour", "middle_points_of_contour"),
     (pfollower, "control_law", "control_law"),
     (pfollower.PathFollower, "_status", "_status"),
+    (pfollower.PathFollower, "_horizon", "PathFollower._horizon (all of it)"),
+    (pfollower.PathFollower, "_segment_table", "PathFollower._segment_table (all of it)"),
+    (pfollower.PathFollower, "_classify", "PathFollower._classify (all of it)"),
+    (pfollower.PathFollower, "_control", "PathFollower._control (all of it)"),
     (pscheduler.Scheduler, "wait", "Scheduler.wait (all waits)"),
     (pscheduler.Scheduler, "run", "Scheduler.run (all pieces)"),
 )

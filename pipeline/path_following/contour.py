@@ -161,17 +161,16 @@ def extract_path_contour(
         raise ValueError(f"opening_ksize={opening_ksize} must be >= 0 (0 = no opening)")
     # findContours reads any non-zero uint8 as foreground: convert only other dtypes.
     m = np.ascontiguousarray(m) if m.dtype == np.uint8 else (m != 0).astype(np.uint8)
-    empty = ContourResult(np.zeros_like(m), np.zeros((0, 2), dtype=np.int32))
     first = _largest_contour(m, roi)
     if first is None:
-        return empty
+        return _nothing(m)
     patch = _fill(m.shape, first)
     if opening_ksize > 1:
         kernel = np.ones((opening_ksize, opening_ksize), dtype=np.uint8)
         patch = cv2.morphologyEx(patch, cv2.MORPH_OPEN, kernel)
     chosen = _contour_and_region(patch, roi)
     if chosen is None:
-        return empty
+        return _nothing(m)
     final, region = chosen
     if widen is not None:
         if not widen > 1.0:
@@ -181,9 +180,14 @@ def extract_path_contour(
             region[:cut] = 0
             chosen = _contour_and_region(region, roi)
             if chosen is None:
-                return empty
+                return _nothing(m)
             final, region = chosen
     return ContourResult(region, final.reshape(-1, 2).astype(np.int32))
+
+
+def _nothing(mask: np.ndarray) -> ContourResult:
+    """Return the result of a mask without a path region."""
+    return ContourResult(np.zeros_like(mask), np.zeros((0, 2), dtype=np.int32))
 
 
 def cut_where_widening(region: np.ndarray, widen: float, *, min_rows: int = 3) -> int:

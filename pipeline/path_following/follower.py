@@ -434,7 +434,7 @@ class PathFollower:
             row = round(cfg.prior_frac * h)
         if memory is not None:
             row = round(alpha * row + (1.0 - alpha) * memory.row)
-        return int(np.clip(row, 0, max(h - cfg.min_crop_rows, 0)))
+        return min(max(int(row), 0), max(h - cfg.min_crop_rows, 0))
 
     def _roi(self, crop_rows: int, width: int) -> tuple[int, int, int, int]:
         """Return the ROI rectangle at the bottom centre of the crop, in crop coordinates."""
