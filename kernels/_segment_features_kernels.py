@@ -278,90 +278,6 @@ def sample_mass(table: wp.array2d[wp.float64], k: int, p: OnlineParams) -> wp.fl
 
 
 @wp.func
-def class_masses(table: wp.array2d[wp.float64], target: wp.array[wp.int32], k_all: int,
-                 p: OnlineParams) -> wp.vec4d:  # fmt: skip
-    """Return (positives, negatives, their mass, their mass) of the training set."""
-    n_pos = wp.float64(0.0)
-    n_neg = wp.float64(0.0)
-    m_pos = wp.float64(0.0)
-    m_neg = wp.float64(0.0)
-    for k in range(k_all):
-        if target[k] == 1:
-            n_pos += wp.float64(1.0)
-            m_pos += sample_mass(table, k, p)
-        elif target[k] == 0:
-            n_neg += wp.float64(1.0)
-            m_neg += sample_mass(table, k, p)
-    return wp.vec4d(n_pos, n_neg, m_pos, m_neg)
-
-
-@wp.func
-def standardise(table: wp.array2d[wp.float64], target: wp.array[wp.int32], k_all: int,
-                p: OnlineParams, w_pos: wp.float64, w_neg: wp.float64,
-                model: wp.array[wp.float64]):  # fmt: skip
-    """Write each feature's class-balanced mean and standard deviation into ``model``."""
-    zero = wp.float64(0.0)
-    total = wp.float64(2.0)
-    for f in range(NF):
-        s = zero
-        for k in range(k_all):
-            if target[k] == 1:
-                s += w_pos * sample_mass(table, k, p) * table[k, f]
-            elif target[k] == 0:
-                s += w_neg * sample_mass(table, k, p) * table[k, f]
-        mean = s / total
-        v = zero
-        for k in range(k_all):
-            d = table[k, f] - mean
-            if target[k] == 1:
-                v += w_pos * sample_mass(table, k, p) * d * d
-            elif target[k] == 0:
-                v += w_neg * sample_mass(table, k, p) * d * d
-        model[1 + NF + f] = mean
-        model[1 + 2 * NF + f] = wp.sqrt(v / total) + wp.float64(1.0e-3)
-
-
-@wp.func
-def newton_system(table: wp.array2d[wp.float64], target: wp.array[wp.int32], k_all: int,
-                  p: OnlineParams, w_pos: wp.float64, w_neg: wp.float64,
-                  model: wp.array[wp.float64], hess: wp.array2d[wp.float64],
-                  grad: wp.array[wp.float64]):  # fmt: skip
-    """Write the gradient and the lower triangle of the Hessian of the loss at ``model``."""
-    zero = wp.float64(0.0)
-    one = wp.float64(1.0)
-    tiny = wp.float64(1.0e-9)
-    for a in range(NP):
-        grad[a] = zero
-        for c in range(NP):
-            hess[a, c] = zero
-    for k in range(k_all):
-        t = target[k]
-        if t >= 0:
-            wk = w_neg * sample_mass(table, k, p)
-            y = zero
-            if t == 1:
-                wk = w_pos * sample_mass(table, k, p)
-                y = one
-            q = sigmoid(score(table, k, model, p))
-            r = wk * (q - y)
-            h = wk * wp.max(q * (one - q), tiny)
-            for a in range(NP):
-                za = one
-                if a > 0:
-                    za = standardised(table, k, a - 1, model, p.use[a - 1])
-                grad[a] += r * za
-                for c in range(a + 1):
-                    zc = one
-                    if c > 0:
-                        zc = standardised(table, k, c - 1, model, p.use[c - 1])
-                    hess[a, c] += h * za * zc
-    hess[0, 0] += tiny
-    for a in range(1, NP):
-        grad[a] += p.ridge * model[a]
-        hess[a, a] += p.ridge
-
-
-@wp.func
 def newton_step(hess: wp.array2d[wp.float64], grad: wp.array[wp.float64],
                 model: wp.array[wp.float64]):  # fmt: skip
     """Solve ``H d = g`` by Cholesky (in place, in the lower triangle) and step ``-d``."""
@@ -391,45 +307,175 @@ def newton_step(hess: wp.array2d[wp.float64], grad: wp.array[wp.float64],
         model[a] = model[a] - grad[a]
 
 
+@wp.func
+def trained(masses: wp.array[wp.float64]) -> bool:
+    """Return whether the training set has both classes (else the model stays untrained)."""
+    return masses[0] > wp.float64(0.0) and masses[1] > wp.float64(0.0)
+
+
 @wp.kernel
-def train_logistic(
+def train_masses(
     table: wp.array2d[wp.float64],
     target: wp.array[wp.int32],
     n_labels: wp.array[wp.int32],
     params: wp.array[OnlineParams],
-    hess: wp.array2d[wp.float64],
-    grad: wp.array[wp.float64],
-    model: wp.array[wp.float64],
+    masses: wp.array[wp.float64],
     counts: wp.array[wp.int32],
 ):
-    """Fit a ridge-regularised logistic regression on the labelled segments (one thread).
+    """Thread j (of 4): the positives, the negatives, the positives' and the negatives' mass.
 
-    ``target[k]`` is 1 (path), 0 (not path) or -1 (not in the training set). Each class
-    weighs 1 in total (its segments equally, or by their pixels), the features are
-    standardised by the weighted mean and standard deviation of the training set, and
-    ``params.iterations`` Newton steps from zero minimise the weighted log-loss plus
-    ``ridge / 2 * |w|^2`` (the bias is not shrunk). The Newton system is solved by
-    Cholesky. Everything runs in a fixed order, so the model is the same on every
-    device. ``counts`` gets (positives, negatives); with either 0 the model is all zeros
-    but for unit scales.
+    ``target[k]`` is 1 (path), 0 (not path) or -1 (not in the training set); each sum runs
+    over the segments in order. ``counts`` gets (positives, negatives).
     """
+    j = wp.tid()
     p = params[0]
-    k_all = n_labels[0]
-    masses = class_masses(table, target, k_all, p)
-    counts[0] = int(masses[0])
-    counts[1] = int(masses[1])
-    for c in range(1 + 3 * NF):
-        model[c] = wp.float64(0.0)
-    for f in range(NF):
-        model[1 + 2 * NF + f] = wp.float64(1.0)
-    if masses[0] == wp.float64(0.0) or masses[1] == wp.float64(0.0):
+    s = wp.float64(0.0)
+    for k in range(n_labels[0]):
+        t = target[k]
+        if t == 1 - j % 2 and t >= 0:
+            if j < 2:
+                s += wp.float64(1.0)
+            else:
+                s += sample_mass(table, k, p)
+    masses[j] = s
+    if j < 2:
+        counts[j] = int(s)
+
+
+@wp.kernel
+def train_standardise(
+    table: wp.array2d[wp.float64],
+    target: wp.array[wp.int32],
+    n_labels: wp.array[wp.int32],
+    params: wp.array[OnlineParams],
+    masses: wp.array[wp.float64],
+    model: wp.array[wp.float64],
+):
+    """Thread f (of NF): clear feature f's weight; its class-balanced mean and deviation.
+
+    Each class weighs 1 in total (its segments equally, or by their pixels). Without
+    both classes the mean is 0 and the scale 1. Thread 0 also clears the bias.
+    """
+    f = wp.tid()
+    zero = wp.float64(0.0)
+    if f == 0:
+        model[0] = zero
+    model[1 + f] = zero
+    model[1 + NF + f] = zero
+    model[1 + 2 * NF + f] = wp.float64(1.0)
+    if not trained(masses):
         return
+    p = params[0]
     w_pos = wp.float64(1.0) / masses[2]
     w_neg = wp.float64(1.0) / masses[3]
-    standardise(table, target, k_all, p, w_pos, w_neg, model)
-    for _it in range(p.iterations):
-        newton_system(table, target, k_all, p, w_pos, w_neg, model, hess, grad)
-        newton_step(hess, grad, model)
+    total = wp.float64(2.0)
+    k_all = n_labels[0]
+    s = zero
+    for k in range(k_all):
+        if target[k] == 1:
+            s += w_pos * sample_mass(table, k, p) * table[k, f]
+        elif target[k] == 0:
+            s += w_neg * sample_mass(table, k, p) * table[k, f]
+    mean = s / total
+    v = zero
+    for k in range(k_all):
+        d = table[k, f] - mean
+        if target[k] == 1:
+            v += w_pos * sample_mass(table, k, p) * d * d
+        elif target[k] == 0:
+            v += w_neg * sample_mass(table, k, p) * d * d
+    model[1 + NF + f] = mean
+    model[1 + 2 * NF + f] = wp.sqrt(v / total) + wp.float64(1.0e-3)
+
+
+@wp.kernel
+def train_terms(
+    table: wp.array2d[wp.float64],
+    target: wp.array[wp.int32],
+    n_labels: wp.array[wp.int32],
+    params: wp.array[OnlineParams],
+    masses: wp.array[wp.float64],
+    model: wp.array[wp.float64],
+    terms: wp.array2d[wp.float64],
+):
+    """Thread k: segment k's terms of the Newton system at ``model`` (training set only).
+
+    ``terms[k]`` = (r, h, z_0 .. z_NF): the weighted residual ``w (q - y)``, the weighted
+    curvature ``w max(q (1 - q), 1e-9)`` and the standardised features with ``z_0 = 1``.
+    """
+    k = wp.tid()
+    if k >= n_labels[0] or not trained(masses):
+        return
+    t = target[k]
+    if t < 0:
+        return
+    p = params[0]
+    one = wp.float64(1.0)
+    wk = wp.float64(1.0) / masses[3] * sample_mass(table, k, p)
+    y = wp.float64(0.0)
+    if t == 1:
+        wk = wp.float64(1.0) / masses[2] * sample_mass(table, k, p)
+        y = one
+    q = sigmoid(score(table, k, model, p))
+    terms[k, 0] = wk * (q - y)
+    terms[k, 1] = wk * wp.max(q * (one - q), wp.float64(1.0e-9))
+    terms[k, 2] = one
+    for a in range(1, NP):
+        terms[k, 2 + a] = standardised(table, k, a - 1, model, p.use[a - 1])
+
+
+@wp.kernel
+def train_sums(
+    target: wp.array[wp.int32],
+    n_labels: wp.array[wp.int32],
+    masses: wp.array[wp.float64],
+    terms: wp.array2d[wp.float64],
+    hess: wp.array2d[wp.float64],
+    grad: wp.array[wp.float64],
+):
+    """Thread e: ``grad[e]`` (e < NP), else one lower-triangle entry of the Hessian.
+
+    Each entry sums the segments' terms in their order, so the result is the same on
+    every device and at any number of threads.
+    """
+    e = wp.tid()
+    if not trained(masses):
+        return
+    s = wp.float64(0.0)
+    if e < NP:
+        for k in range(n_labels[0]):
+            if target[k] >= 0:
+                s += terms[k, 0] * terms[k, 2 + e]
+        grad[e] = s
+        return
+    i = e - NP  # entries in row order: (0, 0), (1, 0), (1, 1), (2, 0), ...
+    a = int(0)  # noqa: UP018, RUF046 - Warp: a mutable loop variable
+    while (a + 1) * (a + 2) // 2 <= i:
+        a += 1
+    c = i - a * (a + 1) // 2
+    for k in range(n_labels[0]):
+        if target[k] >= 0:
+            s += terms[k, 1] * terms[k, 2 + a] * terms[k, 2 + c]
+    hess[a, c] = s
+
+
+@wp.kernel
+def train_step(
+    params: wp.array[OnlineParams],
+    masses: wp.array[wp.float64],
+    model: wp.array[wp.float64],
+    hess: wp.array2d[wp.float64],
+    grad: wp.array[wp.float64],
+):
+    """One thread: the ridge (not on the bias), then the Newton step on ``model``."""
+    if not trained(masses):
+        return
+    p = params[0]
+    hess[0, 0] += wp.float64(1.0e-9)
+    for a in range(1, NP):
+        grad[a] += p.ridge * model[a]
+        hess[a, a] += p.ridge
+    newton_step(hess, grad, model)
 
 
 @wp.kernel

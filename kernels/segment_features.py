@@ -139,8 +139,12 @@ class OnlineBuffers:
         self.target = wp.zeros(c, dtype=wp.int32, device=dev)
         self.sums = wp.zeros((c, _k.N_SUMS), dtype=wp.int32, device=dev)
         self.table = wp.zeros((c, _k.N_COLUMNS), dtype=wp.float64, device=dev)
-        self.hess = wp.zeros((_k.N_FEATURES + 1, _k.N_FEATURES + 1), dtype=wp.float64, device=dev)
-        self.grad = wp.zeros(_k.N_FEATURES + 1, dtype=wp.float64, device=dev)
+        n_par = _k.N_FEATURES + 1
+        self.hess = wp.zeros((n_par, n_par), dtype=wp.float64, device=dev)
+        self.grad = wp.zeros(n_par, dtype=wp.float64, device=dev)
+        self.masses = wp.zeros(4, dtype=wp.float64, device=dev)
+        self.terms = wp.zeros((c, n_par + 2), dtype=wp.float64, device=dev)
+        self.iterations = 1
         self.model = wp.zeros(_k.N_MODEL, dtype=wp.float64, device=dev)
         self.counts = wp.zeros(2, dtype=wp.int32, device=dev)
         self.prob = wp.zeros(c, dtype=wp.float64, device=dev)
@@ -189,6 +193,7 @@ class OnlineBuffers:
         view = self.params_view
         view["ridge"][0] = ridge
         view["iterations"][0] = iterations
+        self.iterations = int(iterations)
         view["negative_rows"][0] = negative_rows
         view["threshold"][0] = threshold
         view["pixel_weights"][0] = int(bool(pixel_weights))
@@ -245,14 +250,39 @@ class OnlineBuffers:
         wp.launch(_k.label_negatives, dim=dim,
                   inputs=[self.table, n_labels, self.params, exclude], outputs=[self.target],
                   device=dev)  # fmt: skip
-        wp.launch(_k.train_logistic, dim=1,
-                  inputs=[self.table, self.target, n_labels, self.params],
-                  outputs=[self.hess, self.grad, self.model, self.counts], device=dev)  # fmt: skip
+        self._train(n_labels, dim)
         wp.launch(_k.decide_online, dim=dim,
                   inputs=[self.table, self.target, n_labels, self.params, self.model,
                           self.counts], outputs=[self.prob, self.decided], device=dev)  # fmt: skip
         stats.lookup_labels_launch(labels, self.decided, out=mask)
         wp.copy(self.counts_host, self.counts)
+
+    def _train(self, n_labels: wp.array, dim: int) -> None:
+        """Fit the ridge-regularised logistic regression on the labelled segments.
+
+        Each class weighs 1 in total (its segments equally, or by their pixels), the
+        features are standardised by the weighted mean and standard deviation of the
+        training set, and :attr:`iterations` Newton steps from zero minimise the weighted
+        log-loss plus ``ridge / 2 * |w|^2`` (the bias is not shrunk), each solved by
+        Cholesky. Every sum runs over the segments in their order (one thread per sum),
+        so the model is the same on every device. Without positives or negatives the
+        model is all zeros but for unit scales.
+        """
+        dev, n_par = self.device, _k.N_FEATURES + 1
+        base = [self.table, self.target, n_labels, self.params]
+        wp.launch(_k.train_masses, dim=4, inputs=base, outputs=[self.masses, self.counts],
+                  device=dev)  # fmt: skip
+        wp.launch(_k.train_standardise, dim=_k.N_FEATURES, inputs=[*base, self.masses],
+                  outputs=[self.model], device=dev)  # fmt: skip
+        for _ in range(self.iterations):
+            wp.launch(_k.train_terms, dim=dim, inputs=[*base, self.masses, self.model],
+                      outputs=[self.terms], device=dev)  # fmt: skip
+            wp.launch(_k.train_sums, dim=n_par + n_par * (n_par + 1) // 2,
+                      inputs=[self.target, n_labels, self.masses, self.terms],
+                      outputs=[self.hess, self.grad], device=dev)  # fmt: skip
+            wp.launch(_k.train_step, dim=1,
+                      inputs=[self.params, self.masses, self.model, self.hess, self.grad],
+                      device=dev)  # fmt: skip
 
 
 def _check_pair(rgb: wp.array, labels: wp.array) -> tuple[int, int]:

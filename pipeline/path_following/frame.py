@@ -81,6 +81,7 @@ class _Crop:
     segment: Recording = field(default_factory=Recording)
     classify: Recording = field(default_factory=Recording)
     online: Recording = field(default_factory=Recording)
+    online_iterations: int = 0
 
 
 @dataclass
@@ -367,6 +368,8 @@ class DeviceFrame:
         exclude = size.classify.decided if exclude_decided else None
         n = crop.rows * size.frame_dev.shape[1]
         dim = self.scheduler.dim(k, buffers.segments)
+        if crop.online_iterations != iterations:  # a recording holds one launch per step
+            crop.online, crop.online_iterations = Recording(), iterations
 
         def work() -> None:
             buffers.launch(crop.blur, crop.labels, crop.n_labels, crop.mask, roi_col=roi_col,
