@@ -36,8 +36,8 @@ weighs 1 in total; the features are standardised by the class-balanced training 
 ``threshold``; without positives or negatives only the positives are path.
 
 Determinism: the per-pixel sums are integer atomics (and integer min/max), exact in every
-order; the features and decisions are one thread per segment; the training is one thread
-walking the segments in label order. The same inputs give the same table, model and
+order; the features and decisions are one thread per segment; each sum of the training
+is one thread walking the segments in label order. The same inputs give the same table, model and
 decisions on the CPU and CUDA up to the last bits of ``exp``/``log``/``sqrt``.
 """
 
