@@ -238,21 +238,26 @@ def _row_widths01(region: np.ndarray) -> np.ndarray:
 
 def _cut_from_widths(widths: np.ndarray, widen: float, min_rows: int) -> int:
     """:func:`cut_where_widening` of a region with these row widths (top row first)."""
-    up = widths[::-1].astype(np.float64)  # bottom first
+    up = widths[::-1]  # bottom first
     n = up.shape[0]
-    filled = np.flatnonzero(up > 0)
-    if filled.size == 0:
+    # First indices by argmax on bools (no index arrays made): the first filled row, the
+    # first gap above it (the region's rows end there), the first row too wide.
+    filled = up > 0
+    start = int(np.argmax(filled))
+    if not filled[start]:
         return 0
-    start = int(filled[0])
     run = up[start:]
-    gap = np.flatnonzero(run == 0)
-    end = int(gap[0]) if gap.size else run.shape[0]  # the region's rows end at a gap
-    run = run[:end]
+    gap = run == 0
+    end = int(np.argmax(gap))
+    run = run[:end] if gap[end] else run
+    if run.shape[0] <= min_rows:
+        return 0
     narrowest = np.minimum.accumulate(run)
     # Row i (i >= min_rows, i.e. after min_rows rows) against the narrowest of rows < i.
-    wider = np.flatnonzero(run[min_rows:] > widen * narrowest[min_rows - 1 : -1]) + min_rows
-    if wider.size:
-        return n - (start + int(wider[0]))
+    wider = run[min_rows:] > widen * narrowest[min_rows - 1 : -1]
+    first = int(np.argmax(wider))
+    if wider[first]:
+        return n - (start + first + min_rows)
     return 0  # (rows above a gap hold no path pixels of this region: nothing to cut)
 
 
