@@ -29,6 +29,7 @@ APPEARANCE = tuple(i < 5 for i in range(10))
 # connected regions as their segments (the features and the training take any labelling).
 HAS_GRAPH = hasattr(cv2, "ximgproc")
 SEGMENTER = "graph" if HAS_GRAPH else "quickshift"
+requires_graph = pytest.mark.skipif(not HAS_GRAPH, reason="cv2.ximgproc (contrib OpenCV) missing")
 
 
 def _segmented(img: np.ndarray, k: float = 140.0) -> np.ndarray:
@@ -248,6 +249,7 @@ def test_online_config_errors_name_the_field(kwargs, match):
 
 
 # -- in the follower -----------------------------------------------------------------------
+@requires_graph
 @pytest.mark.parametrize("kind", ["straight", "curved_left", "curved_right", "shadow"])
 def test_follower_with_the_classifier_finds_the_synthetic_paths(kind):
     scene = make_scene(kind, seed=0)
@@ -260,6 +262,7 @@ def test_follower_with_the_classifier_finds_the_synthetic_paths(kind):
         assert np.sign(result.w) == scene.expected_sign
 
 
+@requires_graph
 def test_follower_falls_back_to_equation_4_3_without_negatives():
     """With negatives only above the crop, the classifier has none: eq. 4.3 decides."""
     frame = make_scene("straight", seed=2).image
@@ -270,6 +273,7 @@ def test_follower_falls_back_to_equation_4_3_without_negatives():
     assert online.command == plain.command
 
 
+@requires_graph
 def test_and_keeps_only_what_both_classifiers_call_path(monkeypatch):
     from exanav.pipeline.path_following import follower as follower_module
 
