@@ -15,6 +15,8 @@ wp.set_module_options({"enable_backward": False})
 
 TINY = wp.constant(wp.float64(1e-300))
 INF = wp.constant(wp.float64(1e300))
+#: Below this bound on every eigenvalue, nothing is floored up (see floored_distance_units).
+BELOW_ONE = wp.constant(wp.float64(1.0 - 1.0e-6))
 
 #: Bits of the per-pair flags written by :func:`pair_flags`.
 MATCH = wp.constant(1)
@@ -102,38 +104,62 @@ def floor_units_diagonal(ca: wp.mat33d, cb: wp.mat33d, r: wp.vec3d) -> wp.vec3d:
 
 
 @wp.func
+def floor_units_off_diagonal(ca: wp.mat33d, cb: wp.mat33d, r: wp.vec3d) -> wp.vec3d:
+    """Return ``(A_01, A_02, A_12)`` of ``A = R^-1 (ca + cb) R^-1``, symmetrised."""
+    half = wp.float64(0.5)
+    return wp.vec3d(half * (ca[0, 1] + ca[1, 0] + cb[0, 1] + cb[1, 0]) / (r[0] * r[1]),
+                    half * (ca[0, 2] + ca[2, 0] + cb[0, 2] + cb[2, 0]) / (r[0] * r[2]),
+                    half * (ca[1, 2] + ca[2, 1] + cb[1, 2] + cb[2, 1]) / (r[1] * r[2]))  # fmt: skip
+
+
+@wp.func
+def largest_eigenvalue_bound(diag: wp.vec3d, off: wp.vec3d) -> wp.float64:
+    """Gershgorin's bound: no eigenvalue of the symmetric ``A`` exceeds this."""
+    return wp.max(wp.max(diag[0] + wp.abs(off[0]) + wp.abs(off[1]),
+                         diag[1] + wp.abs(off[0]) + wp.abs(off[2])),
+                  diag[2] + wp.abs(off[1]) + wp.abs(off[2]))  # fmt: skip
+
+
+@wp.func
 def floored_distance_r(
     ma: wp.vec3d, ca: wp.mat33d, mb: wp.vec3d, cb: wp.mat33d, r: wp.vec3d, min_sat: wp.float64
 ) -> wp.float64:
     """:func:`floored_distance` with ``r = sqrt(floor)`` per channel.
 
     A loop over many pairs takes the square roots once.
+    """
+    return floored_distance_units(floor_units_difference(ma, mb, r, min_sat),
+                                  floor_units_diagonal(ca, cb, r),
+                                  floor_units_off_diagonal(ca, cb, r))  # fmt: skip
 
-    In floor units (``A = R^-1 (ca + cb) R^-1``, ``y = R^-1 d``, ``R = diag(sqrt(T))``)
-    the distance is ``sum_i (v_i . y)^2 / max(l_i, 1)`` over the eigenpairs of ``A``, i.e.
+
+@wp.func
+def floored_distance_units(y: wp.vec3d, diag: wp.vec3d, off: wp.vec3d) -> wp.float64:
+    """Return the floored distance of ``y = R^-1 d`` and ``A = R^-1 (ca + cb) R^-1``.
+
+    The distance is ``sum_i (v_i . y)^2 / max(l_i, 1)`` over the eigenpairs of ``A``, i.e.
     ``|y|^2 - y^T f(A) y`` with ``f(x) = 1 - 1/max(x, 1)``. The eigenvalues come from the
     trigonometric solution of the characteristic cubic and ``f(A)`` from Newton's divided
     differences ``f[l1] I + f[l1, l2] (A - l1) + f[l1, l2, l3] (A - l1)(A - l2)``, each in
     a form without cancellation on either side of the clamp, so repeated eigenvalues (the
     zero covariance of a one-pixel segment) need no special case and no eigenvector is
-    formed.
+    formed. When Gershgorin's bound puts every eigenvalue below 1 (by 1e-6, far more
+    than the rounding of the eigenvalues), every ``f`` is 0 and the distance is
+    ``|y|^2``, which the cubic would give to the bit: it is not solved.
     """
     one = wp.float64(1.0)
-    r0 = r[0]
-    r1 = r[1]
-    r2 = r[2]
-    y = floor_units_difference(ma, mb, r, min_sat)
     y0 = y[0]
     y1 = y[1]
     y2 = y[2]
-    half = wp.float64(0.5)
-    diag = floor_units_diagonal(ca, cb, r)
+    yy = y0 * y0 + y1 * y1 + y2 * y2
+    if largest_eigenvalue_bound(diag, off) < BELOW_ONE:
+        return wp.max(yy, wp.float64(0.0))
     a00 = diag[0]
     a11 = diag[1]
     a22 = diag[2]
-    a01 = half * (ca[0, 1] + ca[1, 0] + cb[0, 1] + cb[1, 0]) / (r0 * r1)
-    a02 = half * (ca[0, 2] + ca[2, 0] + cb[0, 2] + cb[2, 0]) / (r0 * r2)
-    a12 = half * (ca[1, 2] + ca[2, 1] + cb[1, 2] + cb[2, 1]) / (r1 * r2)
+    a01 = off[0]
+    a02 = off[1]
+    a12 = off[2]
     q = (a00 + a11 + a22) / wp.float64(3.0)
     b00 = a00 - q
     b11 = a11 - q
@@ -151,7 +177,6 @@ def floored_distance_r(
     u0 = a00 * y0 + a01 * y1 + a02 * y2
     u1 = a01 * y0 + a11 * y1 + a12 * y2
     u2 = a02 * y0 + a12 * y1 + a22 * y2
-    yy = y0 * y0 + y1 * y1 + y2 * y2
     yay = y0 * u0 + y1 * u1 + y2 * u2
     uu = u0 * u0 + u1 * u1 + u2 * u2
     m1 = wp.max(l1, one)
@@ -190,8 +215,9 @@ def packed_distance_within(
 ) -> wp.float64:
     """:func:`floored_distance_r` of packed rows ``a`` and ``b``, or INF if surely > threshold.
 
-    In floor units the distance is at least ``|y|^2 / max(trace A, 1)`` (every floored
-    eigenvalue lies in ``[1, max(trace A, 1)]``); a pair whose bound exceeds the threshold
+    In floor units the distance is at least ``|y|^2 / max(g, 1)`` with ``g`` Gershgorin's
+    bound of ``A``'s eigenvalues (every floored one lies in ``[1, max(g, 1)]``, whatever
+    the signs of the others); a pair whose bound exceeds the threshold
     by 1 % can be neither similar nor a row's nearest similar neighbour, so the merging
     decides the same without its exact distance (about half the ROI's pairs).
     """
@@ -199,11 +225,11 @@ def packed_distance_within(
     mb, cb = vec_at(packed, b, 0), matrix_at(packed, b, 3)
     y = floor_units_difference(ma, mb, r, min_sat)
     diag = floor_units_diagonal(ca, cb, r)
-    trace = diag[0] + diag[1] + diag[2]
-    bound = (y[0] * y[0] + y[1] * y[1] + y[2] * y[2]) / wp.max(trace, wp.float64(1.0))
-    if bound > wp.float64(1.01) * threshold:
+    off = floor_units_off_diagonal(ca, cb, r)
+    top = wp.max(largest_eigenvalue_bound(diag, off), wp.float64(1.0))
+    if (y[0] * y[0] + y[1] * y[1] + y[2] * y[2]) / top > wp.float64(1.01) * threshold:
         return INF
-    return floored_distance_r(ma, ca, mb, cb, r, min_sat)
+    return floored_distance_units(y, diag, off)
 
 
 @wp.kernel

@@ -88,6 +88,27 @@ def test_the_merging_bound_skips_only_pairs_beyond_the_threshold(device, rng, th
     np.testing.assert_allclose(got[~skipped], ref[~skipped], rtol=1e-9, atol=1e-12)
 
 
+def test_below_the_floor_the_distance_is_the_squared_difference(device, rng):
+    """Every eigenvalue under 1 (floor units): nothing is floored up, d = |y|^2 exactly."""
+    n, floor = 40, np.array([100.0, 0.01, 0.01])
+    mean, cov = _random_models(rng, n)
+    cov *= 0.005
+    packed = np.concatenate([mean, cov.reshape(n, 9)], axis=1)
+    out = wp.zeros((n, n), dtype=wp.float64, device=device)
+    a = wp.array(packed, dtype=wp.float64, device=device)
+    wp.launch(_ck.pairwise_distances, dim=(n, n),
+              inputs=[a, a, wp.vec3d(*floor), 0.0, out], device=device)  # fmt: skip
+    ref = pairwise_mahalanobis_sq(mean, cov, mean, cov, floor)
+    dh = (mean[:, None, 0] - mean[None, :, 0] + 180.0) % 360.0 - 180.0
+    y2 = dh**2 / floor[0] + ((mean[:, None, 1:] - mean[None, :, 1:]) ** 2 / floor[1:]).sum(-1)
+    r = 1.0 / np.sqrt(floor)
+    scaled = (cov[:, None] + cov[None]) * r[:, None] * r[None, :]
+    below = np.linalg.eigvalsh(0.5 * (scaled + np.swapaxes(scaled, -1, -2)))[..., -1] < 0.999
+    assert below.mean() > 0.5
+    np.testing.assert_allclose(out.numpy()[below], y2[below], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(out.numpy(), ref, rtol=1e-9, atol=1e-12)
+
+
 @pytest.mark.parametrize("scale", [0.0, 0.5, 1.0, 1.0 + 1e-12, 1.0 - 1e-12, 2.0])
 def test_closed_form_handles_repeated_eigenvalues_at_the_clamp(rng, scale):
     """Equal variances at and around the clamp (one-pixel segments): no merge, one merge."""
