@@ -258,24 +258,6 @@ class MergeParams:
 
 
 @wp.func
-def first_distances(
-    packed: wp.array2d[wp.float64], n: int, r: wp.vec3d, min_sat: wp.float64,
-    threshold: wp.float64, dist: wp.array2d[wp.float64], order: wp.array[wp.int32],
-    left: wp.array[wp.int32], right: wp.array[wp.int32],
-):  # fmt: skip
-    """Set the first ``n`` slots as leaves in order, and their distances (one per pair)."""
-    for p in range(n):
-        order[p] = p
-        left[p] = -1
-        right[p] = -1
-        dist[p, p] = INF
-        for q in range(p + 1, n):
-            v = packed_distance_within(packed, p, q, r, min_sat, threshold)
-            dist[p, q] = v
-            dist[q, p] = v
-
-
-@wp.func
 def propose(
     n: int, order: wp.array[wp.int32], dist: wp.array2d[wp.float64], threshold: wp.float64,
     cand_best: wp.array[wp.float64], cand_lo: wp.array[wp.int32], cand_hi: wp.array[wp.int32],
@@ -373,7 +355,7 @@ def new_rows(
     """Write the distances of the new models ``order[nk:n]``, one evaluation per pair.
 
     Distances among kept models are unchanged; a pair of new models is evaluated with
-    the later one first.
+    the later one first. With ``nk`` = 0 it writes the whole matrix.
     """
     for i in range(nk, n):
         si = int(order[i])
@@ -447,7 +429,11 @@ def merge_roi_models(
     threshold = params[0].threshold
     n = n_in
     nslots = n_in
-    first_distances(packed, n, r, min_sat, threshold, dist, order, left, right)
+    for p in range(n):  # the inputs are leaves, in order
+        order[p] = p
+        left[p] = -1
+        right[p] = -1
+    new_rows(packed, order, 0, n, r, min_sat, threshold, dist)  # every pair is new
     while n > 1:
         ncand = propose(n, order, dist, threshold, cand_best, cand_lo, cand_hi)
         if ncand == 0:
