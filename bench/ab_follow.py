@@ -63,7 +63,7 @@ def _follower_package(tree: Path) -> str:
                      f"pipeline/path_following/)")  # fmt: skip
 
 
-def _load_photos(folder: Path, size: tuple[int, int]) -> list[tuple[str, np.ndarray]]:
+def load_photos(folder: Path, size: tuple[int, int]) -> list[tuple[str, np.ndarray]]:
     """Return (name, RGB image resized to ``size``) for every photo in ``folder``."""
     import cv2
 
@@ -119,7 +119,7 @@ def worker(tree: Path, spec: dict) -> None:
         raise ValueError(f"{package.__name__} was imported from {package.__file__}, "
                          f"not from {tree}")  # fmt: skip
     method_config = importlib.import_module(package.__name__ + ".config").method_config
-    photos = _load_photos(Path(spec["photos"]), tuple(spec["size"]))
+    photos = load_photos(Path(spec["photos"]), tuple(spec["size"]))
     followers = {}
     for method, segmenter in spec["cases"]:
         follower = package.PathFollower(method_config(method, segmenter=segmenter),

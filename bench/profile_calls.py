@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 from collections import defaultdict
 from collections.abc import Callable
@@ -22,6 +23,9 @@ from typing import Any
 import cv2
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script
+
+from bench.ab_follow import PHOTOS, load_photos
 from exanav.kernels import classify as kclassify
 from exanav.kernels import stats as kstats
 from exanav.kernels.device import resolve_device
@@ -64,19 +68,11 @@ TIMED: tuple[tuple[Any, str, str], ...] = (
 
 
 def _photos(width: int, height: int) -> list[np.ndarray]:
-    env = os.environ.get("EXANAV_PHOTOS")
-    default = Path(__file__).resolve().parents[2] / "shared" / "data" / "paths-dev" / "images"
-    folder = Path(env) if env else default
-    files = sorted(p for p in folder.glob("*") if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
-    if not files:
+    folder = Path(os.environ.get("EXANAV_PHOTOS", PHOTOS))
+    photos = load_photos(folder, (width, height))
+    if not photos:
         raise SystemExit(f"no photos in {folder} (set EXANAV_PHOTOS)")
-    out = []
-    for p in files:
-        rgb = cv2.cvtColor(cv2.imread(str(p), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-        out.append(
-            np.ascontiguousarray(cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA))
-        )
-    return out
+    return [img for _, img in photos]
 
 
 def _wrap(fn: Callable[..., Any], label: str, acc: dict[str, float]) -> Callable[..., Any]:

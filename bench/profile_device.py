@@ -15,12 +15,16 @@ Writes nothing. Complements :mod:`bench.profile_calls` (the host's side of the f
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from collections import defaultdict
+from pathlib import Path
 
 import cv2
 import numpy as np
 import warp as wp
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script
 
 from bench.profile_calls import _photos
 from exanav.kernels.device import resolve_device

@@ -15,6 +15,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+#: Rows with path pixels the perspective cut scans before it tests the widening.
+WIDEN_MIN_ROWS = 3
+
 __all__ = [
     "ContourResult",
     "cut_where_widening",
@@ -173,9 +176,8 @@ def extract_path_contour(
         return _nothing(m)
     final, region = chosen
     if widen is not None:
-        if not widen > 1.0:
-            raise ValueError(f"widen={widen} must be > 1 (a factor on the narrowest row below)")
-        cut = _cut_from_widths(_row_widths01(region), widen, 3)
+        _check_widen(widen)
+        cut = _cut_from_widths(_row_widths01(region), widen, WIDEN_MIN_ROWS)
         if cut > 0:
             region[:cut] = 0
             chosen = _contour_and_region(region, roi)
@@ -190,7 +192,14 @@ def _nothing(mask: np.ndarray) -> ContourResult:
     return ContourResult(np.zeros_like(mask), np.zeros((0, 2), dtype=np.int32))
 
 
-def cut_where_widening(region: np.ndarray, widen: float, *, min_rows: int = 3) -> int:
+def _check_widen(widen: float) -> None:
+    if not widen > 1.0:
+        raise ValueError(f"widen={widen} must be > 1 (a factor on the narrowest row below)")
+
+
+def cut_where_widening(
+    region: np.ndarray, widen: float, *, min_rows: int = WIDEN_MIN_ROWS
+) -> int:
     """Return the first row to keep under the perspective prior (0: keep every row).
 
     Scanning up from the bottom, the width of each row (its path pixels) is compared with
@@ -214,8 +223,7 @@ def cut_where_widening(region: np.ndarray, widen: float, *, min_rows: int = 3) -
     int
         Index of the first row kept (rows above it are cut); 0 when nothing is cut.
     """
-    if not widen > 1.0:
-        raise ValueError(f"widen={widen} must be > 1 (a factor on the narrowest row below)")
+    _check_widen(widen)
     if min_rows < 1:
         raise ValueError(f"min_rows={min_rows} must be >= 1")
     r = np.asarray(region)
