@@ -196,3 +196,27 @@ def test_a_route_starts_at_its_first_waypoint_facing_the_second():
     demo = build_world("campus").routes["demo"]
     (x0, y0), (x1, y1) = demo.waypoints[:2]
     assert demo.start_pose.theta == pytest.approx(math.atan2(y1 - y0, x1 - x0))
+
+
+def test_the_pavilion_loop_is_the_thesis_route_of_two_path_sides_and_two_landmark_sides():
+    world = build_world("pavilion")
+    route = world.routes["loop"]
+    assert route.length_m == pytest.approx(68.0, abs=0.5)  # thesis 7.4: 68 m
+    edge, node = route.primitives
+    assert (edge.kind, node.kind) == ("edge", "node")
+    assert len(node.waypoints) == 3  # two conjoined sides, taught with landmarks
+    path = next(s for s in world.spec.surfaces if s.name == edge.path)
+    # the edge's two sides: the straight out and, past the bend, the straight back
+    assert {tuple(path.points[1]), tuple(path.points[-2])} == {(26.0, 0.0), (26.0, 5.0)}
+    for x, y in node.waypoints:
+        assert world.traversable_at(x, y) > 0  # on the plaza, not the lawn
+
+
+def test_the_hybrid_experiment_measures_the_route_s_first_straight():
+    from exanav.pipeline.experiments.hybrid import first_straight
+    from exanav.pipeline.experiments.landmarks import make_sim
+
+    assert first_straight(make_sim("pavilion", 0, "cpu"), "loop") == (1.0, 25.0, 26.0)
+    assert first_straight(make_sim("plaza", 0, "cpu"), "loop") == (1.0, 29.0, 30.0)
+    with pytest.raises(ValueError, match="route='square' has no edge"):
+        first_straight(make_sim("square", 0, "cpu"), "square")

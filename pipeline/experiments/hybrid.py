@@ -1,13 +1,15 @@
 """Chapter 7 experiments in simulation: teach a hybrid route, replay it for loops, measure.
 
-In the ``plaza`` world (an open tiled plaza and a loop of asphalt path with a 30 m straight
-out, a 180 degree bend and a 30 m straight back), a scripted operator teaches the route of
-thesis 7.2: the path is followed by segmentation and its odometric length recorded, the
-plaza is taught with landmarks (three short turn-move segments back to the start). The
-robot then replays the route for ``loops`` loops from ``start_right_m`` to the right of
-the taught start (thesis 7.4: 0.6 m, 3 loops), with another odometry error draw and
+In the ``pavilion`` world (thesis 7.3 and 7.4: a 68 m loop of two conjoined sides followed
+by segmentation, a 26 m straight out, a 180 degree bend and a 26 m straight back, and two
+conjoined sides across an open plaza, taught with landmarks), a scripted operator teaches
+the route of thesis 7.2: the path is followed by segmentation and its odometric length
+recorded, the plaza is taught with landmarks (two turn-move segments back to the start).
+The robot then replays the route for ``loops`` loops from ``start_right_m`` to the right
+of the taught start (thesis 7.4: 0.6 m, 3 loops), with another odometry error draw and
 another appearance. The same route is also taught and replayed with landmarks alone
-(chapter 5), for the map size and the straight-edge comparison of 7.1.
+(chapter 5), for the map size and the straight-edge comparison of 7.1. ``--set
+world=plaza`` runs the ``plaza`` world's loop, whose straight is 30 m (75.8 m in all).
 
 ``exanav experiment hybrid [--seed N] [--json]`` prints::
 
@@ -20,8 +22,8 @@ Measures, from the simulator's ground truth:
   loop k (where the plaza's landmark map ends) and where the taught route ended [m];
 * ``map_bytes``: the hybrid map's files (manifest and node maps); ``landmark_only_map_bytes``
   the binary landmark map of the same route taught with landmarks alone;
-* ``straight``: lateral distance from the centre line of the 30 m straight, for the hybrid
-  replay and the landmark-only replay, after the first ``settle_m`` of it [m];
+* ``straight``: lateral distance from the centre line of the route's first straight, for
+  the hybrid replay and the landmark-only replay, after the first ``settle_m`` of it [m];
 * ``sides``: the true position at the end of each side of every loop (the two straights,
   the bend, the plaza's segments), for the Monte Carlo of 7.3 over seeds
   (``bench/hybrid_report.py`` draws figure 7.1 from them).
@@ -57,8 +59,9 @@ if TYPE_CHECKING:
     from exanav.pipeline.hybrid.navigator import HybridNavigator
     from exanav.pipeline.runner import Sink
 
-__all__ = ["EXPERIMENTS", "HybridSettings", "loop_ends", "replay_hybrid", "replay_navigator",
-           "replay_progress", "rest", "run_hybrid", "teach_hybrid", "teach_progress"]
+__all__ = ["EXPERIMENTS", "HybridSettings", "first_straight", "loop_ends", "replay_hybrid",
+           "replay_navigator", "replay_progress", "rest", "run_hybrid", "teach_hybrid",
+           "teach_progress"]
 
 _log = logging.getLogger(__name__)
 
@@ -83,9 +86,10 @@ class HybridSettings:
         Teach and landmark-replay forward speed [m/s].
     method : str
         Path follower preset.
-    straight : tuple of float
+    straight : tuple of float, optional
         ``(x_from, x_to)`` [m]: the part of the first straight (y = 0) where lateral
-        errors are measured.
+        errors are measured. By default the route's first edge's first straight, from the
+        start to 1 m before the bend (:func:`first_straight`).
     settle_m : float
         Metres of the straight, after ``x_from``, that the offset start may use to settle.
     landmark_only : bool
@@ -100,7 +104,7 @@ class HybridSettings:
         Simulated time limit of each run [s].
     """
 
-    world: str = "plaza"
+    world: str = "pavilion"
     route: str = "loop"
     loops: int = 3
     start_right_m: float = 0.6
@@ -108,7 +112,7 @@ class HybridSettings:
     latency_s: float = 0.05
     speed_m_s: float = 0.3
     method: str = "robust"
-    straight: tuple[float, float] = (1.0, 29.0)
+    straight: tuple[float, float] | None = None
     settle_m: float = 5.0
     landmark_only: bool = True
     explore: bool = False
@@ -133,8 +137,7 @@ class HybridSettings:
                              "path: a number in [-0.9, 0.9] m")
         if self.edge_end not in ("open-area", "odometry"):
             raise ValueError(f"edge_end={self.edge_end!r} must be 'open-area' or 'odometry'")
-        a, b = self.straight
-        if not b > a:
+        if self.straight is not None and not self.straight[1] > self.straight[0]:
             raise ValueError(f"straight={self.straight!r} must be (x_from, x_to), x_to > x_from")
 
 
@@ -375,18 +378,35 @@ def straight_errors(poses: list[Pose2D], straight: tuple[float, float], settle_m
             "samples": len(ys)}
 
 
-def _side_points(trace: _Trace) -> list[dict[str, Any]]:
+def first_straight(sim: Any, route: str) -> tuple[float, float, float]:
+    """Return ``(x_from, x_to, bend_x)`` of the first straight of ``route``'s first edge [m].
+
+    The straight runs along y = 0 from the route's start to the path's first bend, at
+    ``bend_x``; lateral errors are measured from the start to 1 m before the bend.
+    """
+    edge = next((p for p in sim.route(route).primitives if p.kind == "edge"), None)
+    if edge is None:
+        raise ValueError(f"route={route!r} has no edge: the straight-edge measure needs one")
+    surface = next(s for s in sim.world.spec.surfaces if s.name == edge.path)
+    bend_x = float(np.asarray(surface.points, np.float64)[1, 0])
+    x_from = float(sim.route(route).waypoints[0, 0])
+    if not bend_x - 1.0 > x_from:
+        raise ValueError(f"route={route!r}: its first path leg is too short to measure")
+    return x_from, bend_x - 1.0, bend_x
+
+
+def _side_points(trace: _Trace, bend_x: float) -> list[dict[str, Any]]:
     """Return the true positions at the end of every side, in order.
 
-    The sides: the straight out and the bend (crossings of x = 30 m), the straight back
-    (the edge's end) and each of the plaza's landmark segments.
+    The sides: the straight out and the bend (crossings of ``x = bend_x``), the straight
+    back (the edge's end) and each of the plaza's landmark segments.
     """
     out: list[dict[str, Any]] = []
     side = 0
     loop = 0
     for k in range(1, len(trace.poses)):
         p0, p1 = trace.poses[k - 1], trace.poses[k]
-        if (p0.x - 30.0) * (p1.x - 30.0) <= 0 and p0.x != p1.x and abs(p1.y - 2.5) < 4:
+        if (p0.x - bend_x) * (p1.x - bend_x) <= 0 and p0.x != p1.x and abs(p1.y - 2.5) < 4:
             out.append({"loop": loop, "side": "straight out" if p1.x > p0.x else "bend",
                         "x": p1.x, "y": p1.y})
         for i, text, seg in trace.events:
@@ -478,10 +498,12 @@ def _run_hybrid(settings: HybridSettings, seed: int, device: str | None) -> dict
                        for k, p in enumerate(ends)]
     result["status"] = log.stop_reason
     result["failure"] = log.meta.get("failure")
-    result["sides"] = _side_points(trace)
-    straight = {"hybrid": straight_errors(trace.poses, settings.straight, settings.settle_m)}
+    x_from, x_to, bend_x = first_straight(teach_sim, settings.route)
+    result["sides"] = _side_points(trace, bend_x)
+    line = settings.straight or (x_from, x_to)
+    straight = {"hybrid": straight_errors(trace.poses, line, settings.settle_m)}
     if settings.landmark_only:
-        only = _landmark_only(settings, seed, device, extractor, start, world_route)
+        only = _landmark_only(settings, seed, device, extractor, start, world_route, line)
         result["landmark_only_map_bytes"] = only.pop("map_bytes")
         result["map_ratio"] = result["landmark_only_map_bytes"] / max(map_bytes, 1)
         straight["landmark_only"] = only.pop("straight")
@@ -491,8 +513,8 @@ def _run_hybrid(settings: HybridSettings, seed: int, device: str | None) -> dict
 
 
 def _landmark_only(settings: HybridSettings, seed: int, device: str | None,
-                   extractor: FeatureExtractor, start: Pose2D, world_route: Any
-                   ) -> dict[str, Any]:
+                   extractor: FeatureExtractor, start: Pose2D, world_route: Any,
+                   line: tuple[float, float]) -> dict[str, Any]:
     """Teach the same route with landmarks alone and replay one loop of it."""
     from exanav.pipeline.experiments.landmarks import teach_route
 
@@ -512,7 +534,7 @@ def _landmark_only(settings: HybridSettings, seed: int, device: str | None,
         "segments": len(route.segments),
         "status": log.stop_reason,
         "final_error_m": math.hypot(final.x - end.x, final.y - end.y),
-        "straight": straight_errors(trace.poses, settings.straight, settings.settle_m),
+        "straight": straight_errors(trace.poses, line, settings.settle_m),
     }
 
 
@@ -540,7 +562,7 @@ def _table(result: dict[str, Any]) -> str:
 EXPERIMENTS = {
     "hybrid": Experiment(
         "hybrid",
-        "hybrid teach and replay of the plaza loop: 3 loops from 0.6 m off (thesis 7.4)",
+        "hybrid teach and replay of the 68 m pavilion loop: 3 loops from 0.6 m off (thesis 7.4)",
         run_hybrid, _table, parameters_of(HybridSettings),
     ),
 }

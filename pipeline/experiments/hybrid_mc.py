@@ -36,6 +36,7 @@ from exanav.pipeline.experiments import Experiment
 from exanav.pipeline.experiments.hybrid import (
     HybridSettings,
     _side_points,
+    first_straight,
     replay_hybrid,
     replay_progress,
     teach_hybrid,
@@ -117,6 +118,7 @@ def _options(options: dict[str, Any]) -> tuple[MonteCarloSettings, HybridSetting
         mc["orders"] = tuple(o for o in mc["orders"].split(",") if o)
     hyb = {k: v for k, v in options.items() if k not in mc_keys}
     hyb.setdefault("loops", 1)
+    hyb.setdefault("world", "plaza")  # SIDE_HEADINGS are the plaza loop's
     hyb["landmark_only"] = False
     return MonteCarloSettings(**mc), HybridSettings(**hyb)
 
@@ -141,6 +143,7 @@ def _run_hybrid_mc(mc: MonteCarloSettings, settings: HybridSettings, seed: int,
     tmap = teach_hybrid(teach_sim, settings, "hybrid", device=device, extractor=extractor,
                         sinks=[teach_progress(primitives)])
     edge_prim = next(p for p in teach_sim.route(settings.route).primitives if p.kind == "edge")
+    bend_x = first_straight(teach_sim, settings.route)[2]
     starts = {"path-first": (teach_sim.world.start, tmap),
               "plaza-first": (edge_end_pose(teach_sim.world, edge_prim), _rotated(tmap))}
     rng = np.random.default_rng([seed, 0x7A3])
@@ -158,7 +161,7 @@ def _run_hybrid_mc(mc: MonteCarloSettings, settings: HybridSettings, seed: int,
             _, trace = replay_hybrid(sim, walk, settings, device=device, extractor=extractor,
                                      sinks=[progress])
             sides["start"].append([pose.x, pose.y])
-            for s in _side_points(trace):
+            for s in _side_points(trace, bend_x):
                 sides.setdefault(s["side"], []).append([s["x"], s["y"]])
                 if s["side"] not in names:
                     names.append(s["side"])

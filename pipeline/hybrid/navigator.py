@@ -44,6 +44,7 @@ import numpy as np
 
 from exanav.maps.landmarks import Route
 from exanav.maps.topological import Step, TopologicalMap
+from exanav.pipeline.hybrid.heading import PathHeading
 from exanav.pipeline.hybrid.open_area import OpenAreaCue
 from exanav.pipeline.navigator import Navigator, NavigatorOutput
 from exanav.robot.types import Command, Pose2D
@@ -82,6 +83,7 @@ class Primitive:
     cue: OpenAreaCue | None = None
     entered: bool = False
     entry_low: int = 0
+    heading: PathHeading | None = None
 
 
 class HybridNavigator:
@@ -197,6 +199,7 @@ class HybridNavigator:
         _log.info("hybrid: loop %d step %d: %s %s", self.loop, index, step.kind, step.name)
         prim = Primitive(index, step, nav, last=odometry)
         if step.kind == "edge":
+            prim.heading = PathHeading()
             prim.target_m = self.map.edges[step.name].length_m
             if self.edge_end == "open-area":
                 prim.cue = OpenAreaCue(nav.ground)
@@ -227,6 +230,9 @@ class HybridNavigator:
             self.loop += 1
             index = 0
         nxt = self._begin(index, odometry)
+        if prim.heading is not None and hasattr(nxt.navigator, "entry_heading"):
+            # the node's first turn starts from the path's heading, as it was taught
+            nxt.navigator.entry_heading = prim.heading.heading()
         self.handovers.append({
             "loop": self.loop, "from": f"{prim.step.kind} {prim.step.name}",
             "to": f"{nxt.step.kind} {nxt.step.name}",
@@ -273,6 +279,8 @@ class HybridNavigator:
             assert prim.last is not None
             prim.distance_m += math.hypot(odometry.x - prim.last.x, odometry.y - prim.last.y)
             prim.last = odometry
+            assert prim.heading is not None
+            prim.heading.add(odometry)
             length = self._edge_length(prim)
             if prim.distance_m >= length or prim.arriving:
                 return None

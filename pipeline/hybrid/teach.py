@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from exanav.maps.topological import Edge, Node, Step, TopologicalMap
+from exanav.pipeline.hybrid.heading import PathHeading
 from exanav.pipeline.hybrid.navigator import FINAL_FAILURES
 from exanav.pipeline.navigator import Navigator, NavigatorOutput
 from exanav.robot.types import Command, Pose2D
@@ -78,6 +79,8 @@ class HybridTeacher:
         self._distance = 0.0
         self._last: Pose2D | None = None
         self._image_size: tuple[int, int] | None = None
+        self._heading = PathHeading()
+        self._entry_heading: float | None = None  # the path's, when the last edge ended
 
     # ------------------------------------------------------------------ operator
     def start_node(self, name: str) -> None:
@@ -89,6 +92,8 @@ class HybridTeacher:
             _log.info("hybrid teach: node %s already taught; reused", name)
             return
         self.teacher = self.make_teacher(name)
+        if self._entry_heading is not None and hasattr(self.teacher, "entry_heading"):
+            self.teacher.entry_heading = self._entry_heading
         self.mode = "teaching"
         self.route.append(Step("node", name))
         self.nodes.setdefault(name, Node(name))
@@ -102,6 +107,7 @@ class HybridTeacher:
         self._edge = (name, source, target)
         self._distance = 0.0
         self._last = None
+        self._heading = PathHeading()
         self.mode = "following"
         self._walk_to(source)
 
@@ -118,6 +124,9 @@ class HybridTeacher:
 
     def end_primitive(self) -> None:
         """End the running primitive: close the node map, or record the edge's length."""
+        # a node entered after a driven edge turns from the path's heading (PathHeading)
+        self._entry_heading = (self._heading.heading()
+                               if self.mode == "following" and self._edge is not None else None)
         if self.mode == "teaching":
             route = self.teacher.finish()
             route.name = self.route[-1].name
@@ -181,6 +190,7 @@ class HybridTeacher:
         if self._last is not None:
             self._distance += math.hypot(odometry.x - self._last.x, odometry.y - self._last.y)
         self._last = odometry
+        self._heading.add(odometry)
 
     def step(self, frame: np.ndarray, odometry: Pose2D) -> NavigatorOutput:
         """Record one frame with the running primitive; return its command."""

@@ -424,6 +424,10 @@ class Replayer:
         self._few_matches = 0  # frames in a row below kidnap_ratio of that
         self.last_correction: FrameCorrection | None = None
         self.last_features: Features | None = None
+        #: Heading [rad] that the first segment's turn starts from; None: the heading at
+        #: the first frame (the hybrid navigator sets the path's, after an edge, as the
+        #: teach measured that segment's ``alpha`` from it).
+        self.entry_heading: float | None = None
 
     @property
     def segment(self) -> Segment:
@@ -432,9 +436,12 @@ class Replayer:
 
     def _start_turn(self, odometry: Pose2D) -> None:
         alpha = self.segment.alpha
+        start = odometry.theta
         if self.loop > 0 and self.segment_index == 0:
             alpha = self._loop_alpha
-        self._turn_target = wrap_angle(odometry.theta + alpha)
+        elif self.segment_index == 0 and self.entry_heading is not None:
+            start = self.entry_heading
+        self._turn_target = wrap_angle(start + alpha)
         self._phase = "turn"
 
     def step(self, frame: np.ndarray, odometry: Pose2D) -> NavigatorOutput:

@@ -280,6 +280,9 @@ class Teacher:
         self.route = Route([], scheme=self.extractor.scheme, name=name)
         self._op = _Operator()
         self._reference: Pose2D | None = None  # heading reference for the next alpha
+        #: Heading [rad] that the first segment's ``alpha`` is measured from; None: the
+        #: heading at the first frame (a hybrid teach sets the path's, after an edge).
+        self.entry_heading: float | None = None
         self._segment: _SegmentStart | None = None
         self._tracker: SegmentTracker | None = None
         self._last_pose: Pose2D | None = None
@@ -377,7 +380,8 @@ class Teacher:
         """Record one frame (while moving forward) and return the operator's command."""
         t0 = self.clock()
         if self._reference is None:
-            self._reference = odometry
+            self._reference = (odometry if self.entry_heading is None
+                               else Pose2D(odometry.x, odometry.y, self.entry_heading))
         self._image_size = (int(frame.shape[1]), int(frame.shape[0]))
         timings: dict[str, float] = {}
         matches = 0
