@@ -556,3 +556,56 @@ def test_a_hairpin_bend_is_followed_not_taken_for_the_path_turning_back():
     assert plant.pose.y > 4.5 and plant.pose.theta > math.radians(150)  # most of the way round
     with pytest.raises(ValueError, match="turn_back_deg"):
         Explorer(FakePath(), turn_back_deg=0)
+
+
+# ------------------------------------------------------------- the turn into an open area
+def test_path_heading_is_the_median_of_the_last_metres_across_the_seam():
+    from exanav.pipeline.hybrid.heading import PathHeading
+
+    h = PathHeading(window_m=1.0)
+    assert h.heading() is None
+    x = 0.0
+    for theta in [0.5] * 20 + [math.pi - 0.02, -math.pi + 0.02] * 6:
+        h.add(Pose2D(x, 0.0, theta))
+        x -= 0.1
+    assert abs(abs(h.heading()) - math.pi) < 0.03  # 0.5 rad is more than a metre back
+    h.add(Pose2D(x + 0.1, 0.0, 0.0))  # no travel since the last pose: not counted
+    assert abs(abs(h.heading()) - math.pi) < 0.03
+    for _ in range(3):  # a swerve in the last 0.3 m does not move the median
+        x -= 0.1
+        h.add(Pose2D(x, 0.0, -2.3))
+    assert abs(abs(h.heading()) - math.pi) < 0.03
+    with pytest.raises(ValueError, match="window_m=0"):
+        PathHeading(window_m=0)
+
+
+class HeadingTeacher(FakeTeacher):
+    entry_heading = None
+
+
+def test_a_node_after_an_edge_is_taught_and_replayed_from_the_path_s_heading():
+    teacher = HybridTeacher("taught", HeadingTeacher, FakePath(), scheme="star-brief")
+    plant = UnicyclePlant()
+    plant.pose = Pose2D(0.0, 0.0, 0.2)
+    teacher.start_edge("path", "plaza", "plaza")
+    run(teacher, plant, rate_hz=5.0, max_time_s=2.0)
+    plant.pose = Pose2D(plant.pose.x, plant.pose.y, 1.0)  # turned into the area at the end
+    teacher.observe(Pose2D(plant.pose.x + 0.05, plant.pose.y, 1.0))
+    teacher.start_node("plaza")
+    assert teacher.teacher.entry_heading == pytest.approx(0.2)
+
+    made = []
+
+    class Made(FakeReplayer):
+        entry_heading = None
+
+    def make(route):
+        made.append(Made(route))
+        return made[-1]
+
+    plant = UnicyclePlant()
+    plant.pose = Pose2D(0.0, 0.0, -0.3)
+    nav = HybridNavigator(_loop_map(2.0), make, FakePath(), clock=lambda: plant.t,
+                          edge_end="odometry")
+    run(nav, plant, rate_hz=5.0, max_time_s=30.0)
+    assert made and made[0].entry_heading == pytest.approx(-0.3)

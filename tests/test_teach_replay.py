@@ -479,3 +479,29 @@ def test_product_votes_lock_on_the_route_and_not_on_unrelated_views(scene):
     # no more unrelated scenes lock than with the thesis's votes and rule
     assert sum(locks(other)) <= sum(locks(other, THESIS_VOTES, 0.0))
     assert sum(locks(noise + other, floor=0.0)) >= 12  # the thesis's e alone fails here
+
+
+def test_a_first_turn_is_taught_and_replayed_from_the_entry_heading(scene):
+    # a hybrid node after an edge: alpha is measured from the path's heading, not from
+    # the heading at the first frame, and the replay turns from the path's heading too
+    world = PanoramaWorld(scene, theta=0.4)  # the follower had turned into the area
+    teacher = Teacher(features.create("orb", 300))
+    teacher.entry_heading = 0.0  # the path's heading
+    teacher.forward()
+    while teacher.segment_distance_m < 0.3:
+        out = teacher.step(world.frame(), world.pose)
+        world.move(out.command.v, out.command.w, 0.25)
+    (seg,) = teacher.finish().segments
+    assert seg.alpha == pytest.approx(0.4)
+
+    from exanav.maps.landmarks import Route
+
+    rep = Replayer(Route([Segment.empty(0.4, 1.0, 32)], scheme="orb"),
+                   features.create("orb", 50), clock=lambda: 0.0)
+    rep.entry_heading = 0.0
+    frame = np.zeros((240, 320, 3), np.uint8)
+    out = rep.step(frame, Pose2D(0, 0, 0.4))  # already facing the taught direction
+    assert out.status != "turning" and out.command.v >= 0
+    rep = Replayer(Route([Segment.empty(0.4, 1.0, 32)], scheme="orb"),
+                   features.create("orb", 50), clock=lambda: 0.0)
+    assert rep.step(frame, Pose2D(0, 0, 0.4)).status == "turning"  # no entry heading
