@@ -182,11 +182,17 @@ class OpenAreaCue:
     def update(self, mask: np.ndarray, travelled_m: float) -> float | None:
         """Read one frame's region; return the confirmed estimate [m] (None until then).
 
-        Once the area starts at the nearest row that can tell (the robot is within about
-        2.5 m of it), a frame only says the area is no farther: the estimate is kept.
+        Once the estimated start is no farther than the nearest row that can tell (the
+        robot is within about 2.5 m of it), or a frame sees the area start at that row, a
+        frame only says the area is no farther: the estimate is kept.
         """
         d, first = _open_run(mask, self.widen_ratio * self.width_m, self.camera,
                              self.depth_m, self.max_range_m)
+        if self.estimate_m is not None and travelled_m + first >= self.estimate_m:
+            # the area's start is nearer than the nearest row that can tell: no frame can
+            # place it again (one that turned, the robot swerving at the area's edge, sees
+            # the edge farther along its own view)
+            return self.estimate_m
         if math.isfinite(d):
             if d <= first + 0.05 and self.estimate_m is not None:
                 return self.estimate_m
