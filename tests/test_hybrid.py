@@ -609,3 +609,28 @@ def test_a_node_after_an_edge_is_taught_and_replayed_from_the_path_s_heading():
                           edge_end="odometry")
     run(nav, plant, rate_hz=5.0, max_time_s=30.0)
     assert made and made[0].entry_heading == pytest.approx(-0.3)
+
+
+def test_open_area_estimate_is_kept_once_nearer_than_the_first_readable_row():
+    # a robot swerving at the area's edge sees the edge farther along its own view: those
+    # frames, once the estimate is within the rows that cannot tell, must not move it
+    from exanav.pipeline.hybrid import OpenAreaCue
+
+    cue = OpenAreaCue(GroundCamera())
+    travelled = 0.0
+    for _ in range(10):
+        cue.update(_band_mask(2.0, open_from_m=6.0 - travelled), travelled)
+        travelled += 0.06
+    good = cue.estimate_m
+    assert good == pytest.approx(6.0, abs=0.3)
+    near = good - 2.3  # the first readable row is about 2.4 m ahead
+    for k in range(12):
+        cue.update(_band_mask(2.0, open_from_m=4.5), near + 0.05 * k)
+    assert cue.estimate_m == good
+    # farther off, the same frames do move it (a robot that misread the area's start)
+    cue = OpenAreaCue(GroundCamera())
+    for k in range(3):
+        cue.update(_band_mask(2.0, open_from_m=6.0), 0.0)
+    for k in range(12):
+        cue.update(_band_mask(2.0, open_from_m=6.0), 1.0 + 0.05 * k)
+    assert cue.estimate_m > 6.5
