@@ -634,3 +634,21 @@ def test_open_area_estimate_is_kept_once_nearer_than_the_first_readable_row():
     for k in range(12):
         cue.update(_band_mask(2.0, open_from_m=6.0), 1.0 + 0.05 * k)
     assert cue.estimate_m > 6.5
+
+
+def test_an_open_area_first_seen_underfoot_starts_where_the_robot_is():
+    # the band did not widen ahead; the region filled the view once the follower took the
+    # area's surface for path: the area starts here, not a row's distance ahead
+    from exanav.pipeline.hybrid import OpenAreaCue
+
+    cue = OpenAreaCue(GroundCamera())
+    for k in range(20):
+        assert cue.update(_band_mask(2.0), 0.1 * k) is None
+    for k in range(3):
+        cue.update(_band_mask(2.0, open_from_m=0.0), 10.0 + 0.05 * k)
+    assert cue.estimate_m == pytest.approx(10.05)
+    # seen coming from farther off, it is placed ahead as before
+    cue = OpenAreaCue(GroundCamera())
+    for k in range(3):
+        cue.update(_band_mask(2.0, open_from_m=5.0), 10.0 + 0.05 * k)
+    assert cue.estimate_m == pytest.approx(15.05, abs=0.2)

@@ -194,9 +194,14 @@ class OpenAreaCue:
             # the edge farther along its own view)
             return self.estimate_m
         if math.isfinite(d):
-            if d <= first + 0.05 and self.estimate_m is not None:
+            at_first_row = d <= first + 0.05
+            if at_first_row and self.estimate_m is not None:
                 return self.estimate_m
-            self._run.append(travelled_m + d)
+            # An area seen from the nearest row that can tell, before any estimate, was not
+            # seen coming: the region did not widen ahead, it filled the view once the
+            # follower's model took the area's surface for path, which it does only with
+            # the robot at it. The area starts here, not a row's distance ahead.
+            self._run.append(travelled_m if at_first_row else travelled_m + d)
             if len(self._run) >= self.confirm_frames:
                 # a median over the last few frames: one or two frames that misread the
                 # area's edge (seen as farther) must not move the end, which is kept
