@@ -629,7 +629,7 @@ def test_open_area_estimate_is_kept_once_nearer_than_the_first_readable_row():
     assert cue.estimate_m == good
     # farther off, the same frames do move it (a robot that misread the area's start)
     cue = OpenAreaCue(GroundCamera())
-    for k in range(3):
+    for _ in range(3):
         cue.update(_band_mask(2.0, open_from_m=6.0), 0.0)
     for k in range(12):
         cue.update(_band_mask(2.0, open_from_m=6.0), 1.0 + 0.05 * k)

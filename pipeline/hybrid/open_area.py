@@ -150,8 +150,9 @@ class OpenAreaCue:
     -----
     :meth:`update` takes each frame's region and the odometric distance travelled so far;
     once confirmed, :attr:`estimate_m` is the median of the last 9 estimates (travelled
-    plus distance ahead), refined while the area is in view, and kept from the frame the
-    area starts at the nearest readable row.
+    plus distance ahead), refined while the area is in view, and kept once it is within
+    the nearest readable row or a frame sees the area start at that row. An area seen
+    from the nearest readable row before any estimate starts where the robot is.
     """
 
     def __init__(self, camera: GroundCamera, *, widen_ratio: float = 1.6,
