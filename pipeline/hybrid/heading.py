@@ -4,9 +4,8 @@ A node's first landmark segment starts with a turn ``alpha`` on the spot (Algori
 taught as the odometric heading change from the moment the node began. After an edge,
 that moment is the hand-over from path following, and in its last metre the follower may
 already be steering towards the open area's middle (the region widens into the area), by
-a different amount in the teach and in each replay: seen on the ``pavilion`` loop, where
-one teach entered its plaza 46 degrees off the path and the replay, turning by that
-``alpha`` from the path's heading, faced a view the map did not hold. The median heading
+a different amount in the teach and in each replay. A turn taught from a swerved heading
+and replayed from an unswerved one faces a view the map does not hold. The median heading
 over the edge's last metres is the path's own direction in both runs, so the teach
 measures ``alpha`` from it and the replay turns from it.
 """
