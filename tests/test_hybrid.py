@@ -540,6 +540,41 @@ def test_explorer_ends_the_edge_where_it_turns_back_on_itself():
     assert plant.halted  # stopped there
 
 
+class EndingPath(Turning):
+    """A path band that ends at ``end_m``; the follower turns back 2 m before it."""
+
+    def __init__(self, plant, end_m):
+        super().__init__(plant, end_m - 2.0, 0.0)
+        self.end_m = end_m
+
+    def step(self, frame, odometry):
+        out = super().step(frame, odometry)
+        ahead = self.end_m - odometry.x if math.cos(odometry.theta) > 0.9 else 0.0
+        mask = _band_mask(2.0)
+        edges, _ = GroundCamera().rows(320, 240)
+        mask[edges[1:] >= ahead] = 0  # no path beyond its end
+        self.last_result.mask = mask
+        return out
+
+
+def test_a_turn_back_ends_the_edge_where_the_band_seen_from_its_start_ends():
+    from exanav.pipeline.hybrid import band_end_m
+
+    camera = GroundCamera()
+    assert band_end_m(_band_mask(2.0), camera) == math.inf  # runs on out of range
+    mask = _band_mask(2.0)
+    edges, _ = camera.rows(320, 240)
+    mask[edges[1:] >= 3.0] = 0
+    assert 3.0 <= band_end_m(mask, camera) < 3.1
+    mask[:] = 0
+    assert band_end_m(mask, camera) == math.inf  # nothing under the robot: unknown
+    plant = UnicyclePlant()
+    explorer = Explorer(EndingPath(plant, 9.0))
+    run(explorer, plant, rate_hz=5.0, max_time_s=60)
+    assert explorer.phase == "done"
+    assert explorer.length_m == pytest.approx(9.0, abs=0.15)  # not 7, where it turned
+
+
 def test_turning_back_and_forward_again_is_a_detour_not_the_end():
     plant = UnicyclePlant()
     explorer = Explorer(Turning(plant, 5.0, 0.0, back_m=1.5))  # back 1.5 m, then on
@@ -652,3 +687,19 @@ def test_an_open_area_first_seen_underfoot_starts_where_the_robot_is():
     for k in range(3):
         cue.update(_band_mask(2.0, open_from_m=5.0), 10.0 + 0.05 * k)
     assert cue.estimate_m == pytest.approx(15.05, abs=0.2)
+
+
+def test_explore_experiment_runs_each_case_with_its_own_seed(monkeypatch):
+    # a run of some cases must give the same edges as the full run: each case's seed
+    # comes from its place in CASES, not from its place in the run
+    from exanav.pipeline.experiments import explore
+
+    seen = []
+
+    def fake_case(case, k, **_):
+        seen.append((case.path, k))
+        return {"error_percent": 0.0}
+
+    monkeypatch.setattr(explore, "explore_case", fake_case)
+    explore.run_explore(seed=0, cases="campus:north path,plaza:loop path")
+    assert seen == [("north path", 3), ("loop path", 0)]

@@ -140,6 +140,10 @@ def test_world_file_errors_name_the_field(tmp_path) -> None:
     bad = {k: v for k, v in base.items() if k != "start"}
     with pytest.raises(ValueError, match="missing required field 'start'"):
         parse_world(bad)
+    bad = dict(base, surfaces=[{"kind": "area", "points": [[0, 0], [1, 0], [1, 1]],
+                                "layer": 1.5}])
+    with pytest.raises(ValueError, match=r"surfaces\[0\]: layer=1.5 must be an integer"):
+        parse_world(bad)
     path = tmp_path / "mini.json"
     path.write_text(json.dumps(dict(base, name="mini")))
     assert load_world(path).name == "mini"
@@ -178,6 +182,34 @@ def test_no_obstacle_stands_on_a_taught_route(name: str) -> None:
                 t = np.clip(((p - p0) * u).sum(axis=1), 0.0, low[:, 5])
                 d = np.linalg.norm(p - (p0 + u * t[:, None]), axis=1)
                 assert d.min() > 0.45, f"{name}/{route.name}: obstacle at {p.round(2)}"
+
+
+def test_a_higher_layer_covers_the_path_that_runs_into_it() -> None:
+    base = json.loads(Path(load_world("square").source).read_text())
+    path = {"kind": "path", "points": [[-4, 0], [4, 0]], "width_m": 1.0, "material": "gravel"}
+    plaza = {"kind": "area", "points": [[2, -3], [8, -3], [8, 3], [2, 3]],
+             "material": "asphalt"}
+    grounds = {}
+    for name, (p_layer, a_layer) in {"flat": (0, 0), "over": (0, 1), "under": (1, 0)}.items():
+        spec = parse_world(dict(base, extent=[-10, -10, 15, 15], name=f"layers-{name}",
+                                surfaces=[dict(plaza, layer=a_layer), dict(path, layer=p_layer)]))
+        grounds[name] = build_world(spec).scene.ground
+    g = grounds["flat"]
+    mats = build_world(parse_world(dict(base, name="layers-names"))).material_names
+
+    def material(ground, x, y):
+        return mats[ground.material[int((y - g.origin_xy[1]) / g.res_m),
+                                    int((x - g.origin_xy[0]) / g.res_m)]]
+
+    # in file order the later path runs on across the plaza; the plaza of the higher
+    # layer covers it, and a path of the higher layer stays on top of it
+    assert material(grounds["flat"], 3.0, 0.0) == "gravel"
+    assert material(grounds["over"], 3.0, 0.0) == "asphalt"
+    assert material(grounds["under"], 3.0, 0.0) == "gravel"
+    # the layer moves no noise: away from the overlap the ground is the same texel for texel
+    c = int((0.0 - g.origin_xy[0]) / g.res_m)
+    for other in ("over", "under"):
+        assert np.array_equal(grounds[other].color[:, :c], g.color[:, :c])
 
 
 def test_in_memory_specs_are_not_confused_by_the_cache() -> None:

@@ -100,9 +100,11 @@ def run_explore(seed: int = 0, device: str | None = None, **options: Any) -> dic
         cases = [known[n] for n in wanted]
     edges = []
     with task("experiment explore", total=len(cases), unit="paths"):  # a run per path
-        for k, case in enumerate(cases):
-            edges.append(explore_case(case, k, seed=seed, margin=margin, rate=rate,
-                                      device=device))
+        for case in cases:
+            # the case's index in CASES picks its run's seed, so that a run of some cases
+            # gives the same edges as the full run
+            edges.append(explore_case(case, CASES.index(case), seed=seed, margin=margin,
+                                      rate=rate, device=device))
     errors = [abs(e["error_percent"]) for e in edges if e["error_percent"] is not None]
     return {"experiment": "explore", "seed": seed, "edges": edges,
             "max_abs_error_percent": max(errors) if errors else None}

@@ -8,7 +8,7 @@ areas (nodes), path following along the paths (edges) for their odometric length
 
 from exanav.pipeline.hybrid.explore import Explorer
 from exanav.pipeline.hybrid.navigator import HybridNavigator, make_hybrid_navigator
-from exanav.pipeline.hybrid.open_area import OpenAreaCue, open_distance, path_width
+from exanav.pipeline.hybrid.open_area import OpenAreaCue, band_end_m, open_distance, path_width
 from exanav.pipeline.hybrid.teach import HybridTeacher, ScriptedHybridOperator
 
 __all__ = [
@@ -17,6 +17,7 @@ __all__ = [
     "HybridTeacher",
     "OpenAreaCue",
     "ScriptedHybridOperator",
+    "band_end_m",
     "make_hybrid_navigator",
     "open_distance",
     "path_width",

@@ -17,7 +17,9 @@ within ``turn_back_m`` of travel (a bend of a path turns far less: the plaza's h
 2.5 m radius, turns 46 degrees in 2 m) and the robot has followed on for ``confirm_m``
 without facing the old way again, the edge ends where that turn began. (A follower that
 turns at a shadow across the path and comes back to it has made a detour; its length
-stays in the edge's odometric length.)
+stays in the edge's odometric length.) A follower that swerves where its path ends begins
+the turn while it still sees the path's last metres ahead: the edge ends where the band of
+path seen from the turn's first pose ends.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ import numpy as np
 
 from exanav.maps.topological import Edge, Node, Step, TopologicalMap
 from exanav.pipeline.hybrid.navigator import FINAL_FAILURES
-from exanav.pipeline.hybrid.open_area import OpenAreaCue
+from exanav.pipeline.hybrid.open_area import OpenAreaCue, band_end_m
 from exanav.pipeline.navigator import NavigatorOutput
 from exanav.robot.types import Command, Pose2D
 
@@ -60,7 +62,8 @@ class Explorer:
         following, is turning back where the path ended [deg, m].
     confirm_m : float
         A turn back counts once the robot has followed on this far without facing the
-        old way again [m]; the edge ends where the turn began.
+        old way again [m]; the edge ends where the turn began, plus the band of path seen
+        ahead from there.
 
     Notes
     -----
@@ -98,8 +101,10 @@ class Explorer:
         self.turn_back_rad = math.radians(turn_back_deg)
         self.turn_back_m = float(turn_back_m)
         self.confirm_m = float(confirm_m)
-        self._headings: list[tuple[float, float]] = []  # (distance, heading) while following
-        self._turn: tuple[float, float, float] | None = None  # began, heading before, seen
+        # (distance, heading, band end ahead) of each frame while following
+        self._headings: list[tuple[float, float, float]] = []
+        # the path's end, the heading before the turn, the distance the turn was seen at
+        self._turn: tuple[float, float, float] | None = None
         self._ended_m: float | None = None
         self.nav = path_navigator
         self.source, self.target, self.edge = source, target, edge
@@ -146,55 +151,59 @@ class Explorer:
             _log.info("explore: path %s lost after %.2f m: it ends there", self.edge,
                       self.distance_m)
             return NavigatorOutput(Command.stop(), "done", out.timings_ms, self._info())
+        result = getattr(self.nav, "last_result", None)
         if out.status == "ok" and self.distance_m >= self.min_edge_m:
-            began = self._turned_back(odometry.theta)
-            if began is not None:
-                self._ended_m = began
+            ahead = math.inf if result is None else band_end_m(
+                result.mask, self.nav.ground, max_range_m=self.cue.max_range_m)
+            ended = self._turned_back(odometry.theta, ahead)
+            if ended is not None:
+                self._ended_m = ended
                 self.phase = "done"
                 _log.info("explore: turned back on path %s after %.2f m: it ends there",
-                          self.edge, began)
+                          self.edge, ended)
                 return NavigatorOutput(Command.stop(), "done", out.timings_ms, self._info())
-        result = getattr(self.nav, "last_result", None)
         if out.status == "ok" and result is not None:
             self.cue.update(result.mask, self.distance_m)
         status = "arriving" if self.length_m is not None else out.status
         return NavigatorOutput(out.command, status, out.timings_ms,
                                {**self._info(), "inner": out.info})
 
-    def _turned_back(self, theta: float) -> float | None:
-        """Where a confirmed turn back began [m]; None while there is none (yet).
+    def _turned_back(self, theta: float, ahead_m: float) -> float | None:
+        """Where the path of a confirmed turn back ends [m]; None while there is none (yet).
 
         The heading is unwrapped along the way, so a turn is the net rotation over the
         last ``turn_back_m`` of travel, not an angle folded into (-180, 180]. A turn back
         is confirmed once the robot has followed on for ``confirm_m`` without turning
         forward again: a follower that turned at a shadow across the path and comes back
-        to it has made a detour, not found the path's end.
+        to it has made a detour, not found the path's end. The path ends where the turn
+        began plus ``ahead_m`` of that frame (the band of path it saw ahead), when finite.
         """
         if self._headings:
             last = self._headings[-1][1]
             theta = last + math.remainder(theta - last, math.tau)
-        self._headings.append((self.distance_m, theta))
+        self._headings.append((self.distance_m, theta, ahead_m))
         while self.distance_m - self._headings[0][0] > self.turn_back_m:
             self._headings.pop(0)
         if self._turn is not None:
-            began, before, seen_at = self._turn
+            ended, before, seen_at = self._turn
             if abs(math.remainder(theta - before, math.tau)) < 0.5 * math.pi:
                 # facing the old way again (either way round): a detour; the turn
                 # forward is not a new turn back, so the window starts afresh
                 self._turn = None
-                self._headings = [(self.distance_m, theta)]
+                self._headings = [(self.distance_m, theta, ahead_m)]
                 return None
-            return began if self.distance_m - seen_at >= self.confirm_m else None
+            return ended if self.distance_m - seen_at >= self.confirm_m else None
         start = self._headings[0][1]
         if abs(theta - start) <= self.turn_back_rad:
             return None
         # the turn began at the last heading still within a tenth of the limit of the
         # window's first: the robot drove straight up to there
-        began = self._headings[0][0]
-        for d, h in self._headings:
+        began, seen = self._headings[0][0], self._headings[0][2]
+        for d, h, a in self._headings:
             if abs(h - start) <= 0.1 * self.turn_back_rad:
-                began = d
-        self._turn = (began, start, self.distance_m)
+                began, seen = d, a
+        end = began + seen if math.isfinite(seen) else began
+        self._turn = (end, start, self.distance_m)
         return None
 
     def _info(self) -> dict[str, Any]:

@@ -26,7 +26,7 @@ import numpy as np
 
 from exanav.pipeline.path_following.acquisition import GroundCamera
 
-__all__ = ["OpenAreaCue", "open_distance", "path_width"]
+__all__ = ["OpenAreaCue", "band_end_m", "open_distance", "path_width"]
 
 
 @lru_cache(maxsize=8)
@@ -74,6 +74,23 @@ def path_width(mask: np.ndarray, camera: GroundCamera | None = None, *,
     near, width, _, bounded = _row_widths(mask, camera or GroundCamera(), far_m)
     keep = bounded & (near >= near_m)
     return float(np.median(width[keep])) if keep.any() else None
+
+
+def band_end_m(mask: np.ndarray, camera: GroundCamera | None = None, *,
+               max_range_m: float = 12.0) -> float:
+    """Distance ahead [m] to where the region's band under the robot ends.
+
+    The band is the run of ground rows holding region pixels that starts at the nearest
+    row; it ends at the first row without any. ``inf`` when the band runs on to
+    ``max_range_m`` (or the horizon), or when the nearest row holds no region pixel.
+    Bends end a band inside the view too, so this reads where a path ends only once the
+    path is known to end (the explorer's turn back).
+    """
+    near, width, _, _ = _row_widths(mask, camera or GroundCamera(), max_range_m)
+    on = width > 0
+    if not on.size or not on[0] or on.all():
+        return math.inf
+    return float(near[int(np.argmax(~on))])
 
 
 def open_distance(mask: np.ndarray, threshold_m: float, camera: GroundCamera | None = None,

@@ -17,7 +17,8 @@ File format (all lengths in metres, angles in degrees)::
      "surfaces": [{"kind": "path", "points": [[x, y], ...], "width_m": 2.0,
                    "material": "gravel", "edge_m": 0.12, "rough_m": 0.15,
                    "traversable": true},
-                  {"kind": "area", "points": [...polygon...], "material": "tiles"}],
+                  {"kind": "area", "points": [...polygon...], "material": "tiles",
+                   "layer": 1}],
      "objects": [{"type": "tree", "at": [x, y], "height_m": 6, "crown_m": 4},
                  {"type": "row", "of": {"type": "tree", ...}, "from": [x, y],
                   "to": [x, y], "count": 6, "jitter_m": 0.5},
@@ -39,6 +40,10 @@ A route may also say how the hybrid method of thesis chapter 7 travels it, as
 ``{"kind": "node", "name": "plaza", "waypoints": [[x, y], ...]}`` (the open area, taught as
 turn-move segments through the waypoints). The scripted operator of ``exanav teach
 --hybrid --auto`` reads them.
+
+Surfaces are painted in ascending ``layer`` (default 0), in file order within a layer:
+a plaza of layer 1 covers the ends of the paths of layer 0 that run into it, so a path
+stops at the plaza's edge instead of running on across it with a rounded end.
 
 ``offset_m`` moves a wall-mounted object (door, poster) along the left normal of its
 ``from -> to`` direction, so it sits in front of the wall it hangs on.
@@ -299,6 +304,7 @@ class Surface:
     rough_m: float = 0.12
     traversable: bool = True
     name: str = ""
+    layer: int = 0
 
 
 @dataclass(frozen=True)
@@ -452,10 +458,15 @@ def _parse_world(data: dict[str, Any], source: str, where: str) -> WorldSpec:
         width = float(s.get("width_m", 0.0))
         if kind == "path" and not width > 0:
             raise ValueError(f"{sw}: width_m={width} must be > 0 for a path")
+        layer = s.get("layer", 0)
+        if isinstance(layer, bool) or not isinstance(layer, int) or not 0 <= layer <= 9:
+            raise ValueError(f"{sw}: layer={layer!r} must be an integer in [0, 9] "
+                             "(higher layers are painted over lower ones)")
         surfaces.append(Surface(kind, pts, mat, _finite(width, f"{sw}: width_m"),
                                 _finite(s.get("edge_m", 0.12), f"{sw}: edge_m"),
                                 _finite(s.get("rough_m", 0.12), f"{sw}: rough_m"),
-                                bool(s.get("traversable", True)), str(s.get("name", ""))))
+                                bool(s.get("traversable", True)), str(s.get("name", "")),
+                                layer))
     start = data["start"]
     if not isinstance(start, list) or len(start) != 3:
         raise ValueError(f"{where}: start={start!r} must be [x, y, theta_deg]")
@@ -729,36 +740,14 @@ def _bake_ground(spec: WorldSpec, mat_names: list[str], grass_color, rng):
     trav = np.zeros((h, w), np.float32)
     mat = np.full((h, w), mat_names.index(spec.ground), np.uint8)
     dirt = np.asarray(GROUND_MATERIALS["dirt"].color, np.float32)
-    for s in spec.surfaces:
-        m = GROUND_MATERIALS[s.material]
-        margin = s.width_m / 2 + 2 * s.edge_m + 2 * s.rough_m + 0.3
-        pts = (s.points - np.array([x0, y0])) / res
-        c0 = int(max(0, math.floor(pts[:, 0].min() - margin / res)))
-        c1 = int(min(w, math.ceil(pts[:, 0].max() + margin / res)))
-        r0 = int(max(0, math.floor(pts[:, 1].min() - margin / res)))
-        r1 = int(min(h, math.ceil(pts[:, 1].max() + margin / res)))
-        if c1 <= c0 or r1 <= r0:
+    # Every surface's noise is drawn in file order, whatever its layer, so that a layer
+    # changes only where surfaces overlap, not the noise of every surface after it.
+    paints = [_surface_paint(s, spec, (h, w), rng) for s in spec.surfaces]
+    order = sorted(range(len(paints)), key=lambda k: spec.surfaces[k].layer)
+    for k in order:
+        if paints[k] is None:
             continue
-        crop = np.zeros((r1 - r0, c1 - c0), np.uint8)
-        local = np.round((pts - [c0, r0]) * 16).astype(np.int32)  # 4 fractional bits
-        if s.kind == "path":
-            thick = max(1, round(s.width_m / res))
-            cv2.polylines(crop, [local], False, 1, thick, cv2.LINE_8, 4)
-        else:
-            cv2.fillPoly(crop, [local], 1, cv2.LINE_8, 4)
-        inside = cv2.distanceTransform(crop, cv2.DIST_L2, 5)
-        outside = cv2.distanceTransform(1 - crop, cv2.DIST_L2, 5)
-        sd = (outside - inside) * res  # [m] > 0 outside the surface
-        shape = crop.shape
-        wobble = (_noise_field(shape, max(1, int(1.2 / res)), 1.8, rng) - 0.5) * 2.0 * s.rough_m
-        fray = (_noise_field(shape, max(1, int(0.08 / res)), 0.8, rng) - 0.5) * 0.6 * s.rough_m
-        sd = sd - wobble - fray
-        edge = max(s.edge_m, res)
-        wgt = np.clip(0.5 - sd / (2 * edge), 0.0, 1.0)
-        wgt = wgt * wgt * (3 - 2 * wgt)
-        sl = (slice(r0, r1), slice(c0, c1))
-        local_var = (_noise_field(shape, max(1, int(1.5 / res)), 1.5, rng) - 0.5) * 2 * m.variation
-        mcol = np.asarray(m.color, np.float32)[None, None, :] * (1.0 + local_var[:, :, None])
+        s, (sl, wgt, mcol) = spec.surfaces[k], paints[k]
         wear = (4.0 * wgt * (1.0 - wgt))[:, :, None] * 0.35
         blended = color[sl] * (1 - wgt[:, :, None]) + mcol * wgt[:, :, None]
         color[sl] = blended * (1 - wear) + dirt[None, None, :] * wear
@@ -772,6 +761,46 @@ def _bake_ground(spec: WorldSpec, mat_names: list[str], grass_color, rng):
     grain *= 1.0 / max(float(grain.std()), 1e-6)
     color *= (1.0 + np.clip(grain_amp * grain, -0.6, 0.6))[:, :, None]
     return color, np.round(trav * 255).astype(np.uint8), mat
+
+
+def _surface_paint(s: Surface, spec: WorldSpec, size: tuple[int, int], rng):
+    """Return one surface's ``(slice, weight, colour)`` on the ground map, or None.
+
+    The weight is the surface's soft coverage (1 inside, easing to 0 over its frayed,
+    wobbling edge); the colour is its material with local variation.
+    """
+    h, w = size
+    x0, y0 = spec.extent[0], spec.extent[1]
+    res = spec.resolution_m
+    m = GROUND_MATERIALS[s.material]
+    margin = s.width_m / 2 + 2 * s.edge_m + 2 * s.rough_m + 0.3
+    pts = (s.points - np.array([x0, y0])) / res
+    c0 = int(max(0, math.floor(pts[:, 0].min() - margin / res)))
+    c1 = int(min(w, math.ceil(pts[:, 0].max() + margin / res)))
+    r0 = int(max(0, math.floor(pts[:, 1].min() - margin / res)))
+    r1 = int(min(h, math.ceil(pts[:, 1].max() + margin / res)))
+    if c1 <= c0 or r1 <= r0:
+        return None
+    crop = np.zeros((r1 - r0, c1 - c0), np.uint8)
+    local = np.round((pts - [c0, r0]) * 16).astype(np.int32)  # 4 fractional bits
+    if s.kind == "path":
+        thick = max(1, round(s.width_m / res))
+        cv2.polylines(crop, [local], False, 1, thick, cv2.LINE_8, 4)
+    else:
+        cv2.fillPoly(crop, [local], 1, cv2.LINE_8, 4)
+    inside = cv2.distanceTransform(crop, cv2.DIST_L2, 5)
+    outside = cv2.distanceTransform(1 - crop, cv2.DIST_L2, 5)
+    sd = (outside - inside) * res  # [m] > 0 outside the surface
+    shape = crop.shape
+    wobble = (_noise_field(shape, max(1, int(1.2 / res)), 1.8, rng) - 0.5) * 2.0 * s.rough_m
+    fray = (_noise_field(shape, max(1, int(0.08 / res)), 0.8, rng) - 0.5) * 0.6 * s.rough_m
+    sd = sd - wobble - fray
+    edge = max(s.edge_m, res)
+    wgt = np.clip(0.5 - sd / (2 * edge), 0.0, 1.0)
+    wgt = wgt * wgt * (3 - 2 * wgt)
+    local_var = (_noise_field(shape, max(1, int(1.5 / res)), 1.5, rng) - 0.5) * 2 * m.variation
+    mcol = np.asarray(m.color, np.float32)[None, None, :] * (1.0 + local_var[:, :, None])
+    return (slice(r0, r1), slice(c0, c1)), wgt, mcol
 
 
 def _bake_snow(color, trav, mat, mat_names, snow: float, rng) -> None:
