@@ -159,7 +159,7 @@ def test_make_demo_runs_the_campus_loop_by_default():
     assert argv[0].endswith("exanav") and argv[1] == "demo"
     args = build_parser().parse_args(argv[1:])
     assert (args.world, args.route, args.loops, args.edge_end) == ("campus", "demo", 3,
-                                                                   "odometry")
+                                                                   "open-area")
     assert args.out == Path("demo-output") and args.device is None
     settings = DemoSettings(world=args.world, route=args.route, loops=args.loops)
     assert settings.start_right_m == 0.6

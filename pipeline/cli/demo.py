@@ -55,10 +55,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--loops", type=int_in(1, 100), default=3,
                         help="loops replayed; more than 1 needs a closed route (3)")
     parser.add_argument(
-        "--edge-end", choices=("odometry", "open-area"), default="odometry",
-        help="how the replay ends an edge: at its recorded odometric length (default: on "
-             "campus the open-area cue ended an edge 2.6 m late) or where the open "
-             "area is seen ahead")
+        "--edge-end", choices=("odometry", "open-area"), default="open-area",
+        help="how the replay ends an edge: at its recorded odometric length (the "
+             "thesis's rule) or where the open area is seen ahead (open-area, the "
+             "replay's default)")
     add_seed_argument(parser)
     parser.add_argument("--image", type=input_file, default=None,
                         help="another RGB image for the kernel timings (a bundled photo)")

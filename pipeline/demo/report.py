@@ -39,9 +39,8 @@ FILES = {
 
 #: Why the demo ends edges as it does, for the report.
 _EDGE_END_WHY = {
-    "odometry": ", the demo's default: on the campus demo route the open-area cue ended the "
-                "first loop's edge into the west plaza 2.6 m late",
-    "open-area": "",
+    "odometry": "",
+    "open-area": ", the replay's default",
 }
 
 TAUGHT = (70, 180, 70)  # RGB

@@ -71,7 +71,7 @@ class DemoSettings:
     loops: int = 3
     seed: int = 0
     start_right_m: float = 0.6
-    edge_end: str = "odometry"
+    edge_end: str = "open-area"
     map_name: str = "demo"
 
     def hybrid(self) -> HybridSettings:
