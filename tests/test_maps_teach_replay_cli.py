@@ -82,9 +82,20 @@ def test_replay_short_map_in_the_simulator(tmp_path, capsys):
 
     out = json.loads(capsys.readouterr().out)
     assert out["status"] == "done" and out["statuses"]["ok"] > 10
+    assert out["visual_distance"] is True  # the experiments' replay, by default
     x, y, _ = out["final_true_pose"]
     assert abs(x - sim.true_pose.x) < 0.15 and abs(y - sim.true_pose.y) < 0.15
     assert len(list((tmp_path / "ov").glob("replay_*.png"))) >= 3
+
+
+def test_replay_runs_algorithm_5_alone_only_when_asked():
+    from exanav.pipeline.cli import build_parser
+
+    parser = build_parser()
+    base = ["replay", "--map", "m", "--sim", "square"]
+    assert parser.parse_args(base).visual_distance is True
+    assert parser.parse_args([*base, "--visual-distance"]).visual_distance is True
+    assert parser.parse_args([*base, "--no-visual-distance"]).visual_distance is False
 
 
 class FakeTeacher:

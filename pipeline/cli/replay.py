@@ -66,8 +66,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--visual-distance",
-        action="store_true",
-        help="also correct the distance counter from landmark rows (beyond Algorithm 5)",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="correct the distance counter from landmark rows, as the experiments' replay "
+             "does (default); --no-visual-distance runs Algorithm 5 alone (the thesis)",
     )
     parser.add_argument("--speed", type=positive_float, default=0.3,
                         help="forward speed [m/s] (0.3)")
