@@ -49,6 +49,7 @@ from exanav.maps.topological import TopologicalMap
 from exanav.pipeline.experiments import Experiment
 from exanav.pipeline.experiments.landmarks import default_extractor, make_sim, replay_config
 from exanav.pipeline.experiments.params import parameters_of, settings_of
+from exanav.pipeline.hybrid.heading import ENTRY_WINDOW_M
 from exanav.pipeline.landmarks.features import FeatureExtractor
 from exanav.pipeline.landmarks.replay import Replayer
 from exanav.pipeline.landmarks.teach import TeachConfig, Teacher
@@ -102,6 +103,9 @@ class HybridSettings:
         alone (the thesis).
     max_time_s : float
         Simulated time limit of each run [s].
+    entry_window_m : float
+        Metres of an edge's end whose median odometric heading a node after it is taught
+        and replayed from (:class:`~exanav.pipeline.hybrid.heading.PathHeading`).
     """
 
     world: str = "pavilion"
@@ -118,12 +122,13 @@ class HybridSettings:
     explore: bool = False
     edge_end: str = "open-area"
     max_time_s: float = 3000.0
+    entry_window_m: float = ENTRY_WINDOW_M
 
     def __post_init__(self) -> None:
         """Validate; errors name the field, its value and the fix."""
         if int(self.loops) != self.loops or self.loops < 1:
             raise ValueError(f"loops={self.loops!r} must be an integer >= 1")
-        for name in ("rate_hz", "speed_m_s", "max_time_s"):
+        for name in ("rate_hz", "speed_m_s", "max_time_s", "entry_window_m"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}={value!r} must be a number > 0")
@@ -250,7 +255,7 @@ def teach_hybrid(sim: Any, settings: HybridSettings, name: str, *, device: str |
         lambda node: Teacher(extractor, TeachConfig(forward_speed_m_s=settings.speed_m_s),
                              name=node, device=device),
         _path_navigator(settings.method, device, frames_late),
-        scheme=extractor.scheme,
+        scheme=extractor.scheme, entry_window_m=settings.entry_window_m,
     )
     operator = ScriptedHybridOperator(
         teacher, route.primitives, lambda: sim.true_pose,
@@ -301,7 +306,7 @@ def replay_navigator(sim: Any, tmap: TopologicalMap, settings: HybridSettings, *
         tmap, extractor, replay_config(settings.speed_m_s),
         _path_navigator(settings.method, device, int(settings.latency_s // period)),
         loops=settings.loops, clock=lambda: sim.time_s, device=device,
-        edge_end=settings.edge_end,
+        edge_end=settings.edge_end, entry_window_m=settings.entry_window_m,
     )
 
 

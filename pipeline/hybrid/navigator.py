@@ -44,7 +44,7 @@ import numpy as np
 
 from exanav.maps.landmarks import Route
 from exanav.maps.topological import Step, TopologicalMap
-from exanav.pipeline.hybrid.heading import PathHeading
+from exanav.pipeline.hybrid.heading import ENTRY_WINDOW_M, PathHeading
 from exanav.pipeline.hybrid.open_area import OpenAreaCue
 from exanav.pipeline.navigator import Navigator, NavigatorOutput
 from exanav.robot.types import Command, Pose2D
@@ -119,6 +119,9 @@ class HybridNavigator:
         first fail the route (see the module notes). None: no check (the thesis).
     entry_frames : int
         See ``entry_min_support``.
+    entry_window_m : float
+        A node after an edge turns from the path's heading: the median odometric heading
+        over the edge's last ``entry_window_m`` metres (:class:`PathHeading`).
 
     Notes
     -----
@@ -142,8 +145,11 @@ class HybridNavigator:
         window_m: float = 3.0,
         entry_min_support: float | None = ENTRY_MIN_SUPPORT,
         entry_frames: int = ENTRY_FRAMES,
+        entry_window_m: float = ENTRY_WINDOW_M,
     ) -> None:
         tmap.validate()
+        PathHeading(entry_window_m)  # checks the window
+        self.entry_window_m = float(entry_window_m)
         if entry_min_support is not None and not (
                 math.isfinite(entry_min_support) and 0.0 < entry_min_support < 1.0):
             raise ValueError(f"entry_min_support={entry_min_support!r} must be in (0, 1) or None")
@@ -199,7 +205,7 @@ class HybridNavigator:
         _log.info("hybrid: loop %d step %d: %s %s", self.loop, index, step.kind, step.name)
         prim = Primitive(index, step, nav, last=odometry)
         if step.kind == "edge":
-            prim.heading = PathHeading()
+            prim.heading = PathHeading(self.entry_window_m)
             prim.target_m = self.map.edges[step.name].length_m
             if self.edge_end == "open-area":
                 prim.cue = OpenAreaCue(nav.ground)
@@ -364,6 +370,7 @@ def make_hybrid_navigator(
     clock: Callable[[], float] = time.monotonic,
     device: str | None = None,
     edge_end: str = "open-area",
+    entry_window_m: float = ENTRY_WINDOW_M,
 ) -> HybridNavigator:
     """Build the hybrid navigator with chapter-5 replayers for the nodes.
 
@@ -377,7 +384,7 @@ def make_hybrid_navigator(
     path_navigator : Navigator
         The edges' path follower
         (:func:`~exanav.pipeline.path_following.navigator.make_path_navigator`).
-    loops, clock, edge_end
+    loops, clock, edge_end, entry_window_m
         As :class:`HybridNavigator`.
     device : str, optional
         The replayers' matching device.
@@ -391,4 +398,5 @@ def make_hybrid_navigator(
         tmap,
         lambda route: Replayer(route, extractor, replay_config, device=device, clock=clock),
         path_navigator, loops=loops, clock=clock, edge_end=edge_end,
+        entry_window_m=entry_window_m,
     )

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from exanav.maps.topological import Edge, Node, Step, TopologicalMap
-from exanav.pipeline.hybrid.heading import PathHeading
+from exanav.pipeline.hybrid.heading import ENTRY_WINDOW_M, PathHeading
 from exanav.pipeline.hybrid.navigator import FINAL_FAILURES
 from exanav.pipeline.navigator import Navigator, NavigatorOutput
 from exanav.robot.types import Command, Pose2D
@@ -46,6 +46,9 @@ class HybridTeacher:
         Drives the edges by itself; ``reset()`` at each edge's start.
     scheme : str
         Feature scheme of the node maps (the teachers' extractor's).
+    entry_window_m : float
+        A node after an edge is taught from the path's heading: the median odometric
+        heading over the edge's last ``entry_window_m`` metres (:class:`PathHeading`).
 
     Notes
     -----
@@ -63,7 +66,10 @@ class HybridTeacher:
         path_navigator: Navigator,
         *,
         scheme: str,
+        entry_window_m: float = ENTRY_WINDOW_M,
     ) -> None:
+        PathHeading(entry_window_m)  # checks the window before anything is taught
+        self.entry_window_m = float(entry_window_m)
         self.name = name
         self.make_teacher = make_teacher
         self.path_navigator = path_navigator
@@ -79,7 +85,7 @@ class HybridTeacher:
         self._distance = 0.0
         self._last: Pose2D | None = None
         self._image_size: tuple[int, int] | None = None
-        self._heading = PathHeading()
+        self._heading = PathHeading(self.entry_window_m)
         self._entry_heading: float | None = None  # the path's, when the last edge ended
 
     # ------------------------------------------------------------------ operator
@@ -107,7 +113,7 @@ class HybridTeacher:
         self._edge = (name, source, target)
         self._distance = 0.0
         self._last = None
-        self._heading = PathHeading()
+        self._heading = PathHeading(self.entry_window_m)
         self.mode = "following"
         self._walk_to(source)
 
