@@ -646,6 +646,29 @@ def test_a_node_after_an_edge_is_taught_and_replayed_from_the_path_s_heading():
     assert made and made[0].entry_heading == pytest.approx(-0.3)
 
 
+def test_the_entry_window_is_the_teacher_s_and_the_navigator_s_option():
+    teacher = HybridTeacher("taught", HeadingTeacher, FakePath(), scheme="star-brief",
+                            entry_window_m=0.5)
+    default = HybridTeacher("taught", HeadingTeacher, FakePath(), scheme="star-brief")
+    for t, expected in ((teacher, 1.0), (default, 0.2)):
+        plant = UnicyclePlant()
+        plant.pose = Pose2D(0.0, 0.0, 0.2)
+        t.start_edge("path", "plaza", "plaza")
+        run(t, plant, rate_hz=5.0, max_time_s=10.0)
+        for k in range(8):  # the last 0.8 m of the edge turned into the area
+            t.observe(Pose2D(plant.pose.x + 0.1 * (k + 1), plant.pose.y, 1.0))
+        t.start_node("plaza")
+        # 0.5 m sees only the turn; 5 m mostly the path before it
+        assert t.teacher.entry_heading == pytest.approx(expected)
+    nav = HybridNavigator(_loop_map(2.0), FakeReplayer, FakePath(), edge_end="odometry",
+                          entry_window_m=0.5)
+    assert nav.entry_window_m == 0.5
+    with pytest.raises(ValueError, match="window_m=0"):
+        HybridNavigator(_loop_map(2.0), FakeReplayer, FakePath(), entry_window_m=0)
+    with pytest.raises(ValueError, match="window_m=-1"):
+        HybridTeacher("t", HeadingTeacher, FakePath(), scheme="star-brief", entry_window_m=-1)
+
+
 def test_open_area_estimate_is_kept_once_nearer_than_the_first_readable_row():
     # a robot swerving at the area's edge sees the edge farther along its own view: those
     # frames, once the estimate is within the rows that cannot tell, must not move it
