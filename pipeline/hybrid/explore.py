@@ -32,7 +32,7 @@ import numpy as np
 
 from exanav.maps.topological import Edge, Node, Step, TopologicalMap
 from exanav.pipeline.hybrid.navigator import FINAL_FAILURES
-from exanav.pipeline.hybrid.open_area import OpenAreaCue, band_end_m
+from exanav.pipeline.hybrid.open_area import OpenAreaCue
 from exanav.pipeline.navigator import NavigatorOutput
 from exanav.robot.types import Command, Pose2D
 
@@ -152,18 +152,19 @@ class Explorer:
                       self.distance_m)
             return NavigatorOutput(Command.stop(), "done", out.timings_ms, self._info())
         result = getattr(self.nav, "last_result", None)
+        seen = out.status == "ok" and result is not None
+        if seen:
+            self.cue.update(result.mask, self.distance_m)
         if out.status == "ok" and self.distance_m >= self.min_edge_m:
-            ahead = math.inf if result is None else band_end_m(
-                result.mask, self.nav.ground, max_range_m=self.cue.max_range_m)
-            ended = self._turned_back(odometry.theta, ahead)
+            # the band of path ahead, read by the cue from the same rows
+            ended = self._turned_back(odometry.theta,
+                                      self.cue.band_end_m if seen else math.inf)
             if ended is not None:
                 self._ended_m = ended
                 self.phase = "done"
                 _log.info("explore: turned back on path %s after %.2f m: it ends there",
                           self.edge, ended)
                 return NavigatorOutput(Command.stop(), "done", out.timings_ms, self._info())
-        if out.status == "ok" and result is not None:
-            self.cue.update(result.mask, self.distance_m)
         status = "arriving" if self.length_m is not None else out.status
         return NavigatorOutput(out.command, status, out.timings_ms,
                                {**self._info(), "inner": out.info})

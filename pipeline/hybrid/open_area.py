@@ -87,6 +87,11 @@ def band_end_m(mask: np.ndarray, camera: GroundCamera | None = None, *,
     path is known to end (the explorer's turn back).
     """
     near, width, _, _ = _row_widths(mask, camera or GroundCamera(), max_range_m)
+    return _band_end(near, width)
+
+
+def _band_end(near: np.ndarray, width: np.ndarray) -> float:
+    """:func:`band_end_m` from the rows of :func:`_row_widths`."""
     on = width > 0
     if not on.size or not on[0] or on.all():
         return math.inf
@@ -116,17 +121,21 @@ def open_distance(mask: np.ndarray, threshold_m: float, camera: GroundCamera | N
     float
         The near edge of the first such run; ``inf`` when there is none.
     """
-    return _open_run(mask, threshold_m, camera or GroundCamera(), depth_m, max_range_m)[0]
+    rows = _row_widths(mask, camera or GroundCamera(), max_range_m)
+    return _open_run(rows, threshold_m, depth_m)[0]
 
 
-def _open_run(mask: np.ndarray, threshold_m: float, camera: GroundCamera, depth_m: float,
-              max_range_m: float) -> tuple[float, float]:
-    """Return :func:`open_distance` and the nearest row that can tell [m] (both inf if none)."""
+def _open_run(rows: tuple[np.ndarray, ...], threshold_m: float, depth_m: float
+              ) -> tuple[float, float]:
+    """Return :func:`open_distance` and the nearest row that can tell [m] (both inf if none).
+
+    ``rows`` are :func:`_row_widths`'s, read once per frame.
+    """
     if not threshold_m > 0:
         raise ValueError(f"threshold_m={threshold_m} must be > 0")
     if not depth_m > 0:
         raise ValueError(f"depth_m={depth_m} must be > 0")
-    near, width, view, _ = _row_widths(mask, camera, max_range_m)
+    near, width, view, _ = rows
     usable = view > threshold_m
     if not usable.any():
         return math.inf, math.inf
@@ -191,6 +200,8 @@ class OpenAreaCue:
         self._widths: list[float] = []
         self._run: list[float] = []
         self.estimate_m: float | None = None
+        #: :func:`band_end_m` of the last frame :meth:`update` read
+        self.band_end_m = math.inf
 
     @property
     def width_m(self) -> float:
@@ -204,8 +215,9 @@ class OpenAreaCue:
         robot is within about 2.5 m of it), or a frame sees the area start at that row, a
         frame only says the area is no farther: the estimate is kept.
         """
-        d, first = _open_run(mask, self.widen_ratio * self.width_m, self.camera,
-                             self.depth_m, self.max_range_m)
+        rows = _row_widths(mask, self.camera, self.max_range_m)
+        self.band_end_m = _band_end(rows[0], rows[1])
+        d, first = _open_run(rows, self.widen_ratio * self.width_m, self.depth_m)
         if self.estimate_m is not None and travelled_m + first >= self.estimate_m:
             # the area's start is nearer than the nearest row that can tell: no frame can
             # place it again (one that turned, the robot swerving at the area's edge, sees
